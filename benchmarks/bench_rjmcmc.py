@@ -1,10 +1,26 @@
 """RJMCMC throughput and time to a converged count on the reference scene (issue 4).
 
-Prints proposals per second for 10 people seen by 3 cameras at 376 x 240 on one
-core, with the ratio against the same sampler pricing every proposal by re-rendering
-whole images (``SceneRenderer.set_people``) measured in the same run, and the time
-until the count of a frame has converged (R-hat < 1.05 across chains), cold and
-warm-started from the previous frame.
+Throughput: proposals per second for 10 people seen by 3 cameras at 376 x 240 on one
+core (robust loss, the counting default), with the ratio against the same sampler
+pricing every proposal by re-rendering whole images (``SceneRenderer.set_people``),
+measured in the same run.  Two regimes, because early rejection (``kernels.propose``)
+cuts most proposals short near the mode but fewer while the chain is still moving:
+chains started at the true configuration, and chains started as the convergence test
+starts them (below), timed over their burn-in.
+
+Convergence: each of several scenes is the "next frame" of a sequence: every chain
+starts from the previous frame's people moved by ~5 cm, and with a different count
+(one person short, as many, one spurious person more, two short), so that agreement
+means the trans-dimensional moves repaired the count rather than that the chains
+began where they ended.  A frame counts as converged when the split R-hat of the
+count (people in the area the cameras see) is below 1.05 *and* every chain ends in the same configuration
+(same number of people, matched within 5 cm).  The posterior of positions is far
+sharper than a centimetre under the independent-pixel likelihood, so the R-hat of
+positions or of the log-posterior says nothing here (the chains barely move once at
+the mode); the agreement of the chains' final states is the position check that
+does.  Reported for fixed budgets (the setting a user picks): seconds per frame and
+the fraction of scenes converged; and cold starts (occupancy peaks, one fewer / as
+many / one more, the sampler's default).
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_rjmcmc.py
 """
@@ -13,6 +29,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from bayestrack.inference.moves import ChainState, Move, MoveContext
 from bayestrack.inference.rjmcmc import COUNTING_PRIOR, RJMCMC, RJMCMCConfig
@@ -20,6 +37,8 @@ from bayestrack.models import ObservationModel, PersonShape, SceneModel
 from bayestrack.render import render_depth
 
 from common import crowd, reference_rig
+
+N_PEOPLE = 10
 
 
 class FullRender(Move):
@@ -51,7 +70,7 @@ class FullRender(Move):
         return p.kind, False
 
 
-def scene(seed=0, n=10):
+def scene(seed=0, n=N_PEOPLE):
     rng = np.random.default_rng(seed)
     rig = reference_rig()
     truth = crowd(rng, n, rig.area)
@@ -62,47 +81,78 @@ def scene(seed=0, n=10):
     return model, model.observe(depth), truth
 
 
-def throughput(model, obs, truth, full: bool, proposals: int) -> float:
-    cfg = RJMCMCConfig(n_chains=1, burn_in=proposals, n_draws=1, thin=1, walk_sd=0.03)
+def previous_frame_starts(truth, area, seed):
+    """Per chain: the people of the previous frame moved by ~5 cm, with one person
+    short, as many, one spurious person more, two short."""
+    rng = np.random.default_rng(50 + seed)
+    prev = truth + rng.normal(0, 0.05, truth.shape)
+    extra = rng.uniform([area.xmin, area.ymin], [area.xmax, area.ymax], (1, 2))
+    return [prev[1:], prev, np.vstack([prev, extra]), prev[2:]]
+
+
+def throughput(model, obs, init, full: bool, proposals: int, chains: int = 1) -> float:
+    cfg = RJMCMCConfig(n_chains=chains, burn_in=proposals, n_draws=1, thin=1, walk_sd=0.03)
     moves = [(FullRender(m) if full else m, w) for m, w in cfg.moves()]
     sampler = RJMCMC(model, cfg, rng=1, moves=moves)
     start = time.perf_counter()
-    sampler.run_frame(obs, init=[truth])
-    return (proposals + 1) / (time.perf_counter() - start)
+    sampler.run_frame(obs, init=init[:chains])
+    return chains * (proposals + 1) / (time.perf_counter() - start)
 
 
-def time_to_converge(model, obs, init, budget=20.0, chunk=150):
-    """Seconds until R-hat of the inside-area count < 1.05 (and the mode is known),
-    growing the chains by ``chunk`` draws of 5 proposals at a time."""
-    start = time.perf_counter()
-    draws = chunk
-    while True:
-        cfg = RJMCMCConfig(n_chains=4, burn_in=200, warm_burn_in=100, n_draws=draws, thin=5,
-                           walk_sd=0.03)
-        s = RJMCMC(model, cfg, rng=2)
-        r = s.run_frame(obs, init=init)
-        elapsed = time.perf_counter() - start
-        if r.rhat["n_inside"] < 1.05 or elapsed > budget:
-            return elapsed, r
-        draws += chunk
+def chains_agree(states, tol=0.05) -> bool:
+    """Every chain's final configuration is the first's: same count, matched within
+    ``tol`` metres."""
+    ref = states[0]
+    for s in states[1:]:
+        if len(s) != len(ref):
+            return False
+        if len(s):
+            d = np.hypot(*(ref[:, None] - s[None]).transpose(2, 0, 1))
+            r, c = linear_sum_assignment(d)
+            if d[r, c].max() > tol:
+                return False
+    return True
+
+
+def converge(model, obs, init, seed, burn, draws, thin):
+    cfg = RJMCMCConfig(n_chains=4, burn_in=burn, n_draws=draws, thin=thin, walk_sd=0.03)
+    s = RJMCMC(model, cfg, rng=seed)
+    r = s.run_frame(obs, init=init)
+    ok = r.rhat["n_seen"] < 1.05 and chains_agree(s.states)
+    return ok, r
 
 
 def main() -> None:
     model, obs, truth = scene()
-    throughput(model, obs, truth, False, 200)  # compile
-    inc = throughput(model, obs, truth, False, 6000)
-    full = throughput(model, obs, truth, True, 300)
-    print(f"reference scene: 3 cameras 376x240, 10 people")
-    print(f"RJMCMC proposals/s: incremental {inc:7.0f}   full re-render {full:6.0f}   "
+    at_mode = [truth] * 4
+    moving = previous_frame_starts(truth, model.area, 0)
+    throughput(model, obs, at_mode, False, 200)  # compile
+    inc = max(throughput(model, obs, at_mode, False, 6000) for _ in range(2))
+    burn = max(throughput(model, obs, moving, False, 800, chains=4) for _ in range(2))
+    full = throughput(model, obs, at_mode, True, 300)
+    print(f"reference scene: 3 cameras 376x240, {N_PEOPLE} people, robust loss, one core")
+    print(f"RJMCMC proposals/s at the mode   {inc:7.0f}   full re-render {full:5.0f}   "
           f"ratio {inc / full:5.1f}x   (target >= 5000/s)")
-    # previous frame: the people moved by ~5 cm; its state is the warm start
-    rng = np.random.default_rng(5)
-    warm = [truth + rng.normal(0, 0.05, truth.shape) for _ in range(4)]
-    cold = [np.zeros((0, 2))] * 4
-    for name, init in (("warm (previous frame's state)", warm), ("cold (empty start)", cold)):
-        t, r = time_to_converge(model, obs, init)
-        print(f"count converged, {name}: {t:5.2f} s  R-hat {r.rhat['n_inside']:.3f}  "
-              f"mode {r.mode} (true 10)  P(true) {r.count_probs[10]:.2f}  (target < 1 s)")
+    print(f"RJMCMC proposals/s in burn-in    {burn:7.0f}   ratio {burn / full:5.1f}x")
+
+    scenes = [scene(seed) for seed in range(10)]
+    budgets = [(300, 50, 4), (500, 75, 4), (800, 100, 4)]
+    print(f"count convergence over {len(scenes)} scenes (4 chains, R-hat(n) < 1.05 and the "
+          "chains' final configurations agree within 5 cm; target < 1 s):")
+    for burn_in, draws, thin in budgets:
+        for name in ("warm", "cold"):
+            secs, conv, right, p_true = [], [], [], []
+            for seed, (m, o, t) in enumerate(scenes):
+                init = previous_frame_starts(t, m.area, seed) if name == "warm" else None
+                ok, r = converge(m, o, init, seed, burn_in, draws, thin)
+                secs.append(r.seconds)
+                conv.append(ok)
+                right.append(r.mode == len(t))
+                p_true.append(r.count_probs[len(t)])
+            print(f"  {name} burn-in {burn_in:4d} + {draws:3d} x {thin} per chain: "
+                  f"{np.median(secs):5.2f} s/frame (max {max(secs):5.2f})  "
+                  f"converged {np.mean(conv):4.0%}  mode right {np.mean(right):4.0%}  "
+                  f"mean P(true) {np.mean(p_true):.2f}")
 
 
 if __name__ == "__main__":

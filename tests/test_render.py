@@ -208,3 +208,81 @@ def test_distortion_bounding_boxes_stay_bounds():
     common = (depth > 0) & (ref > 0)
     assert common.sum() > 0
     assert ((depth > 0) ^ (ref > 0)).sum() / ((depth > 0) | (ref > 0)).sum() < 0.01
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("loss", [kernels.LOSS_GAUSSIAN, kernels.LOSS_ROBUST])
+def test_early_rejection_is_exact(seed, loss):
+    """A limit never changes a price it lets through, and cuts only proposals whose
+    full price is above it; a cut proposal leaves the renderer as it was."""
+    rng = np.random.default_rng(300 + seed)
+    rig = overhead_rig(3, 96, 72)
+    pack, positions, obs, empty, weight = _observation(rig, rng, 5)
+    kappa = 1e-3 if loss == kernels.LOSS_ROBUST else 0.0
+    r = SceneRenderer(pack, capacity=16)
+    r.set_observation(obs, empty, weight, loss, kappa)
+    r.set_people(positions + rng.normal(0, 0.05, positions.shape))
+    cuts = 0
+    for step in range(30):
+        slots = np.flatnonzero(r.active)
+        if step % 3 == 0:
+            chosen, xy, act = [r.free_slot()], rng.uniform([0.5, 0.5], [5.5, 3.5], (1, 2)), [True]
+        else:
+            chosen = rng.choice(slots, size=1 + step % 2, replace=False)
+            xy, act = r.positions[chosen] + rng.normal(0, 0.1, (len(chosen), 2)), None
+        full = r.propose(chosen, xy, act)
+        for margin in (-200.0, -5.0, -1e-6, 1e-6, 5.0):
+            priced = r.propose(chosen, xy, act, limit=full + margin)
+            if margin > 0:
+                assert priced == full  # bit for bit: the same sums in the same order
+            elif priced == np.inf:
+                cuts += 1
+                with pytest.raises(RuntimeError):
+                    r.accept()
+            else:
+                assert priced == full
+        assert r.propose(chosen, xy, act, limit=-np.inf) == np.inf or full == -np.inf
+        if rng.random() < 0.5:
+            r.propose(chosen, xy, act)
+            r.accept()
+            fresh = SceneRenderer(pack, capacity=16)
+            fresh.set_observation(obs, empty, weight, loss, kappa)
+            fresh.set_people(r.people)
+            assert np.array_equal(fresh.depth, r.depth)
+            assert r.cost == pytest.approx(fresh.cost, rel=1e-9, abs=1e-6)
+    assert cuts > 10  # the bound is tight enough to cut clearly rejected proposals
+
+
+def test_robust_cost_matches_its_formula():
+    """The libm-free robust cost (what the vector loops use) against the direct
+    ``-log(exp(-q) + kappa)``, over the whole range of q and of kappa."""
+    rng = np.random.default_rng(0)
+    for kappa in (1e-9, 6.6e-4, 0.05, 0.9):
+        q = np.concatenate([np.linspace(0, 80, 400), rng.exponential(5.0, 200)])
+        got = np.array([kernels.pixel_cost(np.sqrt(2 * x), 1.0, kernels.LOSS_ROBUST, kappa)
+                        for x in q])
+        want = -np.log(np.exp(-q) + kappa)
+        assert np.max(np.abs(got - want)) < 1e-12, kappa
+        assert np.all(np.diff(got[:400]) >= -1e-15)  # increasing in the residual
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_owned_and_silhouette_pixels_count_what_the_images_show(seed):
+    """Per camera: the pixels a slot owns are those of the ids image where measured;
+    the pixels it would cover alone are those of its own rendering where measured."""
+    rng = np.random.default_rng(500 + seed)
+    rig = overhead_rig(3, 96, 72)
+    pack, positions, obs, empty, weight = _observation(rig, rng, 6)
+    r = SceneRenderer(pack, capacity=16)
+    r.set_observation(obs, empty, weight)
+    r.set_people(positions)
+    own = r.owned_pixels()
+    measured = pack.split(weight > 0)
+    for ci, ids in enumerate(pack.split(r.ids)):
+        counts = np.bincount(ids[measured[ci]] + 1, minlength=17)[1:]
+        assert np.array_equal(own[ci], counts)
+    for k in range(len(positions)):
+        alone = render_depth(rig, PersonShape(), positions[k:k + 1])
+        expected = [np.count_nonzero((d > 0) & m) for d, m in zip(alone, measured)]
+        assert r.silhouette_pixels(k).tolist() == expected
+        assert np.all(own[:, k] <= expected)  # others only hide

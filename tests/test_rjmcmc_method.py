@@ -6,11 +6,15 @@ import numpy as np
 import pytest
 
 from bayestrack.inference import diagnostics
-from bayestrack.inference.rjmcmc import (RJMCMC, MapLinker, Observer, RJMCMCConfig,
-                                         scene_model)
+from bayestrack.inference.rjmcmc import (COUNTING_PRIOR, RJMCMC, MapLinker, Observer,
+                                         RJMCMCConfig, scene_model)
+from bayestrack.inference.moves import GaussianStep, RandomWalk
 from bayestrack.io import load_recording
 from bayestrack.methods import get_method
+from bayestrack.models import ObservationModel, PersonShape, SceneModel
+from bayestrack.render import render_depth
 from bayestrack.sim import SimulationConfig, simulate
+
 
 TINY = RJMCMCConfig(n_chains=2, burn_in=600, warm_burn_in=200, n_draws=30, thin=5,
                     walk_sd=0.03)
@@ -81,7 +85,7 @@ def test_observers_and_diagnostics(recording):
     assert rec.frames == recording.frames[:2]
     assert rec.draws == 2 * TINY.n_chains * TINY.n_draws
     r = results[1]
-    assert set(r.rhat) == {"n", "n_inside", "log_posterior", "x_mean", "y_mean"}
+    assert set(r.rhat) == {"n", "n_inside", "n_seen", "log_posterior", "x_mean", "y_mean"}
     assert r.rhat["n"] == 1.0  # both chains hold two people throughout
     assert r.ess["n"] == TINY.n_chains * TINY.n_draws
     assert 0 < r.acceptance["walk"] < 1
@@ -116,3 +120,71 @@ def test_inference_data_export(recording):
     r = RJMCMC(scene_model(recording), TINY, rng=0).run_frame(recording.frames[0])
     idata = r.to_inference_data()
     assert idata.posterior["n"].shape == (TINY.n_chains, TINY.n_draws)
+    for name, trace in r.traces.items():
+        assert np.array_equal(idata.posterior[name].to_numpy(), trace)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_diagnostics_agree_with_arviz(seed):
+    """Our rank-normalised split R-hat and bulk ESS against ArviZ's on AR(1) chains
+    (correlated, one chain shifted so that R-hat is well above 1).  R-hat is the same
+    formula; the ESS truncates Geyer's sequence a lag apart from ArviZ's (about 0.3 %
+    here), hence the looser tolerance."""
+    az = pytest.importorskip("arviz")
+    rng = np.random.default_rng(seed)
+    x = np.zeros((4, 500))
+    for t in range(1, 500):
+        x[:, t] = 0.9 * x[:, t - 1] + rng.normal(size=4)
+    for chains in (x, x + np.array([[0.0], [0.0], [0.0], [1.5]])):
+        assert diagnostics.rhat(chains) == pytest.approx(float(az.rhat(chains)), rel=1e-6)
+        assert diagnostics.ess_bulk(chains) == pytest.approx(
+            float(az.ess(chains, method="bulk")), rel=0.01)
+
+
+def test_early_rejection_leaves_the_chains_unchanged(recording, monkeypatch):
+    """Cutting proposals short is exact: the same seed gives the same chains with and
+    without it (and it does cut)."""
+    from bayestrack.render.pack import SceneRenderer
+
+    model = scene_model(recording)
+    cut = []
+    priced = SceneRenderer.propose
+
+    def counting(self, slots, new_xy, new_active=None, limit=np.inf):
+        d = priced(self, slots, new_xy, new_active, limit)
+        cut.append(d == np.inf)
+        return d
+
+    monkeypatch.setattr(SceneRenderer, "propose", counting)
+    fast = RJMCMC(model, TINY, rng=8).run_frame(recording.frames[0])
+    assert np.mean(cut) > 0.2, np.mean(cut)
+    monkeypatch.setattr(SceneRenderer, "propose",
+                        lambda self, slots, new_xy, new_active=None, limit=np.inf:
+                        priced(self, slots, new_xy, new_active))
+    slow = RJMCMC(model, TINY, rng=8).run_frame(recording.frames[0])
+    assert np.array_equal(fast.traces["n"], slow.traces["n"])
+    assert np.allclose(fast.traces["log_posterior"], slow.traces["log_posterior"], rtol=0,
+                       atol=1e-6)
+    assert np.array_equal(fast.map_positions, slow.map_positions)
+
+
+def test_people_hidden_from_every_camera_are_not_counted():
+    """A person straight behind another along the only camera's line of sight is in
+    the state but not in view: the count is of the people the cameras see."""
+    from bayestrack.geometry import Area, Rig
+
+    from conftest import make_camera
+
+    cam = make_camera("front", [0.0, 0.0, 1.3], [0.0, 5.0, 1.0], 80, 60)
+    model = SceneModel(Rig((cam,), Area(-2.0, 2.0, 1.0, 6.0), 10.0),
+                       observation=ObservationModel(loss="robust"), prior=COUNTING_PRIOR)
+    front, behind, aside = [0.0, 2.0], [0.0, 4.0], [1.0, 3.5]
+    depth = render_depth(model.rig, PersonShape(), np.array([front, aside]))[0]
+    ground = cam.ground_depth()
+    obs = model.observe([np.where(depth > 0, np.minimum(depth, ground), ground)])
+    sampler = RJMCMC(model, RJMCMCConfig(n_chains=1, burn_in=0, n_draws=4, thin=1),
+                     rng=0, moves=[(RandomWalk(GaussianStep(1e-6)), 1.0)])
+    res = sampler.run_frame(obs, init=[np.array([front, behind, aside])])
+    assert np.all(res.traces["n_inside"] == 3)
+    assert res.mode == 2 and res.count_probs[2] == 1.0
+    assert res.map_seen.tolist() == [True, False, True]

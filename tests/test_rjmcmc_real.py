@@ -4,9 +4,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from scipy.optimize import linear_sum_assignment
+
 from bayestrack.inference.rjmcmc import RJMCMC, RJMCMCConfig, scene_model
 from bayestrack.io import load_recording
 from bayestrack.models import ObservationModel
+from bayestrack.models.background import static_background
+from bayestrack.pointcloud import PointCloudDetector
+from conftest import SHARED_DATA
 
 # Stereo from lossy video: depth noise grows with z^2, and shadows / sun flicker make
 # shallow blobs on the floor, hence a foreground margin of 0.6 m (a person seen from
@@ -29,11 +34,53 @@ def test_oak_topview_counts(shared_data):
     assert np.mean(modes == truth[frames].to_numpy()) >= 0.9, modes
 
 
-def test_single_frame_recording_uses_the_ground_plane(shared_data):
+def test_single_frame_recording_uses_the_static_structure(shared_data):
+    """One frame, no background.png: the empty scene is the frame's static structure
+    (walls, boards, the floor), 0 (the ground plane) elsewhere; the five people stay
+    foreground and the walls no longer are."""
     rec = load_recording(shared_data / "pcl-five-people")
-    assert len(rec.frames) == 1
+    assert len(rec.frames) == 1 and rec.background(0) is None
+    cam, depth = rec.rig[0], rec.depth(0, 0)
     model = scene_model(rec)
-    # an estimate from the one frame would contain the five people
-    assert model.backgrounds == [None]
-    assert np.allclose(model.empty, np.minimum(rec.rig[0].ground_depth().ravel(),
-                                               model.observation_model.depth_range))
+    np.testing.assert_array_equal(model.backgrounds[0], static_background(cam, depth, rng=0))
+    bg = model.backgrounds[0]
+    ground = np.minimum(cam.ground_depth(), model.observation_model.depth_range)
+    np.testing.assert_allclose(model.empty, np.where(bg > 0, bg, ground).ravel())
+    people = np.zeros(depth.shape, dtype=bool)
+    for det in PointCloudDetector().detect_cloud(cam, depth):
+        people[det.pixels[:, 0], det.pixels[:, 1]] = True
+    fg = model.frame(0).foreground.reshape(depth.shape)
+    assert not (bg > 0)[people].any()
+    assert fg[people].mean() > 0.97
+    # Foreground beyond the people: 204k pixels with the ground plane alone.
+    assert (fg & ~people).sum() < 0.03 * depth.size
+
+
+@pytest.fixture(scope="module")
+def five_people_model():
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"shared data not found at {SHARED_DATA}")
+    return scene_model(load_recording(SHARED_DATA / "pcl-five-people"))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_pcl_five_people_count(five_people_model, seed):
+    """The count posterior of the PCL frame peaks at 5 (the default counting model at
+    full resolution, ~5 s a seed).  The people counted are those in view: the state
+    also holds people where no camera looks (a third of the rig's area is out of view
+    or in the people's shadows, where a person costs only the prior, so P(6) of the
+    people *in the area* stays near 0.35), and once a cylinder almost hidden behind a
+    real person, explaining the sliver of that person's arm the real person's
+    cylinder misses."""
+    model = five_people_model
+    cfg = RJMCMCConfig(n_chains=2, burn_in=3000, n_draws=400, thin=5, walk_sd=0.03)
+    res = RJMCMC(model, cfg, rng=seed).run_frame(0)
+    p = res.count_probs
+    assert res.mode == 5 and p[5] > 0.75, np.round(p[:9], 3)
+    assert p[:5].sum() < 0.01
+    gt = model.recording.ground_truth()[["x", "y"]].to_numpy()
+    X = res.map_positions[res.map_seen]
+    assert len(X) == 5
+    dist = np.linalg.norm(X[:, None, :] - gt[None, :, :], axis=2)
+    rows, cols = linear_sum_assignment(dist)
+    assert np.all(dist[rows, cols] < 0.3), dist[rows, cols]

@@ -238,7 +238,7 @@ class FrameProblem:
                 Y = X.copy()
                 Y[k] += stride
                 e1 = self.model.prior_energy(Y)
-                delta = r.propose([k], Y[k:k + 1]) + e1 - e0
+                delta = r.propose([k], Y[k:k + 1], limit=e0 - e1) + e1 - e0
                 if not delta < 0:
                     break
                 r.accept()
@@ -314,7 +314,9 @@ class FrameProblem:
         for t in self.TRIALS:
             y = start + t * p
             n_eval += 1
-            d = r.propose(k, y) + self._person_prior(k, y, near, tether) - e0
+            # only a decrease is taken: pricing stops once one is impossible
+            prior = self._person_prior(k, y, near, tether) - e0
+            d = r.propose(k, y, limit=-prior) + prior
             if d < 0:
                 break
         else:
@@ -331,7 +333,8 @@ class FrameProblem:
                 break
             y = start + t * p
             n_eval += 1
-            d = r.propose(k, y) + self._person_prior(k, y, near, tether) - e0
+            prior = self._person_prior(k, y, near, tether) - e0
+            d = r.propose(k, y, limit=best - prior) + prior
             if not d < best:
                 last = False
                 break
@@ -350,8 +353,8 @@ class FrameProblem:
             if np.array_equal(y, X[k]):
                 continue
             near = [tuple(q) for j, q in enumerate(X) if j != k]
-            d = r.propose(k, y) + self._person_prior(k, y, near) \
-                - self._person_prior(k, X[k], near)
+            prior = self._person_prior(k, y, near) - self._person_prior(k, X[k], near)
+            d = r.propose(k, y, limit=-prior) + prior
             if d < 0:
                 r.accept()
                 X[k] = y

@@ -87,7 +87,7 @@ from bayestrack.methods import Method, register
 from bayestrack.models.background import recording_backgrounds
 from bayestrack.models.observation import ObservationModel
 from bayestrack.models.priors import ScenePrior
-from bayestrack.models.scene import SceneModel
+from bayestrack.models.scene import SceneModel, auto_level, subsample
 from bayestrack.models.shape import PersonShape
 from bayestrack.random import as_generator, spawn
 from bayestrack.tracking.filter import RESAMPLERS, ParticleFilter, logsumexp, resample
@@ -374,15 +374,6 @@ class FactoredParticleFilter:
 
 
 # -- the depth-image tracker ------------------------------------------------------
-def _subsample(image: np.ndarray | None, level: int) -> np.ndarray | None:
-    """Every ``2^level``-th pixel (the pixels :meth:`Camera.pyramid_level` keeps).
-    No blur: averaging depth across an edge or a missing pixel would invent surfaces."""
-    if image is None or level == 0:
-        return image
-    s = 2 ** level
-    return np.ascontiguousarray(image[::s, ::s])
-
-
 def pyramid_model(rig: Rig, backgrounds: Sequence[np.ndarray | None], level: int = 1,
                   shape: PersonShape = PersonShape(),
                   observation: ObservationModel = ObservationModel(),
@@ -391,18 +382,7 @@ def pyramid_model(rig: Rig, backgrounds: Sequence[np.ndarray | None], level: int
     by ``2^level``), with full-resolution ``backgrounds`` subsampled to match."""
     if level < 0:
         raise UsageError(f"level must not be negative, got {level}", field="level")
-    cams = tuple(c.pyramid_level(level) for c in rig.cameras)
-    return SceneModel(Rig(cams, rig.area, rig.fps), shape, observation, prior,
-                      [_subsample(b, level) for b in backgrounds])
-
-
-def auto_level(rig: Rig, max_width: int = 100) -> int:
-    """The first pyramid level at which every camera is at most ``max_width`` pixels
-    wide (level 2 for 376x240 cameras, 1 for 188x120)."""
-    level = 0
-    while max(-(-c.width // 2 ** level) for c in rig.cameras) > max_width:
-        level += 1
-    return level
+    return SceneModel(rig, shape, observation, prior, backgrounds).at_level(level)
 
 
 class ParticleTracker:
@@ -457,7 +437,7 @@ class ParticleTracker:
                              field="frame")
         dt = None if self.last_frame is None else (frame - self.last_frame) / self.rig.fps
         self.last_frame = frame
-        obs = self.model.observe([_subsample(d, self.level) for d in depths])
+        obs = self.model.observe([subsample(d, self.level) for d in depths])
         return self.filter.step(obs, frame, dt)
 
     def track(self, rec, frames: Iterable[int]) -> Iterator[tuple[int, list[dict]]]:

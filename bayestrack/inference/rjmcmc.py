@@ -20,7 +20,9 @@ gated Hungarian assignment).
 """
 from __future__ import annotations
 
+import math
 import time
+from bisect import bisect_right
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, fields
 
@@ -94,20 +96,93 @@ class FastLogPrior:
         return float(self._per_count[n] - self._alpha * box - self._beta * dist)
 
 
-class DataDrivenProposal:
-    """The birth proposal: an :class:`~bayestrack.models.OccupancyMap` (data-driven,
-    already mixed with a uniform density over the area) mixed with weight
-    ``prior_weight`` with the per-person box prior itself (uniform in the area,
-    Gaussian tails of precision ``2 a`` outside it, ``a`` = alpha / energy scale).
+@njit(cache=True)
+def _mixture_log_density(xy, log_cells, xmin, ymin, cell, peaks, log_peak, peak_sd, sides, a,
+                         log_z, log_prior_weight):
+    """:meth:`DataDrivenProposal.log_density` in one pass (called for every birth,
+    death and relocation, where numpy's per-call overhead was ~50 us): the log-sum of
+    the occupancy cell's density (``log_cells``, weight included), the Gaussian bumps
+    at ``peaks`` (``log_peak``: log of the weight of one bump) and the box prior."""
+    ny, nx = log_cells.shape
+    out = np.empty(xy.shape[0])
+    terms = np.empty(peaks.shape[0] + 2)
+    log_norm = -math.log(2.0 * math.pi * peak_sd * peak_sd)
+    for k in range(xy.shape[0]):
+        e = 0.0
+        for d in range(2):
+            o = max(sides[d, 0] - xy[k, d], 0.0) + max(xy[k, d] - sides[d, 1], 0.0)
+            e += o * o
+        terms[0] = log_prior_weight - a * e - log_z
+        ix = math.floor((xy[k, 0] - xmin) / cell)
+        iy = math.floor((xy[k, 1] - ymin) / cell)
+        terms[1] = -np.inf
+        if 0 <= ix < nx and 0 <= iy < ny:
+            terms[1] = log_cells[int(iy), int(ix)]
+        for q in range(peaks.shape[0]):
+            dx = xy[k, 0] - peaks[q, 0]
+            dy = xy[k, 1] - peaks[q, 1]
+            terms[2 + q] = log_peak + log_norm - 0.5 * (dx * dx + dy * dy) / (peak_sd * peak_sd)
+        hi = terms.max()
+        if hi == -np.inf:
+            out[k] = hi
+            continue
+        total = 0.0
+        for t in terms:
+            total += math.exp(t - hi)
+        out[k] = hi + math.log(total)
+    return out
 
-    The prior part makes the proposal positive wherever the target is, so a person
-    who wandered just outside the area -- where the occupancy map is zero and a
-    death's reverse birth would be impossible -- can still die.  Cell draws use a CDF
+
+@njit(cache=True)
+def _cell_points(u, cdf, xmin, ymin, cell, nx):
+    """Points drawn from a grid density: per row of uniforms ``u`` (n, 3), the cell
+    whose CDF interval holds ``u[:, 0]``, then uniform within it."""
+    out = np.empty((u.shape[0], 2))
+    for k in range(u.shape[0]):
+        idx = min(np.searchsorted(cdf, u[k, 0], side="right"), cdf.shape[0] - 1)
+        iy, ix = divmod(idx, nx)
+        out[k, 0] = xmin + (ix + u[k, 1]) * cell
+        out[k, 1] = ymin + (iy + u[k, 2]) * cell
+    return out
+
+
+class DataDrivenProposal:
+    """The birth proposal, a mixture of three parts:
+
+    - with weight ``peak_weight``, Gaussian bumps of ``peak_sd`` metres at the
+      occupancy peaks (:meth:`OccupancyMap.peaks`), one chosen uniformly: a new person
+      lands within a few centimetres of a person-sized blob of foreground often
+      enough to be accepted (the occupancy map alone spreads each person over half a
+      metre, so that under a fifth of its draws landed near anyone); peaks down to
+      ``peak_evidence`` of the strongest, ``peak_separation`` metres apart;
+    - an :class:`~bayestrack.models.OccupancyMap` (data-driven, already mixed with a
+      uniform density over the area), which also covers people the peaks miss;
+    - with weight ``prior_weight``, the per-person box prior itself (uniform in the
+      area, Gaussian tails of precision ``2 a`` outside it, ``a`` = alpha / energy
+      scale): positive wherever the target is, so a person who wandered just outside
+      the area -- where the occupancy map is zero and a death's reverse birth would
+      be impossible -- can still die.
+
+    The mixture is fixed for a frame (it depends on the data, never on a chain's
+    state), so births and deaths keep their simple ratio.  Cell draws use a CDF
     computed once (``OccupancyMap.sample`` rebuilds it on every call)."""
 
-    def __init__(self, occupancy, box_precision: float, prior_weight: float = 0.05):
+    def __init__(self, occupancy, box_precision: float, prior_weight: float = 0.05,
+                 peak_weight: float = 0.5, peak_sd: float = 0.05,
+                 peak_separation: float = 0.3, peak_evidence: float = 0.03):
+        if not (0 <= prior_weight and 0 <= peak_weight and prior_weight + peak_weight < 1):
+            raise ValueError("DataDrivenProposal weights must be non-negative and sum below 1")
+        if not peak_sd > 0:
+            raise ValueError("DataDrivenProposal.peak_sd must be positive")
         self.occupancy = occupancy
         self.prior_weight = float(prior_weight)
+        self.peak_sd = float(peak_sd)
+        # Peaks down to 3 % of the strongest and closer than people stand: a peak
+        # too many costs a little proposal mass, a person without one is born rarely.
+        peaks = occupancy.peaks(min_separation=peak_separation,
+                                min_evidence=peak_evidence * float(occupancy.evidence.max()))
+        self._peaks = np.ascontiguousarray(peaks, dtype=np.float64).reshape(-1, 2)
+        self.peak_weight = float(peak_weight) if len(self._peaks) else 0.0
         self._cdf = np.cumsum(occupancy.density.ravel())
         self._cdf /= self._cdf[-1]
         a = self.area = occupancy.area
@@ -115,15 +190,19 @@ class DataDrivenProposal:
         tail = np.sqrt(np.pi / self._a)
         self._sides = [(a.xmin, a.xmax), (a.ymin, a.ymax)]
         self._log_z = float(np.log((a.xmax - a.xmin + tail) * (a.ymax - a.ymin + tail)))
+        self._sides_array = np.array(self._sides, dtype=np.float64)
+        with np.errstate(divide="ignore"):
+            # log of the occupancy part of the mixture per m^2 in each cell (-inf where
+            # empty), and of one peak's share
+            self._log_cells = np.log(1.0 - self.prior_weight - self.peak_weight) + np.log(
+                occupancy.density / occupancy.cell ** 2)
+            self._log_peak = float(np.log(self.peak_weight / max(len(self._peaks), 1)))
+            self._log_prior_weight = float(np.log(self.prior_weight))
 
     def _sample_occupancy(self, rng, n):
         occ = self.occupancy
-        idx = np.minimum(np.searchsorted(self._cdf, rng.random(n), side="right"),
-                         len(self._cdf) - 1)
-        iy, ix = np.divmod(idx, occ.shape[1])
-        jitter = rng.random((n, 2))
-        return np.column_stack([occ.area.xmin + (ix + jitter[:, 0]) * occ.cell,
-                                occ.area.ymin + (iy + jitter[:, 1]) * occ.cell])
+        return _cell_points(rng.random((n, 3)), self._cdf, occ.area.xmin, occ.area.ymin,
+                            occ.cell, occ.shape[1])
 
     def _sample_prior(self, rng, n):
         out = np.empty((n, 2))
@@ -135,23 +214,27 @@ class DataDrivenProposal:
             out[:, d] = np.where(u < w, lo + u, np.where(u < w + half, lo - s, hi + s))
         return out
 
+    def _sample_peaks(self, rng, n):
+        pick = self._peaks[rng.integers(len(self._peaks), size=n)]
+        return pick + self.peak_sd * rng.standard_normal((n, 2))
+
     def sample(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
-        prior = rng.random(n) < self.prior_weight
+        part = rng.random(n)
         out = self._sample_occupancy(rng, n)
+        prior = part < self.prior_weight
         if prior.any():
             out[prior] = self._sample_prior(rng, int(prior.sum()))
+        peak = (part >= self.prior_weight) & (part < self.prior_weight + self.peak_weight)
+        if peak.any():
+            out[peak] = self._sample_peaks(rng, int(peak.sum()))
         return out
 
     def log_density(self, xy: np.ndarray) -> np.ndarray:
-        xy = np.asarray(xy, float).reshape(-1, 2)
-        e = np.zeros(len(xy))
-        for d, (lo, hi) in enumerate(self._sides):
-            out = np.maximum(lo - xy[:, d], 0) + np.maximum(xy[:, d] - hi, 0)
-            e += out * out
-        log_prior = -self._a * e - self._log_z
-        with np.errstate(divide="ignore"):
-            return np.logaddexp(np.log1p(-self.prior_weight) + self.occupancy.log_density(xy),
-                                np.log(self.prior_weight) + log_prior)
+        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        return _mixture_log_density(xy, self._log_cells, self.area.xmin, self.area.ymin,
+                                    self.occupancy.cell, self._peaks, self._log_peak,
+                                    self.peak_sd, self._sides_array, self._a, self._log_z,
+                                    self._log_prior_weight)
 
     def peaks(self, *args, **kwargs) -> np.ndarray:
         return self.occupancy.peaks(*args, **kwargs)
@@ -169,7 +252,14 @@ class RJMCMCConfig:
     (pairs closer than twice it can merge), ``occupancy_cell`` / ``occupancy_uniform``
     the birth proposal's cell size and uniform share (see
     :func:`~bayestrack.models.occupancy_map`), ``prior_proposal`` its share drawn from
-    the box prior (see :class:`DataDrivenProposal`).
+    the box prior, ``peak_proposal`` its share of bumps of ``peak_sd`` metres at the
+    occupancy peaks (see :class:`DataDrivenProposal`).  A person counts (in
+    :attr:`FrameResult.count_probs`) when they stand inside the area and the cameras
+    see at least ``min_seen_pixels`` measured pixels of them, and some camera at least
+    ``min_seen_fraction`` of what it would see of them with nobody in front (a
+    cylinder almost hidden behind a real person, explaining only the sliver of that
+    person's arm the real person's cylinder misses, is not a person in view; nor,
+    then, is a real person hidden for four fifths in every camera).
     """
 
     n_chains: int = 4
@@ -186,6 +276,10 @@ class RJMCMCConfig:
     occupancy_cell: float = 0.1
     occupancy_uniform: float = 0.1
     prior_proposal: float = 0.05
+    peak_proposal: float = 0.5
+    peak_sd: float = 0.05
+    min_seen_pixels: int = 20
+    min_seen_fraction: float = 0.2
 
     def __post_init__(self):
         for name in ("n_chains", "n_draws", "thin"):
@@ -225,7 +319,7 @@ class TraceObserver(Observer):
     seconds: dict[int, float] = field(default_factory=dict)
 
     def on_frame(self, result):
-        self.counts[result.frame] = result.traces["n_inside"]
+        self.counts[result.frame] = result.traces["n_seen"]
         self.acceptance[result.frame] = dict(result.acceptance)
         self.rhat[result.frame] = dict(result.rhat)
         self.seconds[result.frame] = result.seconds
@@ -236,12 +330,18 @@ class FrameResult:
     """The posterior of one frame.
 
     ``count_probs[k]`` is the posterior probability that k people stand inside the
-    area (what ``gt_counts.csv`` counts; the box prior lets the state hold people
-    just outside it), length ``max_people + 1``; ``samples``
+    area where the cameras see them (what ``gt_counts.csv`` counts), length
+    ``max_people + 1``.  Both conditions matter: the box prior lets the state hold
+    people just outside the area, and where no camera looks (out of view, behind
+    someone) a person costs only the prior, so the posterior keeps a share of
+    hidden people there -- about the count prior's rate times the unseen share of
+    the area -- which says nothing about the people in view; ``samples``
     the recorded configurations of every chain (chain-major, ``sample_chain`` gives
     each one's chain); ``map_positions`` the highest-posterior configuration any chain
-    visited; ``traces`` (n_chains, n_draws) arrays: ``n`` (all people of the state),
-    ``n_inside`` (those inside the area), ``log_posterior`` and
+    visited, ``map_seen`` which of its people are inside the area and seen; ``traces``
+    (n_chains, n_draws) arrays: ``n`` (all people of the state),
+    ``n_inside`` (those inside the area), ``n_seen`` (those of them the cameras see:
+    what ``count_probs`` counts), ``log_posterior`` and
     ``x_mean`` / ``y_mean`` (mean position of the people present, permutation
     invariant; NaN-free: 0 when nobody is there); ``rhat`` / ``ess`` those traces'
     rank-normalised split R-hat and bulk ESS; ``acceptance`` the accepted fraction per
@@ -253,6 +353,7 @@ class FrameResult:
     samples: list[np.ndarray]
     sample_chain: np.ndarray
     map_positions: np.ndarray
+    map_seen: np.ndarray
     map_log_posterior: float
     traces: dict[str, np.ndarray]
     rhat: dict[str, float]
@@ -277,15 +378,15 @@ class FrameResult:
         return diagnostics.to_inference_data(self.traces)
 
 
-def _summaries(draws: list[list[np.ndarray]], log_post: np.ndarray, area
+def _summaries(draws: list[list[np.ndarray]], log_post: np.ndarray, seen: np.ndarray, area
                ) -> dict[str, np.ndarray]:
     n = np.array([[len(x) for x in chain] for chain in draws], dtype=float)
     inside = np.array([[np.count_nonzero(area.contains(x)) if len(x) else 0 for x in chain]
                        for chain in draws], dtype=float)
     xm = np.array([[x[:, 0].mean() if len(x) else 0.0 for x in chain] for chain in draws])
     ym = np.array([[x[:, 1].mean() if len(x) else 0.0 for x in chain] for chain in draws])
-    return {"n": n, "n_inside": inside, "log_posterior": log_post, "x_mean": xm,
-            "y_mean": ym}
+    return {"n": n, "n_inside": inside, "n_seen": seen, "log_posterior": log_post,
+            "x_mean": xm, "y_mean": ym}
 
 
 class RJMCMC:
@@ -316,13 +417,19 @@ class RJMCMC:
             raise ValueError("RJMCMC needs at least one move with a positive weight")
         self.moves = [m for m, _ in pairs]
         w = np.array([w for _, w in pairs])
-        self._cumulative = np.cumsum(w / w.sum())
-        self._cumulative[-1] = 1.0
+        cumulative = np.cumsum(w / w.sum())
+        cumulative[-1] = 1.0
+        # a list for bisect: np.searchsorted costs ~4 us per call on four numbers
+        self._cumulative = cumulative.tolist()
         precision = model.prior.alpha / model.observation_model.energy_scale
+        # The occupancy's points moved from the visible surface to where the axis of a
+        # cylinder of the model's radius lies on average (see occupancy_map): its peaks
+        # then sit 3-5 cm from the people instead of 12-14 (reference scene).
+        offset = np.pi / 4 * model.shape.body_radius
         self.birth = birth or (lambda obs: DataDrivenProposal(
             model.occupancy(obs, cell=config.occupancy_cell,
-                            uniform_weight=config.occupancy_uniform),
-            precision, config.prior_proposal))
+                            uniform_weight=config.occupancy_uniform, surface_offset=offset),
+            precision, config.prior_proposal, config.peak_proposal, config.peak_sd))
         self.capacity = capacity or model.prior.max_people
         self.log_prior = log_prior or FastLogPrior(model, self.capacity)
         self.states: list[np.ndarray] | None = None
@@ -342,6 +449,33 @@ class RJMCMC:
             pick = np.vstack([peaks, q.sample(rng, k - len(peaks))])
         return pick + rng.normal(0, 0.05, pick.shape)
 
+    def _seen(self, r) -> np.ndarray:
+        """Per occupied slot (slot order), whether that person is inside the area and
+        seen (see :class:`RJMCMCConfig`)."""
+        slots = np.flatnonzero(r.active)
+        own = r.owned_pixels()[:, slots]  # (cameras, people)
+        people = r.positions[slots]
+        cfg = self.config
+        seen = own.sum(axis=0) >= cfg.min_seen_pixels
+        if len(people):
+            seen &= self.model.area.contains(people)
+        for i in np.flatnonzero(seen):
+            # the silhouette alone depends on the position only: cached for the frame
+            key = (float(people[i, 0]), float(people[i, 1]))
+            alone = self._alone.get(key)
+            if alone is None:
+                alone = self._alone[key] = r.silhouette_pixels(slots[i])
+            seen[i] = bool(np.any(own[:, i] >= cfg.min_seen_fraction * np.maximum(alone, 1)))
+        return seen
+
+    def _count_seen(self, r) -> int:
+        return int(np.count_nonzero(self._seen(r)))
+
+    def _seen_mask(self, obs: Observation, X: np.ndarray) -> np.ndarray:
+        r = self.model.renderer(obs, capacity=self.capacity)
+        r.set_people(X)
+        return self._seen(r)
+
     def run_frame(self, frame: int | Observation, init: Sequence[np.ndarray] | None = None
                   ) -> FrameResult:
         """Sample one frame.  ``init`` (one (n, 2) array per chain) overrides the
@@ -352,6 +486,7 @@ class RJMCMC:
         obs = self.model.frame(frame)
         index = frame if not isinstance(frame, Observation) else -1
         q = self.birth(obs)
+        self._alone: dict[tuple[float, float], int] = {}
         warm = init is None and self.states is not None
         starts = list(init) if init is not None else self.states
         burn = cfg.warm_burn_in if warm else cfg.burn_in
@@ -361,6 +496,7 @@ class RJMCMC:
         taken = dict.fromkeys(kinds, 0)
         draws: list[list[np.ndarray]] = []
         log_post = np.zeros((cfg.n_chains, cfg.n_draws))
+        n_seen = np.zeros((cfg.n_chains, cfg.n_draws))
         best_lp, best_x = -np.inf, np.zeros((0, 2))
         new_states = []
         for c in range(cfg.n_chains):
@@ -378,13 +514,14 @@ class RJMCMC:
             current = lp0 - r.cost - r.empty_cost
             if current > best_lp:
                 best_lp, best_x = current, r.people
+            seen_now, changed = 0, True
             for step in range(total):
-                move = self.moves[int(np.searchsorted(self._cumulative, rng.random(),
-                                                      side="right"))]
+                move = self.moves[bisect_right(self._cumulative, rng.random())]
                 kind, accepted = move.propose(ctx, state)
                 tried[kind] += 1
                 if accepted:
                     taken[kind] += 1
+                    changed = True
                     current = state.log_prior - r.cost - r.empty_cost
                     if current > best_lp:
                         best_lp, best_x = current, r.people
@@ -394,13 +531,17 @@ class RJMCMC:
                     x = r.people
                     chain.append(x)
                     log_post[c, d] = current
+                    if changed:  # near the mode most draws repeat the last state
+                        seen_now = self._count_seen(r)
+                        changed = False
+                    n_seen[c, d] = seen_now
                     for o in self.observers:
                         o.on_draw(index, c, d, len(x), current, x)
             draws.append(chain)
             new_states.append(r.people)
         self.states = new_states
-        traces = _summaries(draws, log_post, self.model.area)
-        counts = np.bincount(traces["n_inside"].astype(int).ravel(),
+        traces = _summaries(draws, log_post, n_seen, self.model.area)
+        counts = np.bincount(traces["n_seen"].astype(int).ravel(),
                              minlength=self.model.prior.max_people + 1)
         result = FrameResult(
             frame=index,
@@ -408,6 +549,7 @@ class RJMCMC:
             samples=[x for chain in draws for x in chain],
             sample_chain=np.repeat(np.arange(cfg.n_chains), cfg.n_draws),
             map_positions=best_x,
+            map_seen=self._seen_mask(obs, best_x),
             map_log_posterior=float(best_lp),
             traces=traces,
             rhat={k: diagnostics.rhat(v) for k, v in traces.items()},
@@ -504,8 +646,9 @@ def track_frames(rec, frames, people=None, rng=None, **opts):
     """``track`` of the ``rjmcmc`` method: each frame's MAP configuration, linked
     into tracks by :class:`MapLinker` (option ``gate``, metres).  With ``people`` the
     count is fixed (no trans-dimensional moves; chains start at the strongest
-    occupancy peaks); only people inside the area are reported.  Rows carry the posterior covariance ``sxx, sxy, syy`` of each
-    person from the draws with the MAP's count, aligned to the MAP by assignment."""
+    occupancy peaks); only people inside the area whom the cameras see are
+    reported.  Rows carry the posterior covariance ``sxx, sxy, syy`` of each person
+    from the draws with the MAP's count, aligned to the MAP by assignment."""
     from bayestrack.inference.ensemble import align_samples
 
     opts = dict(opts)
@@ -526,7 +669,7 @@ def track_frames(rec, frames, people=None, rng=None, **opts):
         res = sampler.run_frame(f, init=init)
         est = res.map_positions
         draws = res.position_samples(len(est))
-        inside = model.area.contains(est) if len(est) else np.zeros(0, bool)
+        inside = res.map_seen
         cov = np.zeros((len(est), 2, 2))
         if len(est) and len(draws) > 2:
             aligned = align_samples(np.stack(draws), est)

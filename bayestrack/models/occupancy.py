@@ -97,12 +97,19 @@ class OccupancyMap:
 
 def occupancy_map(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, area: Area,
                   cell: float = 0.1, smoothing: float = 0.15, min_height: float = 0.2,
-                  max_height: float = 2.3, uniform_weight: float = 0.1) -> OccupancyMap:
+                  max_height: float = 2.3, uniform_weight: float = 0.1,
+                  surface_offset: float = 0.0) -> OccupancyMap:
     """Occupancy of the foreground pixels ``foreground`` (flat, with flat depth
     ``raw``) of all cameras of ``pack``: points between ``min_height`` and
     ``max_height`` above the ground, binned in ``cell`` squares, smoothed with a
     Gaussian of ``smoothing`` metres.  Each point is weighted by its depth squared, the
-    ground area a pixel covers, so near and far people count alike."""
+    ground area a pixel covers, so near and far people count alike.
+
+    A camera sees the near side of a person, so the points pile up in front of the
+    person's axis, not on it.  ``surface_offset`` (m) moves each point that far on,
+    horizontally along its ray, towards where the axis is: for a cylinder of radius r
+    the visible surface lies on average ``pi r / 4`` in front of the axis along the
+    ray (see :meth:`~bayestrack.models.SceneModel.occupancy`)."""
     nx = max(1, int(np.ceil((area.xmax - area.xmin) / cell)))
     ny = max(1, int(np.ceil((area.ymax - area.ymin) / cell)))
     counts = np.zeros((ny, nx))
@@ -115,6 +122,11 @@ def occupancy_map(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, are
         pts = cam.center + z[:, None] * pack.rays[sl][fg]
         keep = (pts[:, 2] >= min_height) & (pts[:, 2] <= max_height)
         pts, z = pts[keep], z[keep]
+        if surface_offset:
+            ray = pack.rays[sl][fg][keep][:, :2]
+            norm = np.hypot(ray[:, 0], ray[:, 1])
+            ok = norm > 1e-9  # a vertical ray: no horizontal direction to move along
+            pts[ok, :2] += surface_offset * ray[ok] / norm[ok, None]
         ix = np.floor((pts[:, 0] - area.xmin) / cell).astype(int)
         iy = np.floor((pts[:, 1] - area.ymin) / cell).astype(int)
         ok = (ix >= 0) & (iy >= 0) & (ix < nx) & (iy < ny)

@@ -30,7 +30,26 @@ from bayestrack.models.shape import PersonShape
 from bayestrack.render import kernels
 from bayestrack.render.pack import CameraPack, SceneRenderer
 
-__all__ = ["SceneModel"]
+__all__ = ["SceneModel", "subsample", "auto_level"]
+
+
+def subsample(image: np.ndarray | None, level: int) -> np.ndarray | None:
+    """Every ``2^level``-th pixel of an image (the pixels :meth:`Camera.pyramid_level`
+    keeps: pixel u' of the level is pixel ``2^level u'`` of the image, same ray).
+    No blur: averaging depth across an edge or a missing pixel would invent surfaces."""
+    if image is None or level == 0:
+        return image
+    s = 2 ** level
+    return np.ascontiguousarray(image[::s, ::s])
+
+
+def auto_level(rig: Rig, max_width: int = 100) -> int:
+    """The first pyramid level at which every camera is at most ``max_width`` pixels
+    wide (level 2 for 376x240 cameras, 1 for 188x120)."""
+    level = 0
+    while max(-(-c.width // 2 ** level) for c in rig.cameras) > max_width:
+        level += 1
+    return level
 
 
 class SceneModel:
@@ -63,6 +82,17 @@ class SceneModel:
         :func:`~bayestrack.models.background.recording_backgrounds` finds it."""
         backgrounds = recording_backgrounds(recording)
         return cls(recording.rig, shape, observation, prior, backgrounds, recording, **kwargs)
+
+    def at_level(self, level: int) -> "SceneModel":
+        """The same model seen at pyramid ``level``: every camera keeps every
+        ``2^level``-th pixel (:meth:`Camera.pyramid_level`), backgrounds subsampled to
+        match; no recording (feed it :meth:`observe` with subsampled images)."""
+        if level < 0:
+            raise ValueError(f"pyramid level must not be negative, got {level}")
+        cams = tuple(c.pyramid_level(level) for c in self.rig.cameras)
+        return SceneModel(Rig(cams, self.area, self.rig.fps), self.shape,
+                          self.observation_model, self.prior,
+                          [subsample(b, level) for b in self.backgrounds])
 
     # -- observations -------------------------------------------------------
     def observe(self, depths: Sequence[np.ndarray | None]) -> Observation:

@@ -424,6 +424,17 @@ class PointCloudDetector:
         if cl.score < cfg.min_score:
             cl.reason = "score"
             return
+        cl.reason = self.shape_reason(cl, cam, pts, xy, h, areas)
+        cl.accepted = cl.reason is None
+
+    def shape_reason(self, cl: ClusterStage, cam: Camera, pts, xy, h, areas) -> str | None:
+        """The shape tests of a cluster (its voxels' world points ``pts``, ground
+        projections ``xy``, heights ``h`` and silhouette ``areas``): ``"too wide"``, a
+        furniture reason of :func:`~bayestrack.pointcloud.planview.furniture_reason`, or
+        ``None``; fills ``cl.maps`` and ``cl.features``."""
+        cfg = self.config
+        sight = cl.mode - cam.center[:2]
+        dist = float(np.linalg.norm(sight))
         cl.maps = plan_view_maps(xy, h, areas, cfg.plan_cell)
         # Widths across the line of sight are silhouette widths; straight below the
         # camera there is no line of sight on the ground and the principal axis is used.
@@ -431,12 +442,10 @@ class PointCloudDetector:
         f = cluster_features(xy, h, cl.maps, across, cfg.head_band, cfg.flat_tolerance)
         cl.features = f
         if f.width > cfg.max_width:
-            cl.reason = "too wide"
-            return
-        cl.reason = furniture_reason(pts, f, self.rng, cfg.max_plane_fraction,
-                                     cfg.plane_tolerance, cfg.max_top_width_ratio,
-                                     cfg.max_flat_top_area)
-        cl.accepted = cl.reason is None
+            return "too wide"
+        return furniture_reason(pts, f, self.rng, cfg.max_plane_fraction,
+                                cfg.plane_tolerance, cfg.max_top_width_ratio,
+                                cfg.max_flat_top_area)
 
     def _detections(self, cam: Camera, depth, vg, accepted) -> list[PersonDetection]:
         cfg = self.config

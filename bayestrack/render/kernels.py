@@ -105,22 +105,93 @@ def ray_hit(cx, cy, cz, dx, dy, dz, px, py, r, hb, rh):
 
 
 @njit(cache=True, inline="always")
+def _exp_neg(a):
+    """``exp(-a)`` for ``0 <= a <= 40`` to ~1e-14 relative, in arithmetic only: the
+    Taylor series of ``exp(-a / 64)`` (|x| <= 0.625, 15 terms), squared six times.
+    A call to libm's exp stops a loop from vectorising (numba has no vector math
+    library here); this keeps the robust pixel cost in the vector loops."""
+    r = a * (-1.0 / 64.0)
+    p = 1.0 / 87178291200.0
+    p = p * r + 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    p = p * r + 1.0
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    return p * p
+
+
+@njit(cache=True, inline="always")
+def _log1p_unit(z):
+    """``log(1 + z)`` for ``0 <= z <= 1`` to ~1e-16, in arithmetic only (see
+    :func:`_exp_neg`): ``2 atanh(s)`` with ``s = z / (2 + z) <= 1/3``, whose odd
+    series gains a factor 9 per term."""
+    s = z / (2.0 + z)
+    s2 = s * s
+    p = 1.0 / 35.0
+    p = p * s2 + 1.0 / 33.0
+    p = p * s2 + 1.0 / 31.0
+    p = p * s2 + 1.0 / 29.0
+    p = p * s2 + 1.0 / 27.0
+    p = p * s2 + 1.0 / 25.0
+    p = p * s2 + 1.0 / 23.0
+    p = p * s2 + 1.0 / 21.0
+    p = p * s2 + 1.0 / 19.0
+    p = p * s2 + 1.0 / 17.0
+    p = p * s2 + 1.0 / 15.0
+    p = p * s2 + 1.0 / 13.0
+    p = p * s2 + 1.0 / 11.0
+    p = p * s2 + 1.0 / 9.0
+    p = p * s2 + 1.0 / 7.0
+    p = p * s2 + 1.0 / 5.0
+    p = p * s2 + 1.0 / 3.0
+    p = p * s2 + 1.0
+    return 2.0 * s * p
+
+
+@njit(cache=True, inline="always")
+def robust_cost(q, log_kappa):
+    """The robust pixel cost ``-log(exp(-q) + kappa)`` of a pixel whose Gaussian cost
+    is ``q >= 0``, written ``min(q, -log kappa) - log1p(exp(-|q + log kappa|))``
+    (a log-sum-exp) and evaluated without libm calls, branch-free, within 4e-15 of
+    the direct formula (tested), so the loops that price pixels vectorise.  Beyond
+    ``|q + log kappa| = 40`` the correction is below 1e-17 and is clamped there."""
+    a = min(abs(q + log_kappa), 40.0)
+    return min(q, -log_kappa) - _log1p_unit(_exp_neg(a))
+
+
+@njit(cache=True, inline="always")
 def pixel_cost(residual, weight, loss, kappa):
     """Negative log-likelihood of one pixel's depth residual, up to a constant.
 
     Gaussian: ``w r^2 / 2``.  Robust: a Gaussian inlier mixed with a uniform outlier,
     ``-log((1 - eps) exp(-w r^2 / 2) + kappa)`` with ``kappa = eps u sqrt(2 pi / w)``
-    folded in by the caller, which caps the cost of a pixel the model cannot explain.
+    folded in by the caller, which caps the cost of a pixel the model cannot explain
+    (see :func:`robust_cost`).
     """
     q = 0.5 * weight * residual * residual
     if loss == LOSS_GAUSSIAN:
         return q
-    # Far into the outlier tail exp(-q) is below kappa * 1e-16 and the sum rounds to
-    # kappa: skip the exp there (most pixels a wrong configuration touches).
-    log_kappa = math.log(kappa)
-    if q > 36.8 - log_kappa:
-        return -log_kappa
-    return -math.log(math.exp(-q) + kappa)
+    return robust_cost(q, math.log(kappa))
+
+
+# The flags of every loop that prices pixels with the robust cost: contracting its
+# polynomials into fused multiply-adds halves their latency, and the same flags
+# everywhere give each pixel the same cost whichever kernel prices it.
+_COST_MATH = {"contract", "reassoc", "nsz"}
 
 
 @njit(cache=True)
@@ -404,25 +475,28 @@ def _finish_gaussian(zd, zid, o, n, i0, obs, empty, weight, depth, ids):
     return total
 
 
-@njit(cache=True, **_NO_REFCOUNT)
+@njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **_NO_REFCOUNT)
 def _finish_robust(zd, zid, o, n, i0, obs, empty, weight, loss, kappa, ecost, depth, ids,
                    pcost):
-    """As :func:`_finish_gaussian` for the robust loss, keeping each pixel's cost."""
+    """As :func:`_finish_gaussian` for the robust loss, keeping each pixel's cost;
+    branch-free too (the cost of every pixel is computed, then selected)."""
+    log_kappa = math.log(kappa)
     total = 0.0
-    for j in range(n):
-        i = i0 + j
-        t = zd[o + j]
-        if t < empty[i]:
-            depth[i] = t
-            ids[i] = zid[o + j]
-            if weight[i] > 0.0:
-                c = pixel_cost(obs[i] - t, weight[i], loss, kappa)
-                pcost[i] = c
-                total += c - ecost[i]
-        else:
-            depth[i] = empty[i]
-            ids[i] = -1
-            pcost[i] = ecost[i]
+    s = np.uint64(i0)
+    b0 = np.uint64(o)
+    for j in range(np.uint64(n)):
+        i = s + j
+        t = zd[b0 + j]
+        e = empty[i]
+        hit = t < e
+        depth[i] = t if hit else e
+        ids[i] = np.int32(zid[b0 + j]) if hit else np.int32(-1)
+        w = weight[i]
+        y = obs[i]
+        c = robust_cost(0.5 * w * (y - t) * (y - t), log_kappa)
+        c = c if hit & (w > 0.0) else ecost[i]
+        pcost[i] = c
+        total += c - ecost[i]
     return total
 
 
@@ -549,6 +623,59 @@ def render(ray_xyz, basis, row_planes, centers, dims, positions, shapes, active,
 
 
 @njit(cache=True)
+def owned_pixels(ids, weight, dims, bboxes, active, out):
+    """Per camera and slot, the measured pixels (weight > 0) whose nearest surface the
+    slot is, into ``out`` (C, m): how much of each person each camera actually sees.
+    Only each person's boxes are visited."""
+    out[:] = 0
+    for ci in range(dims.shape[0]):
+        off = dims[ci, 0]
+        width = dims[ci, 1]
+        for k in range(active.shape[0]):
+            if not active[k] or bboxes[ci, k, 0] > bboxes[ci, k, 1]:
+                continue
+            for v in range(bboxes[ci, k, 2], bboxes[ci, k, 3] + 1):
+                row = off + v * width
+                for u in range(bboxes[ci, k, 0], bboxes[ci, k, 1] + 1):
+                    if ids[row + u] == k and weight[row + u] > 0.0:
+                        out[ci, k] += 1
+
+
+@njit(cache=True)
+def silhouette_pixels(ray_xyz, basis, row_planes, centers, dims, positions, shapes, bboxes,
+                      weight, k, out):
+    """Per camera, the measured pixels (weight > 0) that person ``k`` would cover with
+    nobody else there, into ``out`` (C,): what :func:`owned_pixels` would count if no
+    one hid them (hits from :func:`row_hits`, as everywhere)."""
+    maxw = dims[:, 1].max()
+    zd = np.empty(maxw)
+    zid = np.empty(maxw, dtype=np.int64)
+    tmp = np.empty(maxw + 8)
+    px = positions[k, 0]
+    py = positions[k, 1]
+    for ci in range(dims.shape[0]):
+        out[ci] = 0
+        if bboxes[ci, k, 0] > bboxes[ci, k, 1]:
+            continue
+        off = dims[ci, 0]
+        width = dims[ci, 1]
+        for v in range(bboxes[ci, k, 2], bboxes[ci, k, 3] + 1):
+            lo, hi = row_span(basis, dims, ci, v, centers[ci, 0], centers[ci, 1], px, py,
+                              max(shapes[k, 0], shapes[k, 2]), bboxes[ci, k, 0],
+                              bboxes[ci, k, 1])
+            if lo > hi:
+                continue
+            _fill_empty(zd, zid, 0, hi - lo + 1)
+            row_hits(ray_xyz, basis, row_planes, dims, ci, v, lo, hi - lo + 1, centers[ci, 0],
+                     centers[ci, 1], centers[ci, 2], px, py, shapes[k, 0], shapes[k, 1],
+                     shapes[k, 2], k, zd, zid, 0, tmp)
+            row = off + v * width
+            for j in range(hi - lo + 1):
+                if zd[j] < np.inf and weight[row + lo + j] > 0.0:
+                    out[ci] += 1
+
+
+@njit(cache=True, fastmath=_COST_MATH)
 def empty_cost(obs, empty, weight, loss, kappa):
     """Negative log-likelihood of the empty scene over all pixels (once per frame)."""
     total = 0.0
@@ -558,7 +685,7 @@ def empty_cost(obs, empty, weight, loss, kappa):
     return total
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_COST_MATH)
 def empty_costs(obs, empty, weight, loss, kappa, out):
     """Per-pixel cost of the empty scene into ``out`` (0 where the weight is 0); returns
     their sum, the same number as :func:`empty_cost`."""
@@ -608,44 +735,62 @@ def _lost_pixels(zd, n, i0, depth, ids, changed_flag, moved):
     return lo, hi
 
 
-@njit(cache=True, fastmath={"reassoc", "nsz"}, error_model="numpy", **_NO_REFCOUNT)
-def _settle_gaussian(zd, zid, wd, wid, n, i0, obs, empty, weight, depth, ids, moved, sdepth,
-                     sids):
+@njit(cache=True, inline="always")
+def _settled_pixel(best, bid, w, wi, d, o, e, lost):
+    """The proposed depth and owner of one pixel (see :func:`_settle`): the
+    changed people's new hit ``best``/``bid`` where it is nearer than the committed
+    ``d``/``o``; where a changed person lost the pixel, the nearest of that hit, the
+    others' ``w``/``wi`` and the empty scene ``e``; else what is committed.  Selects
+    only, so the loops calling it vectorise."""
+    # the lower slot wins a tie, as in the full render's merge order
+    take = (w < best) | ((w == best) & (wi < bid))
+    alt = w if take else best
+    alt_id = wi if take else bid
+    show = alt < e
+    alt = alt if show else e
+    alt_id = alt_id if show else -1
+    nearer = best < d
+    nd = best if nearer else (alt if lost else d)
+    nid = bid if nearer else (alt_id if lost else o)
+    return nd, nid
+
+
+@njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **_NO_REFCOUNT)
+def _settle(zd, zid, wd, wid, n, i0, obs, empty, weight, keep, log_kappa, depth, ids, pcost,
+            moved, sdepth, sids, spcost, c0):
     """The proposed depth and owner of pixels ``i0 .. i0 + n - 1`` into ``sdepth``/
-    ``sids``, and their change of Gaussian cost, from the changed people's new hits
+    ``sids`` from ``c0`` on (the proposal's pixels are stored one after another, see
+    :func:`propose`), and their change of cost, from the changed people's new hits
     ``zd``/``zid`` and, where a changed person lost the pixel (see
-    :func:`_lost_pixels`), the others' ``wd``/``wid``.  Branch-free (selects, garbage
-    in ``wd`` outside the lost pixels is never selected; ``moved`` from
-    :func:`_lost_pixels`, since a table lookup here stops vectorisation) so it
-    vectorises; see
-    :func:`_finish_gaussian` for the reassociation."""
+    :func:`_lost_pixels`), the others' ``wd``/``wid``.  With ``keep`` (robust loss)
+    each pixel's proposed cost also goes to ``spcost`` and the change is relative to
+    the committed ``pcost``; otherwise the Gaussian change is computed from the
+    depths.  Branch-free (selects, garbage in ``wd`` outside the lost pixels is never
+    selected; ``moved`` from :func:`_lost_pixels`, since a table lookup here stops
+    vectorisation; ``keep`` is the same for the whole loop, which LLVM splits in two)
+    so it vectorises; see :func:`_finish_gaussian` for the reassociation."""
     total = 0.0
     s = np.uint64(i0)
+    b0 = np.uint64(c0)
     for j in range(np.uint64(n)):
         i = s + j
-        best = zd[j]
-        bid = zid[j]
         d = depth[i]
-        o = ids[i]
-        e = empty[i]
-        w = wd[j]
-        wi = wid[j]
-        # the lower slot wins a tie, as in the full render's merge order
-        take = (w < best) | ((w == best) & (wi < bid))
-        alt = w if take else best
-        alt_id = wi if take else bid
-        show = alt < e
-        alt = alt if show else e
-        alt_id = alt_id if show else -1
-        nearer = best < d
-        lost = moved[j] != 0
-        nd = best if nearer else (alt if lost else d)
-        sdepth[i] = nd
-        sids[i] = bid if nearer else (alt_id if lost else o)
+        nd, nid = _settled_pixel(zd[j], zid[j], wd[j], wid[j], d, ids[i], empty[i],
+                                 moved[j] != 0)
+        sdepth[b0 + j] = nd
+        sids[b0 + j] = nid
         wt = weight[i]
         y = obs[i]
-        c = 0.5 * wt * ((y - nd) * (y - nd) - (y - d) * (y - d))
-        total += c if (wt > 0.0) & (nd != d) else 0.0
+        changed = (wt > 0.0) & (nd != d)
+        if keep:
+            old = pcost[i]
+            c = robust_cost(0.5 * wt * (y - nd) * (y - nd), log_kappa)
+            c = c if changed else old
+            spcost[b0 + j] = c
+            total += c - old
+        else:
+            c = 0.5 * wt * ((y - nd) * (y - nd) - (y - d) * (y - d))
+            total += c if changed else 0.0
     return total
 
 
@@ -677,46 +822,88 @@ def boxes_meeting(bboxes, ci, active, skip, region, out):
     return n
 
 
+@njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **_NO_REFCOUNT)
+def _lowest_change(n, i0, obs, weight, depth, pcost, keep, lowest):
+    """A lower bound of the change of cost of pixels ``i0 .. i0 + n - 1`` whatever is
+    drawn there: no pixel can cost less than a perfect fit, ``lowest`` (robust loss,
+    ``pcost`` the committed costs) or 0 (Gaussian, recomputed from ``depth``)."""
+    total = 0.0
+    s = np.uint64(i0)
+    for j in range(np.uint64(n)):
+        i = s + j
+        w = weight[i]
+        if keep:
+            c = lowest - pcost[i]
+        else:
+            r = obs[i] - depth[i]
+            c = -0.5 * w * r * r
+        total += c if w > 0.0 else 0.0
+    return total
+
+
 @njit(cache=True, error_model="numpy")
 def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, active, bboxes,
             changed,
             new_xy, new_active, obs, empty, weight, loss, kappa, depth, ids, pcost, new_bboxes,
-            regions, row_ranges, scratch_depth, scratch_ids, scratch_pcost):
+            regions, row_ranges, scratch_depth, scratch_ids, scratch_pcost, limit):
     """Change in the negative log-likelihood if the slots ``changed`` moved to
-    ``new_xy`` with activity ``new_active`` (a move, a birth, a death, a split...).
+    ``new_xy`` with activity ``new_active`` (a move, a birth, a death, a split...);
+    ``inf`` as soon as the change is certain to exceed ``limit`` (early rejection).
 
     Only the union of the changed people's old and new boxes is re-rendered, into
     ``scratch_*``; the committed buffers are left untouched so a rejected proposal
-    costs nothing more.  Within each row only the columns the changed people covered
-    before (their old ray band) or cover now can change.  ``new_bboxes``
-    (C, >= len(changed), 4), ``regions`` (C, 4) and ``row_ranges`` (C, max height, 2:
-    the columns visited per row) are outputs that :func:`commit` takes if the proposal
-    is accepted.  Each (person, pixel) depth comes from :func:`row_hits` with the same
-    inputs as in :func:`render`, so the result equals a full re-render exactly."""
+    costs nothing more.  The scratch buffers hold the visited pixels one after
+    another (camera, row, column order) rather than at their image positions.
+    Within each row only the columns the changed people covered before (their old
+    ray band) or cover now can change.  ``new_bboxes`` (C, >= len(changed), 4),
+    ``regions`` (C, 4) and ``row_ranges`` (C, max height, 2: the columns visited per
+    row) are outputs that :func:`commit` takes if the proposal is accepted.  Each
+    (person, pixel) depth comes from :func:`row_hits` with the same inputs as in
+    :func:`render`, so the result equals a full re-render exactly.
+
+    Early rejection (exact, as in Solonen et al. 2012): a sampler accepts a proposal
+    only if the change is below a threshold it knows before pricing (its uniform
+    draw is made first).  A first pass bounds the change of every row of the region
+    from below (:func:`_lowest_change`, a fraction of the cost of drawing it); rows
+    are then drawn in turn, and once the change so far plus the bound of the rows
+    left exceeds ``limit`` no outcome of the rest can bring it back, so the
+    proposal stops there.  Most proposals of a sampler near the mode are rejected,
+    most of them after a part of the region.  ``limit = inf`` prices everything."""
+    if limit == -np.inf:
+        return np.inf
     keep = loss != LOSS_GAUSSIAN
+    log_kappa = math.log(kappa) if keep else 0.0
+    # slack for the rounding of the sums: the bound must never cut a proposal the
+    # exact sum would accept
+    lowest = robust_cost(0.0, log_kappa) - 1e-9 if keep else 0.0
     nc = changed.shape[0]
     m = positions.shape[0]
+    C = dims.shape[0]
     is_changed = np.zeros(m, dtype=np.bool_)
     changed_flag = np.zeros(m + 1, dtype=np.int64)  # by id + 1, so that -1 maps to 0
     for j in range(nc):
         is_changed[changed[j]] = True
         changed_flag[changed[j] + 1] = 1
     maxw = dims[:, 1].max()
+    maxh = dims[:, 2].max()
     zd = np.empty(maxw)
     zid = np.empty(maxw, dtype=np.int64)
     wd = np.empty(maxw)
     wid = np.empty(maxw, dtype=np.int64)
     moved = np.empty(maxw, dtype=np.int64)
     tmp = np.empty(maxw + 8)
-    spans = np.empty((nc, 2), dtype=np.int64)
+    new_spans = np.empty((C, maxh, nc, 2), dtype=np.int64)
     others = np.empty(m, dtype=np.int64)
-    total = 0.0
-    for ci in range(dims.shape[0]):
+    cutting = limit < np.inf
+    row_bound = np.zeros((C, maxh)) if cutting else np.zeros((1, 1))
+    bound = 0.0
+    # Pass 1: the region, the columns each row visits and the changed people's new
+    # spans; with a limit, the bound of every row.
+    for ci in range(C):
         off = dims[ci, 0]
         width = dims[ci, 1]
         cx = centers[ci, 0]
         cy = centers[ci, 1]
-        cz = centers[ci, 2]
         reg = regions[ci]
         reg[0] = dims[ci, 1]
         reg[1] = -1
@@ -738,9 +925,7 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
             grow_region(reg, nb)
         if reg[0] > reg[1]:
             continue
-        n_others = boxes_meeting(bboxes, ci, active, is_changed, reg, others)
         for v in range(reg[2], reg[3] + 1):
-            row = off + v * width
             rlo = width
             rhi = -1
             for j in range(nc):
@@ -752,28 +937,51 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
                     if lo <= hi:
                         rlo = min(rlo, lo)
                         rhi = max(rhi, hi)
-                spans[j, 0] = 1
-                spans[j, 1] = 0
+                new_spans[ci, v, j, 0] = 1
+                new_spans[ci, v, j, 1] = 0
                 if new_active[j] and new_bboxes[ci, j, 2] <= v <= new_bboxes[ci, j, 3]:
                     lo, hi = row_span(basis, dims, ci, v, cx, cy, new_xy[j, 0], new_xy[j, 1],
                                       rr, new_bboxes[ci, j, 0], new_bboxes[ci, j, 1])
                     if lo <= hi:
-                        spans[j, 0] = lo
-                        spans[j, 1] = hi
+                        new_spans[ci, v, j, 0] = lo
+                        new_spans[ci, v, j, 1] = hi
                         rlo = min(rlo, lo)
                         rhi = max(rhi, hi)
             row_ranges[ci, v, 0] = rlo
             row_ranges[ci, v, 1] = rhi
+            if cutting and rlo <= rhi:
+                b = _lowest_change(rhi - rlo + 1, off + v * width + rlo, obs, weight, depth,
+                                   pcost, keep, lowest)
+                row_bound[ci, v] = b
+                bound += b
+    # Pass 2: draw and price row by row.
+    total = 0.0
+    stored = 0
+    for ci in range(C):
+        reg = regions[ci]
+        if reg[0] > reg[1]:
+            continue
+        off = dims[ci, 0]
+        width = dims[ci, 1]
+        cx = centers[ci, 0]
+        cy = centers[ci, 1]
+        cz = centers[ci, 2]
+        n_others = boxes_meeting(bboxes, ci, active, is_changed, reg, others)
+        for v in range(reg[2], reg[3] + 1):
+            row = off + v * width
+            rlo = row_ranges[ci, v, 0]
+            rhi = row_ranges[ci, v, 1]
             if rlo > rhi:
                 continue
             _fill_empty(zd, zid, 0, rhi - rlo + 1)
             for j in range(nc):
-                if spans[j, 0] <= spans[j, 1]:
+                lo = new_spans[ci, v, j, 0]
+                hi = new_spans[ci, v, j, 1]
+                if lo <= hi:
                     k = changed[j]
-                    row_hits(ray_xyz, basis, row_planes, dims, ci, v, spans[j, 0],
-                             spans[j, 1] - spans[j, 0] + 1, cx, cy, cz, new_xy[j, 0],
-                             new_xy[j, 1], shapes[k, 0], shapes[k, 1], shapes[k, 2], k, zd, zid,
-                             spans[j, 0] - rlo, tmp)
+                    row_hits(ray_xyz, basis, row_planes, dims, ci, v, lo, hi - lo + 1, cx, cy,
+                             cz, new_xy[j, 0], new_xy[j, 1], shapes[k, 0], shapes[k, 1],
+                             shapes[k, 2], k, zd, zid, lo - rlo, tmp)
             # Everyone unchanged is at least as far as the committed depth, so a changed
             # person now strictly nearer than that is in front; only on the pixels a
             # changed person owned and no longer wins are the others drawn again.
@@ -797,48 +1005,24 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
                         row_hits(ray_xyz, basis, row_planes, dims, ci, v, lo, hi - lo + 1, cx, cy,
                                  cz, positions[k, 0], positions[k, 1], shapes[k, 0],
                                  shapes[k, 1], shapes[k, 2], k, wd, wid, lo - rlo, tmp)
-            if not keep:
-                total += _settle_gaussian(zd, zid, wd, wid, rhi - rlo + 1, row + rlo, obs, empty,
-                                          weight, depth, ids, moved, scratch_depth,
-                                          scratch_ids)
-                continue
-            for u in range(rlo, rhi + 1):
-                i = row + u
-                best = zd[u - rlo]
-                best_id = zid[u - rlo]
-                d = depth[i]
-                if not best < d:
-                    owner = ids[i]
-                    if owner < 0 or not is_changed[owner]:
-                        best = d
-                        best_id = owner
-                    else:
-                        w = wd[u - rlo]
-                        # the lower slot wins a tie, as in the full render's merge order
-                        if w < best or (w == best and wid[u - rlo] < best_id):
-                            best = w
-                            best_id = wid[u - rlo]
-                        if not best < empty[i]:
-                            best = empty[i]
-                            best_id = -1
-                scratch_depth[i] = best
-                scratch_ids[i] = best_id
-                scratch_pcost[i] = pcost[i]
-                if weight[i] > 0.0 and best != d:
-                    c = pixel_cost(obs[i] - best, weight[i], loss, kappa)
-                    scratch_pcost[i] = c
-                    total += c - pcost[i]
+            total += _settle(zd, zid, wd, wid, rhi - rlo + 1, row + rlo, obs, empty, weight,
+                             keep, log_kappa, depth, ids, pcost, moved, scratch_depth,
+                             scratch_ids, scratch_pcost, stored)
+            stored += rhi - rlo + 1
+            if cutting:
+                bound -= row_bound[ci, v]
+                if total + bound > limit + 1e-9 * (1.0 + abs(total) + abs(limit)):
+                    return np.inf
     return total
 
 
 @njit(cache=True, **_NO_REFCOUNT)
-def _copy_run(i0, n, src, src_ids, dst, dst_ids):
-    """``dst[i0:i0 + n] = src[...]`` and the same for the ids (vectorised, see
-    :func:`_fill_empty`)."""
-    s = np.uint64(i0)
+def _copy_run(src0, dst0, n, src, dst):
+    """``dst[dst0:dst0 + n] = src[src0:src0 + n]`` (vectorised, see :func:`_fill_empty`)."""
+    s = np.uint64(src0)
+    d = np.uint64(dst0)
     for j in range(np.uint64(n)):
-        dst[s + j] = src[s + j]
-        dst_ids[s + j] = src_ids[s + j]
+        dst[d + j] = src[s + j]
 
 
 @njit(cache=True)
@@ -856,6 +1040,7 @@ def commit(dims, positions, active, bboxes, changed, new_xy, new_active, new_bbo
         for ci in range(dims.shape[0]):
             for q in range(4):
                 bboxes[ci, k, q] = new_bboxes[ci, j, q]
+    stored = 0
     for ci in range(dims.shape[0]):
         off = dims[ci, 0]
         width = dims[ci, 1]
@@ -872,6 +1057,8 @@ def commit(dims, positions, active, bboxes, changed, new_xy, new_active, new_bbo
             else:
                 drawn_rows[ci, v, 0] = min(drawn_rows[ci, v, 0], lo)
                 drawn_rows[ci, v, 1] = max(drawn_rows[ci, v, 1], hi)
-            _copy_run(row + lo, hi - lo + 1, scratch_depth, scratch_ids, depth, ids)
+            _copy_run(stored, row + lo, hi - lo + 1, scratch_depth, depth)
+            _copy_run(stored, row + lo, hi - lo + 1, scratch_ids, ids)
             if keep:
-                _copy_run(row + lo, hi - lo + 1, scratch_pcost, scratch_ids, pcost, ids)
+                _copy_run(stored, row + lo, hi - lo + 1, scratch_pcost, pcost)
+            stored += hi - lo + 1

@@ -151,9 +151,14 @@ class SceneRenderer:
         self._pending = None
         return self.cost
 
-    def propose(self, slots, new_xy, new_active=None) -> float:
+    def propose(self, slots, new_xy, new_active=None, limit: float = np.inf) -> float:
         """Change in cost if ``slots`` took positions ``new_xy`` (k, 2) and activity
-        ``new_active`` (default: all active).  Nothing is committed."""
+        ``new_active`` (default: all active).  Nothing is committed.
+
+        With a ``limit``, the pricing stops as soon as the change is certain to exceed
+        it and ``inf`` is returned (exact early rejection for samplers that know the
+        largest change they would accept, see ``kernels.propose``); such a proposal
+        cannot be accepted."""
         slots = np.atleast_1d(np.asarray(slots, dtype=np.int64))
         new_xy = np.ascontiguousarray(np.asarray(new_xy, dtype=np.float64).reshape(-1, 2))
         if new_active is None:
@@ -166,14 +171,16 @@ class SceneRenderer:
                                 new_xy, new_active, self.obs, self.empty, self.weight,
                                 self.loss, self.kappa, self.depth, self.ids, self._pcost,
                                 self._new_bboxes, self._regions, self._row_ranges,
-                                self._scratch_depth, self._scratch_ids, self._scratch_pcost)
-        self._pending = (slots, new_xy, new_active, delta)
+                                self._scratch_depth, self._scratch_ids, self._scratch_pcost,
+                                float(limit))
+        self._pending = (slots, new_xy, new_active, delta) if delta < np.inf else None
         return delta
 
     def accept(self) -> None:
-        """Commit the last :meth:`propose`."""
+        """Commit the last :meth:`propose` (not one cut short by its limit)."""
         if self._pending is None:
-            raise RuntimeError("accept() without a pending proposal")
+            raise RuntimeError("accept() without a pending proposal (or after one cut short "
+                               "by its limit)")
         slots, new_xy, new_active, delta = self._pending
         kernels.commit(self.pack.dims, self.positions, self.active, self.bboxes, slots,
                        new_xy, new_active, self._new_bboxes, self._regions, self._row_ranges,
@@ -181,6 +188,24 @@ class SceneRenderer:
                        self._scratch_ids, self._scratch_pcost, self._drawn_rows)
         self.cost += delta
         self._pending = None
+
+    def owned_pixels(self) -> np.ndarray:
+        """(cameras, capacity) number of measured pixels of each camera each slot is
+        the nearest surface of (0 for inactive slots and for people nobody sees)."""
+        out = np.zeros((len(self.pack), self.capacity), dtype=np.int64)
+        kernels.owned_pixels(self.ids, self.weight, self.pack.dims, self.bboxes, self.active,
+                             out)
+        return out
+
+    def silhouette_pixels(self, slot: int) -> np.ndarray:
+        """(cameras,) measured pixels the person in ``slot`` would cover in each camera
+        with nobody else there."""
+        p = self.pack
+        out = np.zeros(len(p), dtype=np.int64)
+        kernels.silhouette_pixels(p.ray_xyz, p.basis, p.row_planes, p.centers, p.dims,
+                                  self.positions, self.shapes, self.bboxes, self.weight,
+                                  int(slot), out)
+        return out
 
     def free_slot(self) -> int:
         """An inactive slot for a birth; ``-1`` when full."""

@@ -114,7 +114,7 @@ class Move(ABC):
         p = self.get_proposal(ctx)
         # A non-finite position (a degenerate split, an overflowing step) is rejected
         # here rather than rendered: it would poison the z-buffer and the cost.
-        if not p.log_ratio > -np.inf or not np.all(np.isfinite(p.new_xy)):
+        if not p.log_ratio > -np.inf or not np.isfinite(p.new_xy).all():
             return p.kind, False
         r = ctx.renderer
         positions = r.positions.copy()
@@ -125,7 +125,10 @@ class Move(ABC):
         if not lp > -np.inf:
             return p.kind, False
         log_u = np.log(ctx.rng.random())
-        d_loglik = -r.propose(p.slots, p.new_xy, p.new_active)
+        # The largest rise in cost this draw accepts: the renderer stops pricing as
+        # soon as the rise is certain to be larger (exact early rejection).
+        limit = lp - state.log_prior + p.log_ratio - log_u
+        d_loglik = -r.propose(p.slots, p.new_xy, p.new_active, limit=limit)
         if log_u < lp - state.log_prior + d_loglik + p.log_ratio:
             r.accept()
             state.log_prior = lp

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from math import comb
 from typing import Protocol
 
@@ -52,8 +53,14 @@ class DiscSplit:
         return np.hypot(d[:, 0], d[:, 1]) < 2 * self.radius
 
 
+@lru_cache(maxsize=64)
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    # np.triu_indices costs ~60 us, far more than the test of the pairs themselves
+    return np.triu_indices(n, 1)
+
+
 def _mergeable_pairs(xy: np.ndarray, kernel: SplitKernel) -> tuple[np.ndarray, np.ndarray]:
-    i, j = np.triu_indices(len(xy), 1)
+    i, j = _pairs(len(xy))
     ok = kernel.mergeable(xy[i] - xy[j])
     return i[ok], j[ok]
 
