@@ -5,13 +5,14 @@ The state of a chain is a variable-size set of ground positions; the target is
 likelihood).  Proposals are the move objects of :mod:`bayestrack.inference.moves`
 (birth/death from the data-driven occupancy proposal, random walk, relocation,
 split/merge of nearby pairs); each is priced by the chain's incremental renderer, so
-a proposal re-renders only the region it touches.
+a proposal re-renders only the region it touches, and stops as soon as it is sure to
+be rejected (the uniform draw is made first; see ``SceneRenderer.propose``).
 
 :class:`RJMCMC` runs ``n_chains`` chains from spawned generators and returns, per
-frame, a :class:`FrameResult`: the count posterior P(n = k), posterior samples of the
-positions, the best configuration seen (MAP estimate), acceptance rates per move kind,
-and ESS / R-hat across chains of the count trace and permutation-invariant position
-summaries.  Over a sequence each frame's chains start where the previous frame's
+frame, a :class:`FrameResult`: the count posterior P(n = k) of the people in view,
+posterior samples of the positions, the best configuration seen (MAP estimate),
+acceptance rates per move kind, and ESS / R-hat across chains of the count traces and
+permutation-invariant position summaries.  Over a sequence each frame's chains start where the previous frame's
 ended, with a shorter burn-in.  Observers (:class:`Observer`) see every recorded draw
 and every finished frame.
 
