@@ -136,23 +136,29 @@ def main() -> None:
     print(f"RJMCMC proposals/s in burn-in    {burn:7.0f}   ratio {burn / full:5.1f}x")
 
     scenes = [scene(seed) for seed in range(10)]
+    # The people of the true configuration the count counts (in view: see
+    # RJMCMCConfig.min_seen_fraction); a few are hidden behind others in every camera.
+    in_view = [int(RJMCMC(m).in_view(o, t).sum()) for m, o, t in scenes]
+    print(f"people in view in the true configurations: {in_view} (of {N_PEOPLE})")
     budgets = [(300, 50, 4), (500, 75, 4), (800, 100, 4)]
     print(f"count convergence over {len(scenes)} scenes (4 chains, R-hat(n) < 1.05 and the "
           "chains' final configurations agree within 5 cm; target < 1 s):")
     for burn_in, draws, thin in budgets:
         for name in ("warm", "cold"):
-            secs, conv, right, p_true = [], [], [], []
+            secs, conv, right, right_seen, p_true = [], [], [], [], []
             for seed, (m, o, t) in enumerate(scenes):
                 init = previous_frame_starts(t, m.area, seed) if name == "warm" else None
                 ok, r = converge(m, o, init, seed, burn_in, draws, thin)
                 secs.append(r.seconds)
                 conv.append(ok)
                 right.append(r.mode == len(t))
-                p_true.append(r.count_probs[len(t)])
+                right_seen.append(r.mode == in_view[seed])
+                p_true.append(r.count_probs[in_view[seed]])
             print(f"  {name} burn-in {burn_in:4d} + {draws:3d} x {thin} per chain: "
                   f"{np.median(secs):5.2f} s/frame (max {max(secs):5.2f})  "
-                  f"converged {np.mean(conv):4.0%}  mode right {np.mean(right):4.0%}  "
-                  f"mean P(true) {np.mean(p_true):.2f}")
+                  f"converged {np.mean(conv):4.0%}  mode right {np.mean(right):4.0%} "
+                  f"(of the people in view {np.mean(right_seen):4.0%})  "
+                  f"mean P(count in view) {np.mean(p_true):.2f}")
 
 
 if __name__ == "__main__":

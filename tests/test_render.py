@@ -136,15 +136,31 @@ def _full_cost(pack, positions, obs, empty, weight, loss=kernels.LOSS_GAUSSIAN, 
     return r.set_people(positions)
 
 
-@pytest.mark.parametrize("seed", range(4))
-@pytest.mark.parametrize("loss", [kernels.LOSS_GAUSSIAN, kernels.LOSS_ROBUST])
-def test_incremental_equals_full_rerender(seed, loss):
-    rng = np.random.default_rng(100 + seed)
+def _observed_renderer(rng, loss):
+    """A renderer of three 96 x 72 cameras set to a noisy frame of five people."""
     rig = overhead_rig(3, 96, 72)
     pack, positions, obs, empty, weight = _observation(rig, rng, 5)
     kappa = 1e-3 if loss == kernels.LOSS_ROBUST else 0.0
     r = SceneRenderer(pack, capacity=16)
     r.set_observation(obs, empty, weight, loss, kappa)
+    return r, positions, (obs, empty, weight, loss, kappa)
+
+
+def _fresh(r, observation):
+    """A renderer drawing ``r``'s people from scratch."""
+    fresh = SceneRenderer(r.pack, capacity=16)
+    fresh.set_observation(*observation)
+    fresh.set_people(r.people)
+    return fresh
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("loss", [kernels.LOSS_GAUSSIAN, kernels.LOSS_ROBUST])
+def test_incremental_equals_full_rerender(seed, loss):
+    rng = np.random.default_rng(100 + seed)
+    r, positions, observation = _observed_renderer(rng, loss)
+    pack = r.pack
+    obs, empty, weight, loss, kappa = observation
     start = positions + rng.normal(0, 0.3, positions.shape)
     r.set_people(start)
     for step in range(40):
@@ -176,9 +192,7 @@ def test_incremental_equals_full_rerender(seed, loss):
         assert delta == pytest.approx(expected, rel=1e-9, abs=1e-6)
         if rng.random() < 0.6:
             r.accept()
-            fresh = SceneRenderer(pack, capacity=16)
-            fresh.set_observation(obs, empty, weight, loss, kappa)
-            fresh.set_people(r.people)
+            fresh = _fresh(r, observation)
             assert np.array_equal(np.sort(fresh.depth), np.sort(r.depth))
             assert r.cost == pytest.approx(fresh.cost, rel=1e-9, abs=1e-6)
     del people
@@ -216,11 +230,7 @@ def test_early_rejection_is_exact(seed, loss):
     """A limit never changes a price it lets through, and cuts only proposals whose
     full price is above it; a cut proposal leaves the renderer as it was."""
     rng = np.random.default_rng(300 + seed)
-    rig = overhead_rig(3, 96, 72)
-    pack, positions, obs, empty, weight = _observation(rig, rng, 5)
-    kappa = 1e-3 if loss == kernels.LOSS_ROBUST else 0.0
-    r = SceneRenderer(pack, capacity=16)
-    r.set_observation(obs, empty, weight, loss, kappa)
+    r, positions, observation = _observed_renderer(rng, loss)
     r.set_people(positions + rng.normal(0, 0.05, positions.shape))
     cuts = 0
     for step in range(30):
@@ -245,9 +255,7 @@ def test_early_rejection_is_exact(seed, loss):
         if rng.random() < 0.5:
             r.propose(chosen, xy, act)
             r.accept()
-            fresh = SceneRenderer(pack, capacity=16)
-            fresh.set_observation(obs, empty, weight, loss, kappa)
-            fresh.set_people(r.people)
+            fresh = _fresh(r, observation)
             assert np.array_equal(fresh.depth, r.depth)
             assert r.cost == pytest.approx(fresh.cost, rel=1e-9, abs=1e-6)
     assert cuts > 10  # the bound is tight enough to cut clearly rejected proposals

@@ -434,6 +434,9 @@ class RJMCMC:
         self.capacity = capacity or model.prior.max_people
         self.log_prior = log_prior or FastLogPrior(model, self.capacity)
         self.states: list[np.ndarray] | None = None
+        # each position's silhouette alone in the frame _alone_for (see _seen)
+        self._alone: dict[tuple[float, float], np.ndarray] = {}
+        self._alone_for: Observation | None = None
 
     def reset(self) -> None:
         """Forget the chains' states: the next frame starts cold."""
@@ -472,9 +475,15 @@ class RJMCMC:
     def _count_seen(self, r) -> int:
         return int(np.count_nonzero(self._seen(r)))
 
-    def _seen_mask(self, obs: Observation, X: np.ndarray) -> np.ndarray:
+    def in_view(self, frame: int | Observation, X: np.ndarray) -> np.ndarray:
+        """Which people of the configuration ``X`` (n, 2) are inside the area and
+        seen by the cameras in ``frame``: those :attr:`FrameResult.count_probs`
+        counts (see :class:`RJMCMCConfig`)."""
+        obs = self.model.frame(frame)
+        if obs is not self._alone_for:
+            self._alone, self._alone_for = {}, obs
         r = self.model.renderer(obs, capacity=self.capacity)
-        r.set_people(X)
+        r.set_people(np.asarray(X, dtype=np.float64).reshape(-1, 2))
         return self._seen(r)
 
     def run_frame(self, frame: int | Observation, init: Sequence[np.ndarray] | None = None
@@ -487,7 +496,7 @@ class RJMCMC:
         obs = self.model.frame(frame)
         index = frame if not isinstance(frame, Observation) else -1
         q = self.birth(obs)
-        self._alone: dict[tuple[float, float], int] = {}
+        self._alone, self._alone_for = {}, obs
         warm = init is None and self.states is not None
         starts = list(init) if init is not None else self.states
         burn = cfg.warm_burn_in if warm else cfg.burn_in
@@ -550,7 +559,7 @@ class RJMCMC:
             samples=[x for chain in draws for x in chain],
             sample_chain=np.repeat(np.arange(cfg.n_chains), cfg.n_draws),
             map_positions=best_x,
-            map_seen=self._seen_mask(obs, best_x),
+            map_seen=self.in_view(obs, best_x),
             map_log_posterior=float(best_lp),
             traces=traces,
             rhat={k: diagnostics.rhat(v) for k, v in traces.items()},

@@ -452,35 +452,15 @@ def row_hits(ray_xyz, basis, row_planes, dims, ci, v, u0, n, cx, cy, cz, px, py,
         _keep_nearer(zd, zid, b0 + j, tmp[j], k)
 
 
-@njit(cache=True, fastmath={"reassoc", "nsz"}, error_model="numpy", **_NO_REFCOUNT)
-def _finish_gaussian(zd, zid, o, n, i0, obs, empty, weight, depth, ids):
-    """Write ``n`` pixels from flat index ``i0`` from the row z-buffer ``zd[o:]`` and
-    return their Gaussian cost relative to the empty scene.  Branch-free, so it
-    vectorises; reassociation lets the sum vectorise too (the pixel values written do
-    not depend on it).  Pixels nobody covers get the empty scene."""
-    total = 0.0
-    s = np.uint64(i0)
-    b0 = np.uint64(o)
-    for j in range(np.uint64(n)):
-        i = s + j
-        t = zd[b0 + j]
-        e = empty[i]
-        hit = t < e
-        depth[i] = t if hit else e
-        ids[i] = np.int32(zid[b0 + j]) if hit else np.int32(-1)
-        w = weight[i]
-        y = obs[i]
-        c = 0.5 * w * ((y - t) * (y - t) - (y - e) * (y - e))
-        total += c if hit & (w > 0.0) else 0.0
-    return total
-
-
 @njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **_NO_REFCOUNT)
-def _finish_robust(zd, zid, o, n, i0, obs, empty, weight, loss, kappa, ecost, depth, ids,
-                   pcost):
-    """As :func:`_finish_gaussian` for the robust loss, keeping each pixel's cost;
-    branch-free too (the cost of every pixel is computed, then selected)."""
-    log_kappa = math.log(kappa)
+def _finish(zd, zid, o, n, i0, obs, empty, weight, keep, log_kappa, ecost, depth, ids, pcost):
+    """Write ``n`` pixels from flat index ``i0`` from the row z-buffer ``zd[o:]`` and
+    return their cost relative to the empty scene; with ``keep`` (robust loss) each
+    pixel's cost also goes to ``pcost`` (``ecost`` the empty scene's).  Pixels nobody
+    covers get the empty scene.  Branch-free (every pixel's cost is computed, then
+    selected; ``keep`` is the same for the whole loop, which LLVM splits in two), so
+    it vectorises; reassociation lets the sum vectorise too (the pixel values written
+    do not depend on it)."""
     total = 0.0
     s = np.uint64(i0)
     b0 = np.uint64(o)
@@ -493,10 +473,14 @@ def _finish_robust(zd, zid, o, n, i0, obs, empty, weight, loss, kappa, ecost, de
         ids[i] = np.int32(zid[b0 + j]) if hit else np.int32(-1)
         w = weight[i]
         y = obs[i]
-        c = robust_cost(0.5 * w * (y - t) * (y - t), log_kappa)
-        c = c if hit & (w > 0.0) else ecost[i]
-        pcost[i] = c
-        total += c - ecost[i]
+        if keep:
+            c = robust_cost(0.5 * w * (y - t) * (y - t), log_kappa)
+            c = c if hit & (w > 0.0) else ecost[i]
+            pcost[i] = c
+            total += c - ecost[i]
+        else:
+            c = 0.5 * w * ((y - t) * (y - t) - (y - e) * (y - e))
+            total += c if hit & (w > 0.0) else 0.0
     return total
 
 
@@ -530,6 +514,7 @@ def render(ray_xyz, basis, row_planes, centers, dims, positions, shapes, active,
     empty scene's, :func:`empty_costs`) are only kept for the robust loss, whose
     pixel cost is dear; the Gaussian one is recomputed."""
     keep = loss != LOSS_GAUSSIAN
+    log_kappa = math.log(kappa) if keep else 0.0
     m = positions.shape[0]
     zd = np.empty(dims[:, 1].max())
     zid = np.empty(dims[:, 1].max(), dtype=np.int64)
@@ -608,13 +593,8 @@ def render(ray_xyz, basis, row_planes, centers, dims, positions, shapes, active,
                     _clean(row + prev, min(ohi, lo - 1) - prev + 1, empty, ecost, depth, ids,
                            pcost)
                 prev = max(prev, hi + 1)
-                if keep:
-                    total += _finish_robust(zd, zid, lo - rlo, hi - lo + 1, row + lo, obs,
-                                            empty, weight, loss, kappa, ecost, depth, ids,
-                                            pcost)
-                else:
-                    total += _finish_gaussian(zd, zid, lo - rlo, hi - lo + 1, row + lo, obs,
-                                              empty, weight, depth, ids)
+                total += _finish(zd, zid, lo - rlo, hi - lo + 1, row + lo, obs, empty, weight,
+                                 keep, log_kappa, ecost, depth, ids, pcost)
             if prev <= ohi:
                 _clean(row + prev, ohi - prev + 1, empty, ecost, depth, ids, pcost)
             drawn_rows[ci, v, 0] = rlo
@@ -768,7 +748,7 @@ def _settle(zd, zid, wd, wid, n, i0, obs, empty, weight, keep, log_kappa, depth,
     depths.  Branch-free (selects, garbage in ``wd`` outside the lost pixels is never
     selected; ``moved`` from :func:`_lost_pixels`, since a table lookup here stops
     vectorisation; ``keep`` is the same for the whole loop, which LLVM splits in two)
-    so it vectorises; see :func:`_finish_gaussian` for the reassociation."""
+    so it vectorises; see :func:`_finish` for the reassociation."""
     total = 0.0
     s = np.uint64(i0)
     b0 = np.uint64(c0)
