@@ -188,3 +188,12 @@ def test_people_hidden_from_every_camera_are_not_counted():
     assert np.all(res.traces["n_inside"] == 3)
     assert res.mode == 2 and res.count_probs[2] == 1.0
     assert res.map_seen.tolist() == [True, False, True]
+
+
+@pytest.mark.parametrize("bad", [{"n_chains": 0}, {"burn_in": -1}, {"walk": -0.1},
+                                 {"prior_proposal": 0.5, "peak_proposal": 0.5},
+                                 {"peak_sd": 0.0}, {"min_seen_pixels": -1},
+                                 {"min_seen_fraction": 1.5}])
+def test_bad_configurations_are_refused(bad):
+    with pytest.raises(ValueError):
+        RJMCMCConfig(**bad)

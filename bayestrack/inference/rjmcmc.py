@@ -290,6 +290,15 @@ class RJMCMCConfig:
             raise ValueError("RJMCMCConfig burn-in lengths must be non-negative")
         if min(self.birth_death, self.walk, self.relocate, self.split_merge) < 0:
             raise ValueError("RJMCMCConfig move weights must be non-negative")
+        if not (self.prior_proposal >= 0 and self.peak_proposal >= 0
+                and self.prior_proposal + self.peak_proposal < 1):
+            raise ValueError("RJMCMCConfig.prior_proposal and peak_proposal must be "
+                             "non-negative and sum below 1")
+        if not self.peak_sd > 0:
+            raise ValueError("RJMCMCConfig.peak_sd must be positive")
+        if self.min_seen_pixels < 0 or not 0 <= self.min_seen_fraction <= 1:
+            raise ValueError("RJMCMCConfig.min_seen_pixels must be non-negative and "
+                             "min_seen_fraction in [0, 1]")
 
     def moves(self) -> list[tuple[Move, float]]:
         """The default move families with their weights."""
