@@ -329,8 +329,9 @@ def static_rules(camera: Camera, depth: np.ndarray, config: StaticSceneConfig | 
     inside = np.flatnonzero(vg.inverse >= 0)
     out[inside] = rule[vg.inverse[inside]]
     # Rule 1 on every pixel, since the far end of a room can lie beyond max_depth.
-    pix = np.flatnonzero(valid & (out == 0))
-    out[pix[structure_above(cam.camera_to_world(_camera_points(cam, depth, pix)))]] = 1
+    pix = valid & (out == 0)
+    rest = np.flatnonzero(pix)
+    out[rest[structure_above(cam.backproject(depth, pix.reshape(depth.shape)))]] = 1
     out[~valid] = 0
     return out.reshape(depth.shape)
 
@@ -339,13 +340,6 @@ def _mask(n: int, index: np.ndarray) -> np.ndarray:
     out = np.zeros(n, dtype=bool)
     out[index] = True
     return out
-
-
-def _camera_points(cam: Camera, depth: np.ndarray, pix: np.ndarray) -> np.ndarray:
-    """Camera-frame points of the flat pixel indices ``pix`` of a z-depth image."""
-    z = depth.reshape(-1)[pix].astype(np.float64)
-    nc = cam.normalized_coordinates.reshape(-1, 2)[pix]
-    return np.column_stack([nc[:, 0] * z, nc[:, 1] * z, z])
 
 
 def _non_human(det, cl, cam: Camera, pts: np.ndarray, ground_xy: np.ndarray,

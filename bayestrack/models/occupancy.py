@@ -119,11 +119,12 @@ def occupancy_map(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, are
         if not fg.any():
             continue
         z = raw[sl][fg]
-        pts = cam.center + z[:, None] * pack.rays[sl][fg]
+        rays = pack.rays[sl][fg]
+        pts = cam.center + z[:, None] * rays
         keep = (pts[:, 2] >= min_height) & (pts[:, 2] <= max_height)
         pts, z = pts[keep], z[keep]
         if surface_offset:
-            ray = pack.rays[sl][fg][keep][:, :2]
+            ray = rays[keep][:, :2]
             norm = np.hypot(ray[:, 0], ray[:, 1])
             ok = norm > 1e-9  # a vertical ray: no horizontal direction to move along
             pts[ok, :2] += surface_offset * ray[ok] / norm[ok, None]
