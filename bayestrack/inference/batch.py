@@ -1,42 +1,63 @@
 """The ``batch`` method: MAP over a whole sequence (first paper, eq. 13).
 
 The objective is the sum over frames of each frame's negative log-posterior (depth
-likelihood, box and distance priors) plus the temporal prior
-``gamma / (2 sigma^2) sum_t |X_t - X_{t-1}|^2`` on each person's consecutive
-positions.  Its Gauss-Newton normal equations are block-tridiagonal: a dense block per
-frame (the people of that frame interact through occlusion and the distance prior)
-coupled to the neighbouring frames only through the temporal term.
+likelihood, box, distance and height priors), weighed by the frame's data weight
+``w_t`` (below), plus the temporal prior ``gamma / (2 sigma^2) sum |D X|^2`` on each
+track's positions, ``D`` the first difference (velocity, the paper's; ``order`` 2:
+the second, acceleration).  Its Gauss-Newton normal equations are banded: a dense
+block per frame (the people of that frame interact through occlusion and the
+distance prior) coupled to the neighbouring frames only through the temporal term.
 
 Two solvers (``BatchConfig.solver``):
 
 - ``"person"`` (default): block coordinate descent.  Sweeping over the frames, each
   frame's people take one-person Gauss-Newton steps (:meth:`FrameProblem.descend`)
-  with the temporal terms to their positions in the neighbouring frames held fixed;
-  those terms add up to one quadratic per person (a tether to the neighbours' mean),
-  and each step is accepted on its own when it lowers the whole sequence objective.
-- ``"dogleg"``: the block-tridiagonal normal equations assembled as a
-  ``scipy.sparse`` matrix, solved by sparse LU, one dogleg on the whole sequence.  A
-  joint step over all people of all frames is accepted or rejected as a whole, and
-  with pixel-quantised depth some person's part of it almost always fails, so in
-  practice it returns its starting point.
+  with the temporal terms to their positions in the other frames held fixed; those
+  terms add up to one quadratic per person (a tether), and each step is accepted on
+  its own when it lowers the whole sequence objective.
+- ``"dogleg"``: the banded normal equations assembled as a ``scipy.sparse`` matrix,
+  solved by sparse LU, one dogleg on the whole sequence.  A joint step over all
+  people of all frames is accepted or rejected as a whole; with the paper's
+  unweighted likelihood some person's part of it almost always fails on
+  pixel-quantised depth and it returns its starting point.
 
-What the temporal prior changes: it penalises velocity, so each person is pulled to
-the mean of its neighbouring positions, where a person moving steadily already is.
-Its scale: ``gamma / (2 sigma^2) |X_t - X_{t-1}|^2`` is a random walk whose step has
-the sd :attr:`BatchEngine.step_sd` ``= sigma / sqrt(gamma)`` per axis and frame
-(:func:`~bayestrack.models.priors.temporal_gamma` gives the ``gamma`` of a chosen
-step, e.g. walking speed over fps).  With the paper's weight (``gamma = 0.01``,
-``sigma = 0.05``: a step sd of 0.5 m, 2 per square metre) the pull is a ten-millionth
-of the depth likelihood's curvature (1e7-1e8 per square metre for one person at
-188x120, a posterior sd of 0.1-0.2 mm), and a 1.4 m/s walk at 10 fps (``gamma`` of
-about 0.13) is no stronger: the batch MAP is the per-frame MAP to the micrometre, and
-the person solver, which stops steps below ``xtol``, returns it unchanged.  The
-temporal term is applied (``tests/test_batch_engine.py`` checks its pull against the
-Laplace prediction); it moves people only at weights comparable to the data's, from
-``gamma`` of about 1e4 (centimetre corrections, and it carries a track through
-frames where the data are weak only when they are very weak).  The likelihood's
-curvature is that of independent pixels; a tempered likelihood
-(``ObservationModel.tempering``) lowers it in proportion.
+The data weight.  The likelihood counts every pixel as an independent measurement, a
+curvature of 1e7-1e8 per square metre for one person at 188x120 (a posterior sd of
+0.1-0.2 mm), against which any temporal prior of a walking person (a step sd of
+0.1 m: 50 per square metre) is a ten-millionth: with it alone the batch MAP is the
+per-frame MAP to the micrometre.  The project's calibrated error model says the
+image is worth far less: the person model's shape bias makes a person's image worth
+``MapConfig.effective_pixels`` independent pixels
+(:func:`~bayestrack.models.tempering.shape_bias_factor`, the factor by which map's
+reported covariances are widened).  Each frame's terms are weighed by one over that
+factor for the frame's mean person (:meth:`BatchEngine.data_weights`, about 2e-5 at
+188x120), so the data and the temporal prior meet at the calibrated posterior sd,
+2-3 cm.  The whole frame's energy is weighed, priors included, so that within a
+frame the balance of data and priors is map's (weighing the likelihood alone let the
+height prior overrule the data).  One weight per frame keeps the objective a sum
+over frames, which every accepted step lowers; the reported covariances are the
+Laplace ones of this objective, per track: each frame's information (map's
+covariance, widened per person) plus the temporal prior's curvature.
+
+The temporal prior's scale: ``gamma / (2 sigma^2) |D X|^2`` is a random walk of the
+difference, whose sd per axis and frame is :attr:`BatchEngine.step_sd`
+``= sigma / sqrt(gamma)``; by default it comes from ``BatchConfig.speed`` (1 m/s,
+indoor walking: ``speed / fps`` metres per frame) or, with ``order`` 2,
+``BatchConfig.acceleration`` (``acceleration / fps^2``), through
+:func:`~bayestrack.models.priors.temporal_gamma`; ``None`` takes the prior's
+``gamma`` (the paper's 0.01: a step sd of 0.5 m).
+
+Measured (realistic simulation: articulated walkers, furniture, sensor noise; 4
+people, 20 frames, 188x120; seeds 0-3; ``tests/test_batch_engine.py``): MOTP
+0.0257, 0.0667, 0.0223, 0.0314 m per-frame map, 0.0254, 0.0538, 0.0201, 0.0311 m
+batch (pooled 0.89 of map's), no identity switches either way.  Stronger priors do
+worse (step sd 0.05 m: 1.08, 0.86, 1.00, 0.98 of map's; 0.03 m: 1.16 to 0.85): the
+per-frame errors are correlated over frames (lag-one correlation 0.4-0.8, the gait
+and heading), so there is little high-frequency jitter to average out, and a
+stronger pull drags a track at its ends and turns.  ``order`` 2 with the dogleg
+solver (1 m/s^2): 0.92, 0.92, 0.70, 0.98 (pooled 0.90); the person solver stalls on
+it.  ``benchmarks/bench_batch.py``: the time per frame does not grow with the
+sequence's length.
 
 Identities: the sequence is initialised by per-frame MAP (:class:`MapEngine`, warm
 started frame to frame) and the frames are linked by Hungarian assignment on ground
@@ -60,6 +81,8 @@ from bayestrack.inference.dogleg import DoglegConfig, dogleg
 from bayestrack.inference.map_engine import FrameProblem, MapConfig, MapEngine
 from bayestrack.methods import Method, register
 from bayestrack.models.jacobian import pixel_normal_equations, prior_normal_equations
+from bayestrack.models.priors import temporal_gamma
+from bayestrack.models.tempering import shape_bias_factor
 from bayestrack.render.pack import SceneRenderer
 
 __all__ = ["BatchConfig", "BatchEngine", "BatchAdapter", "METHOD"]
@@ -73,7 +96,11 @@ class BatchConfig:
     frames, each person's step in a frame taken with its temporal terms to the
     neighbouring frames, see :meth:`BatchEngine.fit`) or ``"dogleg"`` (one dogleg on
     the whole sequence with ``dogleg``, a small initial radius: it starts next to the
-    per-frame optima).
+    per-frame optima).  The temporal prior is on velocity (``order`` 1, the paper's)
+    or acceleration (2), with the step sd of a ``speed`` (m/s) or an ``acceleration``
+    (m/s^2) at the rig's fps (None: the model prior's ``gamma``); ``shape_bias``
+    weighs each frame by its data weight (:meth:`BatchEngine.data_weights`; the
+    paper's form without).
 
     Parameters
     ----------
@@ -87,6 +114,14 @@ class BatchConfig:
         The joint refinement.
     sweeps : int, optional
         Passes of the person solver over the frames.
+    order : {1, 2}, optional
+        The temporal prior's difference.
+    speed : float or None, optional
+        The step sd of ``order`` 1 times the fps, m/s.
+    acceleration : float or None, optional
+        The step sd of ``order`` 2 times the fps squared, m/s^2.
+    shape_bias : bool, optional
+        Weigh each frame's terms by its data weight.
     """
 
     map: MapConfig = field(default_factory=MapConfig)
@@ -95,10 +130,20 @@ class BatchConfig:
     link_gate: float = 0.75
     solver: str = "person"
     sweeps: int = 3
+    order: int = 1
+    speed: float | None = 1.0
+    acceleration: float | None = 1.0
+    shape_bias: bool = True
 
     def __post_init__(self):
         if self.solver not in ("person", "dogleg"):
             raise ValueError("BatchConfig.solver must be 'person' or 'dogleg'")
+        if self.order not in (1, 2):
+            raise ValueError("BatchConfig.order must be 1 or 2")
+        for name in ("speed", "acceleration"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise ValueError(f"BatchConfig.{name} must be positive or None")
 
 
 class BatchEngine:
@@ -126,10 +171,52 @@ class BatchEngine:
         return float(np.sqrt(0.5 / wt)) if wt > 0 else float("inf")
 
     @property
+    def gamma(self) -> float:
+        """The temporal prior's ``gamma``: with ``BatchConfig.speed``, that of a step sd
+        of ``speed / fps`` metres per frame
+        (:func:`~bayestrack.models.priors.temporal_gamma`), else the model prior's."""
+        cfg, fps = self.config, self.model.rig.fps
+        sd = (cfg.speed / fps if cfg.speed is not None else None) if cfg.order == 1 else \
+            (cfg.acceleration / fps ** 2 if cfg.acceleration is not None else None)
+        if sd is None:
+            return self.model.prior.gamma
+        return temporal_gamma(sd, self.model.observation_model.energy_scale)
+
+    @property
     def temporal_weight(self) -> float:
         """``gamma / (2 sigma^2)``: the temporal energy per squared metre, in
         log-probability units."""
-        return self.model.prior.gamma / self.model.observation_model.energy_scale
+        return self.gamma / self.model.observation_model.energy_scale
+
+    def data_weights(self, observations, estimates) -> np.ndarray:
+        """Each frame's weight on its likelihood (T,): one over the shape-bias factor
+        (:func:`~bayestrack.models.tempering.shape_bias_factor`) of the frame's mean
+        person, at the ``estimates`` (the per-frame MAP); ones without
+        ``BatchConfig.shape_bias`` or ``MapConfig.effective_pixels``, and for an
+        empty frame.
+
+        Parameters
+        ----------
+        observations : sequence of Observation
+            The frames.
+        estimates : sequence of FrameEstimate
+            The people in them.
+
+        Returns
+        -------
+        numpy.ndarray
+            (T,) weights in (0, 1].
+        """
+        out = np.ones(len(estimates))
+        cfg = self.config
+        if not cfg.shape_bias or cfg.map.effective_pixels is None:
+            return out
+        for t, (obs, est) in enumerate(zip(observations, estimates)):
+            if est.n:
+                pixels = self.map_engine.person_pixels(obs, est.state)
+                out[t] = 1.0 / shape_bias_factor([pixels.mean()], cfg.map.effective_pixels,
+                                                 self.model.observation_model.tempering)[0]
+        return out
 
     def initialise(self, observations, people: int | None = None) -> list[FrameEstimate]:
         """Per-frame MAP, each frame warm-started from the last, linked into tracks."""
@@ -143,28 +230,47 @@ class BatchEngine:
             out.append(est)
         return out
 
-    def fit(self, frames, people: int | None = None) -> SequenceResult:
+    def fit(self, frames, people: int | None = None, initial=None) -> SequenceResult:
         """Batch MAP over ``frames`` (indices of the model's recording, or
-        :class:`Observation` objects)."""
+        :class:`Observation` objects).
+
+        Parameters
+        ----------
+        frames : sequence
+            Frame indices or observations, in time order.
+        people : int, optional
+            The count, if known.
+        initial : sequence of FrameEstimate, optional
+            The start, one per frame with track ids (e.g. :meth:`MapEngine.track
+            <bayestrack.inference.map_engine.MapEngine.track>`'s of the same model);
+            default :meth:`initialise`.
+
+        Returns
+        -------
+        SequenceResult
+            One estimate per frame; ``cost`` and ``terms`` are the sequence
+            objective's (the frames' terms weighed by :meth:`data_weights`).
+        """
         observations = [(f if isinstance(f, (int, np.integer)) else -1, self.model.frame(f))
                         for f in frames]
-        estimates = self.initialise(observations, people)
+        estimates = self.initialise(observations, people) if initial is None else \
+            list(initial)
+        if len(estimates) != len(observations):
+            raise ValueError("initial needs one estimate per frame")
         sizes = [e.n for e in estimates]
         offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
-        # temporal pairs: rows (in the stacked positions) of one id in consecutive frames
-        pairs = []
-        for t in range(1, len(estimates)):
-            where = {int(i): offsets[t - 1] + k for k, i in enumerate(estimates[t - 1].ids)}
-            for k, i in enumerate(estimates[t].ids):
-                if int(i) in where:
-                    pairs.append((where[int(i)], offsets[t] + k))
-        pairs = np.array(pairs, dtype=int).reshape(-1, 2)
+        chains = _chains(estimates, offsets)
+        coef = self.stencil
+        stencils = np.array([c[i:i + len(coef)] for c in chains
+                             for i in range(len(c) - len(coef) + 1)],
+                            dtype=int).reshape(-1, len(coef))
         # with heights every person is x, y, h (the temporal prior is on x, y only)
         dim = 3 if self.config.map.heights else 2
         x0 = np.concatenate([e.state.ravel() for e in estimates]) if offsets[-1] else \
             np.zeros(0)
         wt = self.temporal_weight
         obs_list = [o for _, o in observations]
+        weights = self.data_weights(obs_list, estimates)
 
         def frame_terms(x):
             X = x.reshape(-1, dim)
@@ -173,7 +279,7 @@ class BatchEngine:
 
         def temporal(x):
             X = x.reshape(-1, dim)
-            d = X[pairs[:, 1], :2] - X[pairs[:, 0], :2]
+            d = sum(c * X[stencils[:, j], :2] for j, c in enumerate(coef))
             return wt * float(np.sum(d * d)), d
 
         def set_frame(obs, Xt):
@@ -182,7 +288,7 @@ class BatchEngine:
         def cost(x):
             total = temporal(x)[0]
             for t, obs, Xt in frame_terms(x):
-                total += set_frame(obs, Xt) + self.model.prior_energy(Xt)
+                total += weights[t] * (set_frame(obs, Xt) + self.model.prior_energy(Xt))
             return total
 
         def normal(x):
@@ -193,22 +299,22 @@ class BatchEngine:
                 c = set_frame(obs, Xt)
                 H, g = pixel_normal_equations(self._renderer, heights=dim == 3)
                 Hp, gp, cp = prior_normal_equations(self.model, Xt)
-                blocks.append(H + Hp)
-                grads.append(g + gp)
-                total += c + cp
+                blocks.append(weights[t] * (H + Hp))
+                grads.append(weights[t] * (g + gp))
+                total += weights[t] * (c + cp)
             H = sparse.block_diag(blocks, format="coo") if blocks else sparse.coo_matrix((0, 0))
             g = np.concatenate(grads) if grads else np.zeros(0)
-            # temporal residuals sqrt(2 wt) (x_b - x_a): J^T J couples a and b
+            # temporal residuals sqrt(wt) sum_j coef_j x_j: J^T J couples a stencil's rows
             rows, cols, vals = [], [], []
-            for c in range(2):
-                a = dim * pairs[:, 0] + c
-                b = dim * pairs[:, 1] + c
-                rows += [a, b, a, b]
-                cols += [a, b, b, a]
-                vals += [np.full(len(a), 2 * wt)] * 2 + [np.full(len(a), -2 * wt)] * 2
-                np.add.at(g, a, -2 * wt * d[:, c])
-                np.add.at(g, b, 2 * wt * d[:, c])
-            if len(pairs):
+            for axis in range(2):
+                for i, ci in enumerate(coef):
+                    a = dim * stencils[:, i] + axis
+                    np.add.at(g, a, 2 * wt * ci * d[:, axis])
+                    for j, cj in enumerate(coef):
+                        rows.append(a)
+                        cols.append(dim * stencils[:, j] + axis)
+                        vals.append(np.full(len(a), 2 * wt * ci * cj))
+            if len(stencils):
                 T = sparse.coo_matrix((np.concatenate(vals),
                                        (np.concatenate(rows), np.concatenate(cols))),
                                       shape=H.shape)
@@ -219,7 +325,8 @@ class BatchEngine:
             res = dogleg(x0, cost, normal, self.config.dogleg)
             x, iterations, converged = res.x, res.iterations, res.converged
         else:
-            x, iterations, converged = self._sweeps(x0, obs_list, offsets, pairs, wt, dim)
+            x, iterations, converged = self._sweeps(x0, obs_list, offsets, stencils, wt, dim,
+                                                    weights)
         X = x.reshape(-1, dim)
         final = []
         for t, (index, obs) in enumerate(observations):
@@ -227,28 +334,34 @@ class BatchEngine:
                                            iterations, converged)
             est.ids = estimates[t].ids
             final.append(est)
+        _smooth_covariances(final, chains, offsets, len(coef) - 1, 2 * wt)
         ct = temporal(x)[0]
-        terms = {"temporal": ct,
-                 "likelihood": float(sum(e.terms["likelihood"] for e in final)),
-                 "box": float(sum(e.terms["box"] for e in final)),
-                 "distance": float(sum(e.terms["distance"] for e in final))}
-        return SequenceResult(final, cost=float(sum(e.cost for e in final) + ct), terms=terms)
+        terms = {"temporal": ct}
+        for name in ("likelihood", "box", "distance"):
+            terms[name] = float(sum(w * e.terms[name] for w, e in zip(weights, final)))
+        return SequenceResult(final, cost=float(sum(terms.values())), terms=terms)
 
-    def _sweeps(self, x0, observations, offsets, pairs, wt, dim=2):
+    @property
+    def stencil(self) -> np.ndarray:
+        """The coefficients of the temporal prior's difference on consecutive positions
+        (``[-1, 1]``: velocity; ``[1, -2, 1]``: acceleration)."""
+        return np.diff(np.eye(self.config.order + 1), n=self.config.order, axis=0)[0]
+
+    def _sweeps(self, x0, observations, offsets, stencils, wt, dim=2, weights=None):
         """Block coordinate descent on the sequence objective: frame by frame, the
         people's steps (:meth:`FrameProblem.descend`) with each person's temporal
-        terms to its positions in the neighbouring frames, held fixed, as a tether
-        (their sum is one quadratic, ``W |x - C|^2``).  Every accepted step lowers
-        the whole objective, so the result is never worse than the per-frame MAP
-        it starts from.  ``dim`` 3: rows are ``x, y, h``.  Returns ``(x, rounds,
-        converged)``."""
+        terms to its positions in the other frames held fixed, as a tether (their sum
+        is one quadratic, ``W |x - C|^2``).  Every accepted step lowers the whole
+        objective, so the result is never worse than the per-frame MAP it starts
+        from.  ``dim`` 3: rows are ``x, y, h``.  Returns ``(x, rounds, converged)``."""
         X = x0.reshape(-1, dim).copy()
         rows = len(X)
-        # per row, its temporal partners (rows of the same id in adjacent frames)
-        partners = [[] for _ in range(rows)]
-        for a, b in pairs:
-            partners[a].append(b)
-            partners[b].append(a)
+        coef = self.stencil
+        # per row, the stencils it is in and its place there
+        places = [[] for _ in range(rows)]
+        for s, st in enumerate(stencils):
+            for j, r in enumerate(st):
+                places[r].append((s, j))
         dcfg = self.config.map.dogleg
         radius = self.config.dogleg.initial_radius
         rounds, converged = 0, True
@@ -258,9 +371,21 @@ class BatchEngine:
                 lo, hi = offsets[t], offsets[t + 1]
                 if hi == lo:
                     continue
-                W = np.array([wt * len(partners[i]) for i in range(lo, hi)])
-                C = np.array([X[partners[i], :2].mean(axis=0) if partners[i] else X[i, :2]
-                              for i in range(lo, hi)])
+                # frame t's part of the objective, weights[t] (its posterior energy)
+                # plus the tether, divided by weights[t]: the frame problem's own units
+                w_t = 1.0 if weights is None else weights[t]
+                W, C = np.zeros(hi - lo), X[lo:hi, :2].copy()
+                for k, i in enumerate(range(lo, hi)):
+                    # wt |c_j x_i + rest|^2 = wt c_j^2 |x_i + rest / c_j|^2
+                    centres, w = [], []
+                    for s, j in places[i]:
+                        rest = sum(c * X[r, :2] for q, (c, r) in
+                                   enumerate(zip(coef, stencils[s])) if q != j)
+                        centres.append(-rest / coef[j])
+                        w.append(wt * coef[j] ** 2)
+                    if w:
+                        W[k] = sum(w) / w_t
+                        C[k] = np.average(centres, axis=0, weights=w)
                 problem = FrameProblem(self.model, self._frame_renderer(obs),
                                        heights=dim == 3)
                 res = problem.descend(X[lo:hi].ravel(), radius, dcfg,
@@ -278,6 +403,49 @@ class BatchEngine:
     def _frame_renderer(self, obs) -> SceneRenderer:
         self.model.set_observation(self._renderer, obs)
         return self._renderer
+
+
+def _chains(estimates, offsets) -> list[list[int]]:
+    """The tracks as chains of rows (in the stacked people of all frames): one id in
+    consecutive frames."""
+    chains, open_ = [], {}
+    for t, est in enumerate(estimates):
+        now = {}
+        for k, i in enumerate(est.ids):
+            chain = open_.get(int(i))
+            if chain is None:
+                chain = []
+                chains.append(chain)
+            chain.append(int(offsets[t] + k))
+            now[int(i)] = chain
+        open_ = now
+    return chains
+
+
+def _smooth_covariances(estimates, chains, offsets, order, curvature) -> None:
+    """Replace each person's ground covariance by its marginal under the batch
+    posterior's Laplace approximation: per track, the frames' information (the inverse
+    of the per-frame covariance, which is the weighted likelihood's, see
+    :meth:`BatchEngine.data_weights`) plus the temporal prior's curvature,
+    ``curvature D^T D`` on each axis, ``D`` the ``order``-th difference over the
+    track's frames; solved densely per track (two rows per frame)."""
+    if not offsets[-1]:
+        return
+    frame_of = np.repeat(np.arange(len(estimates)), np.diff(offsets))
+    cov = np.concatenate([e.covariances for e in estimates if e.n])
+    for chain in chains:
+        m = len(chain)
+        if m <= order:
+            continue
+        D = np.diff(np.eye(m), n=order, axis=0)
+        P = np.kron(curvature * D.T @ D, np.eye(2))
+        for i, r in enumerate(chain):
+            P[2 * i:2 * i + 2, 2 * i:2 * i + 2] += np.linalg.inv(cov[r])
+        C = np.linalg.inv(P)
+        for i, r in enumerate(chain):
+            c = C[2 * i:2 * i + 2, 2 * i:2 * i + 2]
+            t = frame_of[r]
+            estimates[t].covariances[r - offsets[t]] = 0.5 * (c + c.T)
 
 
 class BatchAdapter:

@@ -850,6 +850,29 @@ class MapEngine:
         H, _ = pixel_normal_equations(r, heights=_dims(X) == 3)
         return H + prior_normal_equations(m, X)[0]
 
+    def person_pixels(self, obs: Observation, X: np.ndarray) -> np.ndarray:
+        """The measured pixels (n,) each person of ``X`` covers in ``obs``: the ``N`` of
+        the shape-bias model (:func:`~bayestrack.models.tempering.shape_bias_factor`).
+
+        Parameters
+        ----------
+        obs : Observation
+            The frame at full resolution.
+        X : numpy.ndarray
+            The people, (n, 2) or (n, 3) with heights.
+
+        Returns
+        -------
+        numpy.ndarray
+            (n,) pixel counts; the renderer is left at ``X``.
+        """
+        X = np.asarray(X, float)
+        X = X if _dims(X) == 3 else X.reshape(-1, 2)
+        r = self._renderer(0, obs)
+        show(r, X)
+        seen = (r.ids >= 0) & (obs.weight > 0)
+        return np.bincount(r.ids[seen], minlength=len(X))[:len(X)]
+
     def estimate(self, index: int, obs: Observation, X: np.ndarray, iterations: int = 0,
                  converged: bool = True) -> FrameEstimate:
         """The :class:`FrameEstimate` of the configuration ``X`` (n, 2), or (n, 3) with
@@ -887,9 +910,8 @@ class MapEngine:
                                        converged=converged)
         d = _dims(X)
         cov = covariance_blocks(self._final_hessian(X, obs), self.config.dogleg.damping, d)
-        show(r, X)  # the Hessian may have rendered elsewhere; count each person's pixels
-        seen = (r.ids >= 0) & (obs.weight > 0)
-        pixels = np.bincount(r.ids[seen], minlength=len(X))[:len(X)]
+        # the Hessian may have rendered elsewhere
+        pixels = self.person_pixels(obs, X)
         cov = shape_bias_covariance(cov, pixels, self.config.effective_pixels,
                                     m.observation_model.tempering)
         gains = self._removal_gains(X, obs)

@@ -57,7 +57,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
-           "nees_tempering", "shape_bias_covariance", "SHAPE_BIAS_PIXELS"]
+           "nees_tempering", "shape_bias_factor", "shape_bias_covariance",
+           "SHAPE_BIAS_PIXELS"]
 
 #: ``n_eff`` of :func:`shape_bias_covariance` calibrated on realistic simulation
 #: (module notes).
@@ -173,6 +174,36 @@ def nees_tempering(errors: np.ndarray, covariances: np.ndarray) -> float:
     return float(min(1.0, 2.0 / np.mean(d2)))
 
 
+def shape_bias_factor(pixels, effective_pixels: float | None = SHAPE_BIAS_PIXELS,
+                      tempering: float = 1.0) -> np.ndarray:
+    """How many times the likelihood overstates the information in each person's
+    image: ``max(1, tau N / n_eff)`` (module notes).  A Laplace covariance times it is
+    :func:`shape_bias_covariance`; a data term divided by it is worth what the image
+    is (the batch engine weighs each frame's likelihood so, see
+    :mod:`bayestrack.inference.batch`).
+
+    Parameters
+    ----------
+    pixels : array_like
+        (n,) measured pixels each person's model covers.
+    effective_pixels : float or None
+        ``n_eff``; None gives ones (the independent-pixel likelihood taken as it is).
+    tempering : float
+        The likelihood's tempering tau.
+
+    Returns
+    -------
+    np.ndarray
+        (n,) factors, each at least 1.
+    """
+    pixels = np.asarray(pixels, float)
+    if effective_pixels is None:
+        return np.ones_like(pixels)
+    if not effective_pixels > 0:
+        raise ValueError("effective_pixels must be positive or None")
+    return np.maximum(1.0, tempering * pixels / effective_pixels)
+
+
 def shape_bias_covariance(covariances: np.ndarray, pixels: np.ndarray,
                           effective_pixels: float | None = SHAPE_BIAS_PIXELS,
                           tempering: float = 1.0) -> np.ndarray:
@@ -200,7 +231,5 @@ def shape_bias_covariance(covariances: np.ndarray, pixels: np.ndarray,
     C = np.asarray(covariances, dtype=float)
     if effective_pixels is None:
         return C
-    if not effective_pixels > 0:
-        raise ValueError("effective_pixels must be positive or None")
-    factor = np.maximum(1.0, tempering * np.asarray(pixels, float) / effective_pixels)
+    factor = shape_bias_factor(pixels, effective_pixels, tempering)
     return C * factor.reshape(-1, *([1] * (C.ndim - 1)))
