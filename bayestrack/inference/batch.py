@@ -172,9 +172,10 @@ class BatchEngine:
 
     @property
     def gamma(self) -> float:
-        """The temporal prior's ``gamma``: with ``BatchConfig.speed``, that of a step sd
-        of ``speed / fps`` metres per frame
-        (:func:`~bayestrack.models.priors.temporal_gamma`), else the model prior's."""
+        """The temporal prior's ``gamma``: that of a step sd of ``speed / fps`` metres
+        per frame (``order`` 1) or ``acceleration / fps^2`` (``order`` 2)
+        (:func:`~bayestrack.models.priors.temporal_gamma`); the model prior's when
+        that setting is None."""
         cfg, fps = self.config, self.model.rig.fps
         sd = (cfg.speed / fps if cfg.speed is not None else None) if cfg.order == 1 else \
             (cfg.acceleration / fps ** 2 if cfg.acceleration is not None else None)
@@ -189,7 +190,8 @@ class BatchEngine:
         return self.gamma / self.model.observation_model.energy_scale
 
     def data_weights(self, observations, estimates) -> np.ndarray:
-        """Each frame's weight on its likelihood (T,): one over the shape-bias factor
+        """Each frame's weight on its terms (T,; likelihood and priors, the temporal
+        prior apart): one over the shape-bias factor
         (:func:`~bayestrack.models.tempering.shape_bias_factor`) of the frame's mean
         person, at the ``estimates`` (the per-frame MAP); ones without
         ``BatchConfig.shape_bias`` or ``MapConfig.effective_pixels``, and for an
