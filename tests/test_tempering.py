@@ -133,3 +133,19 @@ def test_map_and_batch_ellipses_cover_realistic_errors():
     assert 0.8 <= cov["ellipse_coverage_90"] <= 0.97, cov
     assert 0.42 <= cov["ellipse_coverage_50"] <= 0.8, cov
     assert neg["ellipse_coverage_90"] < 0.2 and neg["mean_nees"] > 1e3, neg
+
+
+def test_shape_bias_factor_is_the_covariance_widening():
+    """One factor, two uses: map widens covariances by it, batch divides each frame's
+    data by it; at least 1 (never narrower than the Laplace covariance), ones without
+    ``effective_pixels``."""
+    from bayestrack.models.tempering import shape_bias_covariance, shape_bias_factor
+
+    pixels = np.array([0.0, 0.01, 600.0, 1500.0])
+    C = np.tile(np.eye(2) * 1e-8, (4, 1, 1))
+    f = shape_bias_factor(pixels, 0.03, tempering=0.5)
+    assert np.allclose(f, [1.0, 1.0, 1e4, 2.5e4])
+    assert np.allclose(shape_bias_covariance(C, pixels, 0.03, 0.5), C * f[:, None, None])
+    assert np.all(shape_bias_factor(pixels, None) == 1.0)
+    with pytest.raises(ValueError):
+        shape_bias_factor(pixels, 0.0)
