@@ -232,6 +232,8 @@ def _realistic(seed):
 
 
 class SimpleResult:
+    """Per-frame estimates where :func:`mot` wants a result."""
+
     def __init__(self, estimates):
         self.estimates = estimates
 
@@ -247,9 +249,9 @@ class SimpleResult:
 def test_batch_beats_per_frame_map_on_realistic_simulations(target):
     """On noisy realistic simulations the batch MAP (temporal prior of a 1 m/s walk at
     10 fps, each frame's data weighed by its shape-bias weight) is more accurate than
-    per-frame MAP, pooled over seeds by at least ``1 - target``, on no seed worse, and
-    with no more identity switches.  Measured: see the xfail's reason (shorter
-    sequences gain less: 14 frames, 1.00-0.95 per seed)."""
+    per-frame MAP, pooled over seeds by at least ``1 - target``, on no seed more than
+    2 % worse, and with no more identity switches.  Measured: see the xfail's reason
+    (shorter sequences gain less: 14 frames, 1.00-0.95 per seed)."""
     results = [_realistic(seed) for seed in REALISTIC_SEEDS]
     motp = np.array([[m["motp"] for m in r] for r in results])
     for per_frame, batch in results:
