@@ -260,3 +260,18 @@ def test_batch_beats_per_frame_map_on_realistic_simulations(target):
     # measured 0.99 of map's at worst: a margin for changes in map's own estimates
     assert np.all(motp[:, 1] <= 1.02 * motp[:, 0]), motp
     assert motp[:, 1].sum() <= target * motp[:, 0].sum(), motp
+
+
+@pytest.mark.parametrize("seed", [5, 7])
+def test_person_solver_converges_to_a_fixed_point(seed):
+    """Issue 14: the joint solver converges.  Every sweep of block coordinate descent
+    lowers the sequence objective, and given enough sweeps it stops at a fixed point:
+    a further sweep moves nobody by ``xtol``, so the cost no longer changes."""
+    from bayestrack.inference.batch import BatchConfig
+
+    scene, model, obs = sim_scene(seed, 3, 6)
+    costs = [BatchEngine(model, BatchConfig(sweeps=k)).fit(obs, 3).cost for k in (0, 1, 2, 12)]
+    assert all(b <= a + 1e-9 * abs(a) for a, b in zip(costs, costs[1:])), costs
+    assert costs[-1] < costs[0]
+    more = BatchEngine(model, BatchConfig(sweeps=13)).fit(obs, 3).cost
+    assert more == pytest.approx(costs[-1], rel=1e-12, abs=1e-9)
