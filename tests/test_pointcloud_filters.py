@@ -4,7 +4,9 @@ import pytest
 
 from bayestrack.geometry import Camera
 from bayestrack.pointcloud.cloud import depth_to_cloud
-from bayestrack.pointcloud.filters import (depth_voxel_grid, pass_through,
+from scipy.spatial import cKDTree
+
+from bayestrack.pointcloud.filters import (depth_voxel_grid, knn_distances, pass_through,
                                            points_of_voxel_groups,
                                            statistical_outlier_removal, voxel_grid)
 
@@ -117,3 +119,36 @@ def test_statistical_outlier_removal_known_set(seed):
 
 def test_statistical_outlier_removal_small_cloud_keeps_all():
     assert statistical_outlier_removal(np.zeros((5, 3)), k=8).all()
+
+
+def _kdtree_sor(pts, k, m):
+    """Reference: the k-d tree implementation the grid search replaced."""
+    dist, _ = cKDTree(pts).query(pts, k=k + 1)
+    mean_d = dist[:, 1:].mean(axis=1)
+    return dist[:, 1:], mean_d <= mean_d.mean() + m * mean_d.std(ddof=1)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("kind", ["blob", "duplicates", "flat", "lattice"])
+def test_knn_distances_equal_kdtree_to_the_bit(seed, kind):
+    """The grid search returns scipy's distances exactly, so the outlier mask is the
+    k-d tree's: on clouds with duplicates, a zero-thickness plane and a lattice (many
+    equal distances)."""
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(size=(2000, 3)) * rng.uniform(0.05, 3.0, 3)
+    if kind == "duplicates":
+        pts[:100] = pts[100:200]
+    elif kind == "flat":
+        pts[:, 2] = 0.5
+    elif kind == "lattice":
+        pts = np.round(pts / 0.06) * 0.06
+    k = int(rng.integers(1, 12))
+    ref, ref_mask = _kdtree_sor(pts, k, 1.5)
+    assert np.array_equal(knn_distances(pts, k), ref)
+    assert np.array_equal(statistical_outlier_removal(pts, k, 1.5), ref_mask)
+    assert not ref_mask.all()  # the masks compared do mark outliers
+
+
+def test_knn_distances_rejects_too_few_points():
+    with pytest.raises(ValueError):
+        knn_distances(np.zeros((3, 3)), 3)

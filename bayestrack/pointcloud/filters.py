@@ -13,10 +13,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
 __all__ = ["VoxelGrid", "voxel_grid", "depth_voxel_grid", "points_of_voxel_groups",
-           "pass_through", "statistical_outlier_removal"]
+           "pass_through", "knn_distances", "statistical_outlier_removal"]
 
 # Integer voxel coordinates are packed 21 bits each into one int64 key; the offset makes
 # them non-negative, which covers +-2^20 voxels (+-63 km at 6 cm leaves) per axis.
@@ -332,16 +331,191 @@ def pass_through(values: np.ndarray, low: float = -np.inf, high: float = np.inf)
         return np.isfinite(values) & (values >= low) & (values <= high)
 
 
+@njit(cache=True)
+def _cell_lists(points, lo, cell, nx, ny, nz):
+    """Points sorted by their cell of a dense ``nx x ny x nz`` grid of side ``cell``
+    from ``lo``: ``order`` and, per cell, ``start[c]:start[c + 1]`` into it."""
+    n = points.shape[0]
+    cid = np.empty(n, dtype=np.int64)
+    start = np.zeros(nx * ny * nz + 1, dtype=np.int64)
+    for i in range(n):
+        ix = min(int((points[i, 0] - lo[0]) / cell), nx - 1)
+        iy = min(int((points[i, 1] - lo[1]) / cell), ny - 1)
+        iz = min(int((points[i, 2] - lo[2]) / cell), nz - 1)
+        cid[i] = (ix * ny + iy) * nz + iz
+        start[cid[i] + 1] += 1
+    for c in range(nx * ny * nz):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        order[fill[cid[i]]] = i
+        fill[cid[i]] += 1
+    return order, start
+
+
+@njit(cache=True)
+def _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best):
+    """Squared distances, ascending, from sorted point ``ii`` to its ``len(best)``
+    nearest other points, into ``best``.
+
+    The query visits the cells in growing cubic shells around its own until its k-th
+    distance is below the distance to the nearest face of the visited cube that has
+    cells beyond it, so the result is exact whatever ``cell`` (which only sets the
+    speed)."""
+    k = best.shape[0]
+    last = k - 1
+    for b in range(k):
+        best[b] = np.inf
+    worst = np.inf
+    qx, qy, qz = sp[ii, 0], sp[ii, 1], sp[ii, 2]
+    cx = min(int((qx - lo[0]) / cell), nx - 1)
+    cy = min(int((qy - lo[1]) / cell), ny - 1)
+    cz = min(int((qz - lo[2]) / cell), nz - 1)
+    r = 0
+    while True:
+        for gx in range(max(cx - r, 0), min(cx + r, nx - 1) + 1):
+            x_face = gx == cx - r or gx == cx + r
+            for gy in range(max(cy - r, 0), min(cy + r, ny - 1) + 1):
+                # Inside the shell's x and y faces only its two z faces are new.
+                step = 1 if (x_face or gy == cy - r or gy == cy + r or r == 0) else 2 * r
+                for gz in range(cz - r, cz + r + 1, step):
+                    if gz < 0 or gz >= nz:
+                        continue
+                    c = (gx * ny + gy) * nz + gz
+                    for j in range(start[c], start[c + 1]):
+                        if j == ii:
+                            continue
+                        # scipy's order of operations, so the distances agree to the bit.
+                        dx = qx - sp[j, 0]
+                        dy = qy - sp[j, 1]
+                        dz = qz - sp[j, 2]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 < worst:
+                            b = last
+                            while b > 0 and best[b - 1] > d2:
+                                best[b] = best[b - 1]
+                                b -= 1
+                            best[b] = d2
+                            worst = best[last]
+        # Unvisited points lie beyond a face of the visited cube that has cells behind
+        # it; the margin covers the rounding of the binning.
+        bound = np.inf
+        if cx - r > 0:
+            bound = min(bound, qx - (lo[0] + (cx - r) * cell))
+        if cx + r < nx - 1:
+            bound = min(bound, lo[0] + (cx + r + 1) * cell - qx)
+        if cy - r > 0:
+            bound = min(bound, qy - (lo[1] + (cy - r) * cell))
+        if cy + r < ny - 1:
+            bound = min(bound, lo[1] + (cy + r + 1) * cell - qy)
+        if cz - r > 0:
+            bound = min(bound, qz - (lo[2] + (cz - r) * cell))
+        if cz + r < nz - 1:
+            bound = min(bound, lo[2] + (cz + r + 1) * cell - qz)
+        if bound == np.inf:
+            return  # the whole grid is visited
+        bound -= 1e-9 * cell
+        if bound > 0 and worst < bound * bound:
+            return
+        r += 1
+
+
+@njit(cache=True)
+def _knn_grid(points, cell):
+    """The points sorted by cell (``sp``, ``order``), the cell bounds ``start``, the
+    grid's corner ``lo`` and dimensions."""
+    n = points.shape[0]
+    lo = np.empty(3)
+    dims = np.empty(3, dtype=np.int64)
+    for a in range(3):
+        lo[a] = points[:, a].min()
+        dims[a] = int((points[:, a].max() - lo[a]) / cell) + 1
+    order, start = _cell_lists(points, lo, cell, dims[0], dims[1], dims[2])
+    sp = np.empty((n, 3))
+    for ii in range(n):
+        for a in range(3):
+            sp[ii, a] = points[order[ii], a]
+    return sp, order, start, lo, dims
+
+
+@njit(cache=True)
+def _knn_distances(points, k, cell):
+    """Distances to the ``k`` nearest other points of each point, ascending; queries
+    in cell order, so that neighbouring queries share cache lines."""
+    sp, order, start, lo, dims = _knn_grid(points, cell)
+    out = np.empty((points.shape[0], k))
+    best = np.empty(k)
+    for ii in range(points.shape[0]):
+        _knn_query(ii, sp, start, lo, cell, dims[0], dims[1], dims[2], best)
+        for b in range(k):
+            out[order[ii], b] = np.sqrt(best[b])
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _knn_distances_threaded(points, k, cell):
+    """:func:`_knn_distances` with the queries on numba's threads: each writes only its
+    own row, so the result does not depend on the thread count."""
+    sp, order, start, lo, dims = _knn_grid(points, cell)
+    out = np.empty((points.shape[0], k))
+    for ii in numba.prange(points.shape[0]):
+        best = np.empty(k)
+        _knn_query(ii, sp, start, lo, cell, dims[0], dims[1], dims[2], best)
+        for b in range(k):
+            out[order[ii], b] = np.sqrt(best[b])
+    return out
+
+
+def knn_distances(points: np.ndarray, k: int) -> np.ndarray:
+    """Distances from each point to its ``k`` nearest other points, ascending: the
+    same values, bit for bit, as scipy's ``cKDTree(points).query(points, k + 1)``
+    without its first column, from a grid of about one cell per point; the queries
+    run on numba's threads (``NUMBA_NUM_THREADS``), with the same result whatever
+    their number.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 3)
+        The points (N > k).
+    k : int
+        Neighbours per point.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, k)
+        The distances.
+    """
+    pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    n = len(pts)
+    if not 0 < k < n:
+        raise ValueError(f"need 0 < k < number of points, got k={k} for {n} points")
+    extent = pts.max(axis=0) - pts.min(axis=0)
+    # About one cell per point over the bounding box (for a surface cloud such as a
+    # voxelised depth image a few points per occupied cell); a flat or degenerate
+    # box gets cells as large as it takes to keep the grid within 4 cells per point.
+    cell = float(np.cbrt(np.prod(extent) / n))
+    top = float(extent.max())
+    if not cell > 0:
+        cell = top / n if top > 0 else 1.0
+    while np.prod(np.floor(extent / cell) + 1) > 4 * n + 64:
+        cell *= 1.5
+    # One thread: the serial kernel (a parallel one's scheduling costs more than it
+    # saves there).
+    kernel = _knn_distances_threaded if numba.get_num_threads() > 1 else _knn_distances
+    return kernel(pts, int(k), cell)
+
+
 def statistical_outlier_removal(points: np.ndarray, k: int = 8, std_mul: float = 2.0
                                 ) -> np.ndarray:
     """Mask of the inliers of PCL's StatisticalOutlierRemoval.
 
     For each point the mean distance to its ``k`` nearest neighbours (itself excluded,
-    from a scipy k-d tree) is computed; points whose mean distance exceeds the mean of
-    those distances plus ``std_mul`` standard deviations over the cloud are outliers.
-    The queries run on numba's threads (``numba.get_num_threads()``, so that
-    ``NUMBA_NUM_THREADS`` sets every kernel's cores); each point's neighbours are its
-    own query, so the mask is the same whatever the number.
+    :func:`knn_distances`, which equals a k-d tree's to the bit) is computed; points
+    whose mean distance exceeds the mean of those distances plus ``std_mul`` standard
+    deviations over the cloud are outliers.  The queries run on numba's threads
+    (``NUMBA_NUM_THREADS``); each point's neighbours are its own query, so the mask is
+    the same whatever the number.
 
     Parameters
     ----------
@@ -361,9 +535,7 @@ def statistical_outlier_removal(points: np.ndarray, k: int = 8, std_mul: float =
     n = len(pts)
     if n <= k:
         return np.ones(n, dtype=bool)
-    # k + 1 neighbours: the nearest is the point itself.
-    dist, _ = cKDTree(pts).query(pts, k=k + 1, workers=numba.get_num_threads())
-    mean_d = dist[:, 1:].mean(axis=1)
+    mean_d = knn_distances(pts, k).mean(axis=1)
     # PCL uses the sample standard deviation (n - 1).
     threshold = mean_d.mean() + std_mul * mean_d.std(ddof=1)
     return mean_d <= threshold
