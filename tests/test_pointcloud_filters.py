@@ -7,7 +7,7 @@ from bayestrack.pointcloud.cloud import depth_to_cloud
 from scipy.spatial import cKDTree
 
 from bayestrack.pointcloud.filters import (depth_voxel_grid, knn_distances, pass_through,
-                                           points_of_voxel_groups,
+                                           pixels_of_voxel_groups, points_of_voxel_groups,
                                            statistical_outlier_removal, voxel_grid)
 
 
@@ -90,6 +90,18 @@ def test_points_of_voxel_groups():
     label = np.array([1, 0, -1])  # voxels in order of first point
     groups = points_of_voxel_groups(vg, label, 2)
     assert [list(g) for g in groups] == [[1, 3], [0, 2]]
+
+
+def test_pixels_of_voxel_groups_are_the_groups_pixels_and_depths():
+    cam = _camera()
+    depth = np.random.default_rng(0).uniform(0.6, 4.0, cam.shape).astype(np.float32)
+    vg = depth_voxel_grid(depth, cam.normalized_coordinates, 0.2)
+    label = np.arange(len(vg)) % 4 - 1  # three groups and unlabelled voxels
+    flat_groups = points_of_voxel_groups(vg, label, 3)
+    for flat, (rows, z) in zip(flat_groups, pixels_of_voxel_groups(vg, label, 3, depth)):
+        assert rows.dtype == np.int32 and z.dtype == np.float64 and len(flat) > 0
+        np.testing.assert_array_equal(rows, np.column_stack(np.unravel_index(flat, cam.shape)))
+        np.testing.assert_array_equal(z, depth.ravel()[flat])
 
 
 def test_pass_through():

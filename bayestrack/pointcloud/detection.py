@@ -30,7 +30,7 @@ from bayestrack.errors import FrameError, UsageError
 from bayestrack.geometry import Camera
 from bayestrack.pointcloud.cloud import cloud_to_depth, read_pcd
 from bayestrack.pointcloud.clustering import MeanShiftResult, mean_shift
-from bayestrack.pointcloud.filters import (VoxelGrid, depth_voxel_grid, points_of_voxel_groups,
+from bayestrack.pointcloud.filters import (VoxelGrid, depth_voxel_grid, pixels_of_voxel_groups,
                                            statistical_outlier_removal)
 from bayestrack.pointcloud.fusion import fuse_detections
 from bayestrack.pointcloud.ground import Plane, height_tilt_pose, ransac_plane
@@ -532,22 +532,19 @@ class PointCloudDetector:
         label = np.full(len(vg), -1, dtype=np.int64)
         for k, cl in enumerate(accepted):
             label[cl.voxels] = k
-        groups = points_of_voxel_groups(vg, label, len(accepted))
-        depth_flat = np.asarray(depth).reshape(-1)
+        groups = pixels_of_voxel_groups(vg, label, len(accepted), depth)
         center = cam.center[:2]
         out = []
-        for cl, pix in zip(accepted, groups):
+        for cl, (pixels, z) in zip(accepted, groups):
             view = cl.mode - center
             dist = float(np.linalg.norm(view))
             along = view / dist if dist > 0 else np.array([0.0, 1.0])
             xy = cl.mode + cfg.center_offset * along
-            z = depth_flat[pix].astype(np.float64)
             zmed = float(np.median(z)) if len(z) else dist
             s_along = np.hypot(cfg.position_sigma, cfg.depth_noise * zmed ** 2)
             across = np.array([-along[1], along[0]])
             cov = (s_along ** 2 * np.outer(along, along)
                    + cfg.position_sigma ** 2 * np.outer(across, across))
-            pixels = np.column_stack([pix // cam.width, pix % cam.width]).astype(np.int32)
             out.append(PersonDetection(xy, float(cl.score), float(cl.features.height),
                                        cam.name, pixels, z, cov))
         return out

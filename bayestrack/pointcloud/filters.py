@@ -15,7 +15,8 @@ import numpy as np
 from numba import njit
 
 __all__ = ["VoxelGrid", "voxel_grid", "depth_voxel_grid", "points_of_voxel_groups",
-           "pass_through", "knn_distances", "statistical_outlier_removal"]
+           "pixels_of_voxel_groups", "pass_through", "knn_distances",
+           "statistical_outlier_removal"]
 
 # Integer voxel coordinates are packed 21 bits each into one int64 key; the offset makes
 # them non-negative, which covers +-2^20 voxels (+-63 km at 6 cm leaves) per axis.
@@ -583,3 +584,47 @@ def points_of_voxel_groups(grid: VoxelGrid, voxel_label: np.ndarray, n_groups: i
     label = np.ascontiguousarray(voxel_label, dtype=np.int64)
     out, bounds = _group_by_label(grid.inverse, label, int(n_groups))
     return [out[bounds[g]:bounds[g + 1]] for g in range(n_groups)]
+
+
+@njit(cache=True)
+def _pixel_rows(flat, width, depth_flat):
+    """Image rows ``(v, u)`` (int32) and float64 depths of flat pixel indices."""
+    n = flat.shape[0]
+    rows = np.empty((n, 2), dtype=np.int32)
+    z = np.empty(n)
+    for i in range(n):
+        p = flat[i]
+        rows[i, 0] = p // width
+        rows[i, 1] = p % width
+        z[i] = depth_flat[p]
+    return rows, z
+
+
+def pixels_of_voxel_groups(grid: VoxelGrid, voxel_label: np.ndarray, n_groups: int,
+                           depth: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """For each group of :func:`points_of_voxel_groups` on the voxel grid of the depth
+    image ``depth``, its pixels as rows ``(v, u)`` and their depths.
+
+    Parameters
+    ----------
+    grid : VoxelGrid
+        The voxel grid of ``depth`` (:func:`depth_voxel_grid`).
+    voxel_label : array_like of int, shape (M,)
+        Group of each voxel (-1: no group).
+    n_groups : int
+        Number of groups.
+    depth : numpy.ndarray, shape (H, W)
+        The depth image.
+
+    Returns
+    -------
+    list of (numpy.ndarray, numpy.ndarray)
+        Per group, the (N, 2) int32 pixel rows (ascending flat index) and the (N,)
+        float64 depths.
+    """
+    label = np.ascontiguousarray(voxel_label, dtype=np.int64)
+    flat, bounds = _group_by_label(grid.inverse, label, int(n_groups))
+    depth = np.asarray(depth)
+    rows, z = _pixel_rows(flat, depth.shape[1], np.ascontiguousarray(depth).reshape(-1))
+    return [(rows[bounds[g]:bounds[g + 1]], z[bounds[g]:bounds[g + 1]])
+            for g in range(n_groups)]
