@@ -68,3 +68,18 @@ def test_max_label_distance_and_empty_input():
     assert empty.modes.shape == (0, 2) and empty.labels.shape == (0,)
     with pytest.raises(ValueError):
         mean_shift(X, 0.0)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_labels_with_a_cut_equal_the_kdtree_labelling(seed):
+    """The direct nearest-mode scan gives the k-d tree's labels (the implementation it
+    replaced), the distance cut included, and the cut does leave points out."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(20 + seed)
+    X = _blobs(rng)
+    ours = mean_shift(X, 0.4, min_bin_freq=3, max_label_distance=0.25)
+    dist, ref = cKDTree(ours.modes).query(X, k=1)
+    ref[dist > 0.25] = -1
+    np.testing.assert_array_equal(ours.labels, ref)
+    assert (ref == -1).any() and (ref >= 0).any()

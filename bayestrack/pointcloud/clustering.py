@@ -134,6 +134,27 @@ def _climb(points, seeds, bandwidth, max_iter):
     return modes, support
 
 
+@njit(cache=True)
+def _nearest_mode(points, modes, max_distance):
+    """Index of the nearest mode of each point (the first on a tie), -1 when it is
+    farther than ``max_distance``; the distance is computed as scipy's k-d tree does
+    (``sqrt(dx^2 + dy^2)``), so the cut agrees with it to the bit."""
+    n = points.shape[0]
+    labels = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        best = np.inf
+        arg = -1
+        for m in range(modes.shape[0]):
+            d0 = points[i, 0] - modes[m, 0]
+            d1 = points[i, 1] - modes[m, 1]
+            d2 = d0 * d0 + d1 * d1
+            if d2 < best:
+                best = d2
+                arg = m
+        labels[i] = arg if np.sqrt(best) <= max_distance else -1
+    return labels
+
+
 def mean_shift(points: np.ndarray, bandwidth: float, seeds: np.ndarray | None = None,
                min_bin_freq: int = 1, max_iter: int = 300,
                max_label_distance: float = np.inf) -> MeanShiftResult:
@@ -197,7 +218,6 @@ def mean_shift(points: np.ndarray, bandwidth: float, seeds: np.ndarray | None = 
                 unique[tree.query_ball_point(modes[i], bandwidth)] = False
                 unique[i] = True
     modes, support = modes[unique], support[unique]
-    dist, labels = cKDTree(modes).query(pts, k=1, workers=1)
-    labels = labels.astype(np.int64)
-    labels[dist > max_label_distance] = -1
+    # A few dozen modes: a direct scan beats building and querying a tree.
+    labels = _nearest_mode(pts, np.ascontiguousarray(modes), float(max_label_distance))
     return MeanShiftResult(modes, support, labels)
