@@ -3,13 +3,19 @@
 Run:  NUMBA_NUM_THREADS=1 python benchmarks/bench_pointcloud.py [--repeat 100]
 
 Uses the real Kinect frame of shared/data/pcl-five-people (307,200 pixels) when it is
-there, else a synthetic 640x480 room.  Prints frames per second (target >= 30), each
-stage's share of the time, and, as a baseline measured in the same run, a numpy voxel
-grid (np.unique on integer voxel coordinates) against the fused numba one.
+there, else a synthetic 640x480 room.  Prints frames per second (targets: >= 60 on
+one thread, issue 17; >= 30, issue 16), each stage's share of the time, and, measured
+in the same run, the previous implementation of every stage that was replaced: the
+detector runs with the previous stages patched in and with the current ones, round
+after round alternately (so that a change of the machine's load hits both alike), its
+output is checked identical, and each stage's time is set against the previous one as
+a ratio.  Also the numpy voxel grid (np.unique on integer voxel coordinates) against
+the fused numba one.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import time
 from pathlib import Path
@@ -17,8 +23,10 @@ from pathlib import Path
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from scipy.spatial import cKDTree  # noqa: E402
 
-from bayestrack.pointcloud import PointCloudDetector  # noqa: E402
+from bayestrack.pointcloud import (PointCloudDetector, clustering, detection, filters,  # noqa: E402
+                                  planview)
 from bayestrack.pointcloud.cloud import depth_to_cloud  # noqa: E402
 from bayestrack.pointcloud.filters import depth_voxel_grid  # noqa: E402
 
@@ -51,35 +59,112 @@ def _numpy_voxel_grid(cam, depth, leaf, lo, hi):
     return sums / counts[:, None]
 
 
+# -- the previous implementations of the stages replaced (issue 17) ---------------
+def _previous_knn_distances(points, k):
+    """Outlier removal's neighbours from scipy's k-d tree (the grid search replaced it)."""
+    dist, _ = cKDTree(points).query(points, k=k + 1, workers=1)
+    return dist[:, 1:]
+
+
+def _previous_nearest_mode(points, modes, max_distance):
+    """Mean shift's labels from a k-d tree query (the direct scan replaced it)."""
+    dist, labels = cKDTree(modes).query(points, k=1, workers=1)
+    labels = labels.astype(np.int64)
+    labels[dist > max_distance] = -1
+    return labels
+
+
+def _previous_pixels_of_voxel_groups(grid, voxel_label, n_groups, depth):
+    """Detections' pixel rows by numpy's // and % (the numba gather replaced it)."""
+    width = depth.shape[1]
+    flat_depth = np.asarray(depth).reshape(-1)
+    return [(np.column_stack([p // width, p % width]).astype(np.int32),
+             flat_depth[p].astype(np.float64))
+            for p in filters.points_of_voxel_groups(grid, voxel_label, n_groups)]
+
+
+def _previous_extent(values):
+    """The clusters' 5-95 % extents from np.percentile (a numba sort replaced it)."""
+    if len(values) < 2:
+        return 0.0
+    lo, hi = np.percentile(values, [5, 95])
+    return float(hi - lo)
+
+
+PREVIOUS = [  # (module, name, previous implementation, the stage it is timed in)
+    (filters, "knn_distances", _previous_knn_distances, "outliers"),
+    (clustering, "_nearest_mode", _previous_nearest_mode, "mean_shift"),
+    (planview, "_extent", _previous_extent, "scoring"),
+    (detection, "pixels_of_voxel_groups", _previous_pixels_of_voxel_groups, "output"),
+]
+
+
+@contextlib.contextmanager
+def previous_stages():
+    """The detector with every replaced stage swapped back for its previous version."""
+    saved = [(mod, name, getattr(mod, name)) for mod, name, _, _ in PREVIOUS]
+    try:
+        for mod, name, old, _ in PREVIOUS:
+            setattr(mod, name, old)
+        yield
+    finally:
+        for mod, name, current in saved:
+            setattr(mod, name, current)
+
+
+def _output(found):
+    return [(d.xy, d.score, d.height, d.pixels, d.depths, d.cov) for d in found]
+
+
+def _identical(a, b) -> bool:
+    return len(a) == len(b) and all(
+        all(np.array_equal(x, y) for x, y in zip(p, q)) for p, q in zip(a, b))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=100)
     args = ap.parse_args()
     name, cam, depth = _frame()
-    det = PointCloudDetector()
-    det.detect_cloud(cam, depth)  # compile / load the numba cache
-    totals: dict[str, float] = {}
-    times = []
+    dets = {"previous": PointCloudDetector(), "current": PointCloudDetector()}
+    with previous_stages():
+        ref = _output(dets["previous"].detect_cloud(cam, depth))  # compile / load the cache
+    same = _identical(ref, _output(dets["current"].detect_cloud(cam, depth)))
+    totals = {k: {} for k in dets}
+    times = {k: [] for k in dets}
     for _ in range(args.repeat):
-        t0 = time.perf_counter()
-        found = det.detect_cloud(cam, depth)
-        times.append(time.perf_counter() - t0)
-        for k, v in det.stages[cam.name].timings.items():
-            totals[k] = totals.get(k, 0.0) + v
-    times = np.array(times)
-    st = det.stages[cam.name]
+        for which, det in dets.items():
+            with previous_stages() if which == "previous" else contextlib.nullcontext():
+                det.rng = np.random.default_rng(det.config.seed)
+                t0 = time.perf_counter()
+                found = det.detect_cloud(cam, depth)
+                times[which].append(time.perf_counter() - t0)
+            for k, v in det.stages[cam.name].timings.items():
+                totals[which][k] = totals[which].get(k, 0.0) + v
+            same &= _identical(ref, _output(found))
+    st = dets["current"].stages[cam.name]
     print(f"input: {name}, {depth.size} pixels, {int((depth > 0).sum())} valid, "
           f"{len(st.voxels)} voxels, {int(st.kept.sum())} kept, "
           f"{len(st.clusters)} clusters, {len(found)} people")
-    print(f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS')}")
-    print(f"detect_cloud: median {1e3 * np.median(times):.2f} ms, best {1e3 * times.min():.2f} ms"
-          f" -> {1 / np.median(times):.1f} fps (median), {1 / times.min():.1f} fps (best);"
-          f" target 30 fps")
-    whole = sum(totals.values())
-    print("stage shares:")
-    for k, v in totals.items():
-        print(f"  {k:<12s} {1e3 * v / args.repeat:7.2f} ms  {100 * v / whole:5.1f} %")
-    cfg = det.config
+    print(f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS')}, {args.repeat} rounds, "
+          f"previous and current alternated")
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    for which in dets:
+        t = np.array(times[which])
+        print(f"detect_cloud, {which + ':':9s} median {1e3 * med[which]:6.2f} ms, best "
+              f"{1e3 * t.min():6.2f} ms -> {1 / med[which]:5.1f} fps (median), "
+              f"{1 / t.min():5.1f} fps (best)")
+    print(f"speed-up {med['previous'] / med['current']:.2f}x (median times); output "
+          f"{'identical' if same else 'DIFFERS'} (targets: 60 fps issue 17, 30 fps issue 16)")
+    replaced = {stage: fn.__doc__.split(" (")[0] for _, _, fn, stage in PREVIOUS}
+    whole = {k: sum(v.values()) for k, v in totals.items()}
+    print(f"  {'stage':<12s} {'current':>9s} {'share':>7s} {'previous':>9s} {'ratio':>6s}")
+    for k, v in totals["current"].items():
+        old = totals["previous"][k]
+        note = f"  <- {replaced[k]}" if k in replaced else ""
+        print(f"  {k:<12s} {1e3 * v / args.repeat:6.2f} ms {100 * v / whole['current']:5.1f} % "
+              f"{1e3 * old / args.repeat:6.2f} ms {old / v:5.2f}x{note}")
+    cfg = dets["current"].config
     reps = max(5, args.repeat // 10)
     t0 = time.perf_counter()
     for _ in range(reps):
@@ -92,7 +177,7 @@ def main() -> int:
     t_nb = (time.perf_counter() - t0) / reps
     print(f"voxel grid baseline: numpy np.unique {1e3 * t_np:.2f} ms vs fused numba "
           f"{1e3 * t_nb:.2f} ms ({t_np / t_nb:.1f}x)")
-    return 0
+    return 0 if same else 1
 
 
 if __name__ == "__main__":

@@ -66,3 +66,20 @@ def test_furniture_tests_on_hand_made_clusters(seed):
     top = np.column_stack([rng.uniform(-0.4, 0.4, 500), rng.uniform(-0.3, 0.3, 500),
                            rng.normal(1.0, 0.005, 500)])
     assert furniture_reason(top, _features(top), rng) == "flat top"
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_extent_equals_numpys_percentiles_to_the_bit(seed):
+    """The numba 5-95 % extent is numpy's ``percentile(values, [5, 95])`` span exactly
+    (sizes where the 5 % and 95 % points fall on, below and above the half-way lerp),
+    and ties, on several scales."""
+    from bayestrack.pointcloud.planview import _extent
+
+    rng = np.random.default_rng(seed)
+    for n in list(range(2, 60)) + [97, 400, 1001]:
+        values = rng.normal(rng.uniform(-5, 5), rng.uniform(1e-3, 3), n)
+        if n % 3 == 0:
+            values = np.round(values, 1)  # ties
+        lo, hi = np.percentile(values, [5, 95])
+        assert _extent(values) == float(hi - lo), n
+    assert _extent(np.array([1.0])) == 0.0

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from bayestrack.pointcloud.ground import ransac_plane
 
@@ -118,11 +119,35 @@ class ClusterFeatures:
     plane_fraction: float = float("nan")
 
 
+@njit(cache=True)
+def _linear_percentile(ordered, q):
+    """numpy's default ("linear") percentile of the sorted ``ordered`` at fraction
+    ``q``, with numpy's operations (its two-sided lerp), so that it agrees to the bit."""
+    n = ordered.shape[0]
+    virtual = (n - 1) * q
+    below = np.floor(virtual)
+    if virtual >= n - 1:
+        return ordered[n - 1]
+    a = ordered[int(below)]
+    b = ordered[int(below) + 1]
+    gamma = virtual - below
+    if gamma >= 0.5:
+        return b - (b - a) * (1 - gamma)
+    return a + (b - a) * gamma
+
+
+@njit(cache=True)
+def _percentile_span(values):
+    ordered = np.sort(values)
+    return _linear_percentile(ordered, 0.95) - _linear_percentile(ordered, 0.05)
+
+
 def _extent(values: np.ndarray) -> float:
+    """5-95 % extent, ``np.diff(np.percentile(values, [5, 95]))`` (one sort in numba:
+    numpy's percentile costs more in overhead than the cluster's few hundred values)."""
     if len(values) < 2:
         return 0.0
-    lo, hi = np.percentile(values, [5, 95])
-    return float(hi - lo)
+    return float(_percentile_span(np.ascontiguousarray(values, dtype=np.float64)))
 
 
 def cluster_features(ground_xy: np.ndarray, heights: np.ndarray,
