@@ -23,6 +23,7 @@ from pathlib import Path
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
 from bayestrack.pointcloud import (PointCloudDetector, clustering, detection, filters,  # noqa: E402
@@ -83,6 +84,69 @@ def _previous_pixels_of_voxel_groups(grid, voxel_label, n_groups, depth):
             for p in filters.points_of_voxel_groups(grid, voxel_label, n_groups)]
 
 
+@njit(cache=True)
+def _previous_voxel_grid_kernel(depth, ncoords, leaf, min_depth, max_depth):
+    h, w = depth.shape
+    n = h * w
+    inv_leaf = 1.0 / leaf
+    keys = np.empty(n, dtype=np.int64)
+    valid = np.empty(n, dtype=np.bool_)
+    for v in range(h):
+        for u in range(w):
+            i = v * w + u
+            d = np.float64(depth[v, u])
+            ok = d >= min_depth and d <= max_depth
+            valid[i] = ok
+            if ok:
+                keys[i] = filters._voxel_key(ncoords[v, u, 0] * d, ncoords[v, u, 1] * d, d,
+                                             inv_leaf)
+    inverse, n_vox = filters._accumulate(keys, valid, n)
+    sums = np.zeros((n_vox, 3))
+    counts = np.zeros(n_vox, dtype=np.int64)
+    z2 = np.zeros(n_vox)
+    for v in range(h):
+        for u in range(w):
+            i = v * w + u
+            j = inverse[i]
+            if j >= 0:
+                d = np.float64(depth[v, u])
+                sums[j, 0] += ncoords[v, u, 0] * d
+                sums[j, 1] += ncoords[v, u, 1] * d
+                sums[j, 2] += d
+                z2[j] += d * d
+                counts[j] += 1
+    cent = np.empty((n_vox, 3))
+    for j in range(n_vox):
+        for a in range(3):
+            cent[j, a] = sums[j, a] / counts[j]
+    best = np.full(n_vox, np.inf)
+    rep = np.full(n_vox, -1, dtype=np.int64)
+    for v in range(h):
+        for u in range(w):
+            i = v * w + u
+            j = inverse[i]
+            if j < 0:
+                continue
+            d = np.float64(depth[v, u])
+            dd = ((ncoords[v, u, 0] * d - cent[j, 0]) ** 2
+                  + (ncoords[v, u, 1] * d - cent[j, 1]) ** 2 + (d - cent[j, 2]) ** 2)
+            if dd < best[j]:
+                best[j] = dd
+                rep[j] = i
+    return cent, counts, rep, inverse, z2
+
+
+def _previous_depth_voxel_grid(depth, normalized_coordinates, leaf, min_depth=0.0,
+                               max_depth=np.inf):
+    """The voxel grid with keys, assignment and sums in separate passes over the
+    pixels (one fused pass replaced them)."""
+    depth = np.ascontiguousarray(depth)
+    nc = np.ascontiguousarray(normalized_coordinates, dtype=np.float64)
+    lo = max(float(min_depth), np.nextafter(0.0, 1.0))
+    return filters.VoxelGrid(*_previous_voxel_grid_kernel(depth, nc, float(leaf), lo,
+                                                          float(max_depth)))
+
+
 def _previous_extent(values):
     """The clusters' 5-95 % extents from np.percentile (a numba sort replaced it)."""
     if len(values) < 2:
@@ -92,6 +156,7 @@ def _previous_extent(values):
 
 
 PREVIOUS = [  # (module, name, previous implementation, the stage it is timed in)
+    (detection, "depth_voxel_grid", _previous_depth_voxel_grid, "voxel_grid"),
     (filters, "knn_distances", _previous_knn_distances, "outliers"),
     (clustering, "_nearest_mode", _previous_nearest_mode, "mean_shift"),
     (planview, "_extent", _previous_extent, "scoring"),
@@ -112,8 +177,11 @@ def previous_stages():
             setattr(mod, name, current)
 
 
-def _output(found):
-    return [(d.xy, d.score, d.height, d.pixels, d.depths, d.cov) for d in found]
+def _output(found, stages):
+    vg = stages.voxels
+    return ([(d.xy, d.score, d.height, d.pixels, d.depths, d.cov) for d in found]
+            + [(vg.centroids, vg.counts, vg.representative, vg.inverse, vg.z2_sum,
+                stages.kept)])
 
 
 def _identical(a, b) -> bool:
@@ -128,8 +196,10 @@ def main() -> int:
     name, cam, depth = _frame()
     dets = {"previous": PointCloudDetector(), "current": PointCloudDetector()}
     with previous_stages():
-        ref = _output(dets["previous"].detect_cloud(cam, depth))  # compile / load the cache
-    same = _identical(ref, _output(dets["current"].detect_cloud(cam, depth)))
+        # compile / load the cache
+        ref = _output(dets["previous"].detect_cloud(cam, depth), dets["previous"].stages[cam.name])
+    same = _identical(ref, _output(dets["current"].detect_cloud(cam, depth),
+                                   dets["current"].stages[cam.name]))
     totals = {k: {} for k in dets}
     times = {k: [] for k in dets}
     for _ in range(args.repeat):
@@ -141,7 +211,7 @@ def main() -> int:
                 times[which].append(time.perf_counter() - t0)
             for k, v in det.stages[cam.name].timings.items():
                 totals[which][k] = totals[which].get(k, 0.0) + v
-            same &= _identical(ref, _output(found))
+            same &= _identical(ref, _output(found, det.stages[cam.name]))
     st = dets["current"].stages[cam.name]
     print(f"input: {name}, {depth.size} pixels, {int((depth > 0).sum())} valid, "
           f"{len(st.voxels)} voxels, {int(st.kept.sum())} kept, "

@@ -84,6 +84,33 @@ def test_depth_voxel_grid_equals_voxel_grid_of_cloud(seed):
     assert np.all((d[kept] >= 0.5) & (d[kept] <= 5.0))
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_depth_voxel_grid_of_smooth_surfaces_equals_voxel_grid_to_the_bit(seed):
+    """Smooth surfaces (a tilted floor, a wall, holes): long runs of pixels in one voxel
+    and keys shared with the row above, the cases the fused pass shortcuts; a table
+    that has to grow several times (leaf 2 cm)."""
+    rng = np.random.default_rng(seed)
+    cam = _camera(160, 120, 140.0)
+    v, u = np.mgrid[0:cam.height, 0:cam.width]
+    depth = (1.0 + 4.0 * v / cam.height + 0.5 * np.sin(u / 17.0 + seed)).astype(np.float32)
+    depth += rng.normal(0, 3e-3, depth.shape).astype(np.float32)
+    depth[:, rng.integers(0, cam.width, 10)] = 0
+    depth[rng.random(cam.shape) < 0.02] = np.nan
+    for leaf in (0.02, 0.06):
+        vg = depth_voxel_grid(depth, cam.normalized_coordinates, leaf, 0.5, 4.5)
+        cloud = depth_to_cloud(cam, depth, min_depth=0.5, max_depth=4.5)
+        ref = voxel_grid(cloud.points, leaf)
+        assert len(vg) > 2048 or leaf > 0.02
+        np.testing.assert_array_equal(vg.centroids, ref.centroids)
+        np.testing.assert_array_equal(vg.z2_sum, ref.z2_sum)
+        np.testing.assert_array_equal(vg.counts, ref.counts)
+        flat = cloud.flat_index
+        np.testing.assert_array_equal(vg.representative, flat[ref.representative])
+        inv = np.full(depth.size, -1)
+        inv[flat] = ref.inverse
+        np.testing.assert_array_equal(vg.inverse, inv)
+
+
 def test_points_of_voxel_groups():
     pts = np.array([[0.05, 0, 0], [0.5, 0, 0], [0.06, 0.01, 0], [0.55, 0, 0], [2, 2, 2]])
     vg = voxel_grid(pts, 0.1)

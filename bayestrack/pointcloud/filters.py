@@ -186,36 +186,101 @@ def _voxel_grid_points(points, leaf):
 
 
 @njit(cache=True)
+def _assign_depth(depth, ncoords, inv_leaf, min_depth, max_depth, start, table_keys,
+                  table_vox, inverse, sums, z2, counts, n_vox, row_keys):
+    """Back-project, pass-through, assign voxels and accumulate their sums in one
+    pass over the image rows from ``start`` on, until the table is half full
+    (``sums``, ``z2`` and ``counts`` hold that many voxels); returns (next row, voxel
+    count).  ``row_keys[v % 2]`` (2, W) holds the keys of row ``v`` (-1 where the
+    pixel is out), that of row ``start - 1`` on entry.
+
+    Consecutive pixels usually share a voxel, so the previous key is checked before
+    the table, and a voxel's running sums stay in registers while its run lasts (added
+    one pixel at a time, in pixel order, so they are the same sums to the bit)."""
+    h, w = depth.shape
+    limit = table_keys.shape[0] // 2
+    for v in range(start, h):
+        # A row needs at most w new voxels: stop before it when they might not fit.
+        if n_vox + w > limit:
+            return v, n_vox
+        last_key = np.int64(-1)
+        j = -1
+        above = (v - 1) * w
+        keys_above = row_keys[(v + 1) % 2]
+        keys_here = row_keys[v % 2]
+        sx = sy = sz = s2 = 0.0
+        cnt = 0
+        row = v * w
+        for u in range(w):
+            d = np.float64(depth[v, u])
+            # NaN fails both comparisons, so it goes with the out-of-range depths.
+            if not (d >= min_depth and d <= max_depth):
+                keys_here[u] = -1
+                continue
+            x = ncoords[v, u, 0] * d
+            y = ncoords[v, u, 1] * d
+            key = _voxel_key(x, y, d, inv_leaf)
+            if key != last_key:
+                if j >= 0:
+                    sums[j, 0], sums[j, 1], sums[j, 2], z2[j], counts[j] = sx, sy, sz, s2, cnt
+                # A key that is not the left neighbour's is most often the one above's
+                # (rows of the image cross the voxels' vertical faces), which saves
+                # most of the table's lookups.
+                if v > 0 and keys_above[u] == key:
+                    j = inverse[above + u]
+                else:
+                    j, new = _lookup(key, table_keys, table_vox, n_vox)
+                    if new:
+                        n_vox += 1
+                last_key = key
+                sx, sy, sz, s2, cnt = sums[j, 0], sums[j, 1], sums[j, 2], z2[j], counts[j]
+            inverse[row + u] = j
+            keys_here[u] = key
+            sx += x
+            sy += y
+            sz += d
+            s2 += d * d
+            cnt += 1
+        if j >= 0:
+            sums[j, 0], sums[j, 1], sums[j, 2], z2[j], counts[j] = sx, sy, sz, s2, cnt
+    return h, n_vox
+
+
+@njit(cache=True)
 def _voxel_grid_depth(depth, ncoords, leaf, min_depth, max_depth):
     h, w = depth.shape
     n = h * w
     inv_leaf = 1.0 / leaf
-    keys = np.empty(n, dtype=np.int64)
-    valid = np.empty(n, dtype=np.bool_)
-    for v in range(h):
-        for u in range(w):
-            i = v * w + u
-            d = np.float64(depth[v, u])
-            # NaN fails both comparisons, so it goes with the out-of-range depths.
-            ok = d >= min_depth and d <= max_depth
-            valid[i] = ok
-            if ok:
-                keys[i] = _voxel_key(ncoords[v, u, 0] * d, ncoords[v, u, 1] * d, d, inv_leaf)
-    inverse, n_vox = _accumulate(keys, valid, n)
-    sums = np.zeros((n_vox, 3))
-    counts = np.zeros(n_vox, dtype=np.int64)
-    z2 = np.zeros(n_vox)
-    for v in range(h):
-        for u in range(w):
-            i = v * w + u
-            j = inverse[i]
-            if j >= 0:
-                d = np.float64(depth[v, u])
-                sums[j, 0] += ncoords[v, u, 0] * d
-                sums[j, 1] += ncoords[v, u, 1] * d
-                sums[j, 2] += d
-                z2[j] += d * d
-                counts[j] += 1
+    size = 1 << 12
+    while size // 2 < w:
+        size *= 2
+    table_keys = np.full(size, -1, dtype=np.int64)
+    table_vox = np.empty(size, dtype=np.int64)
+    sums = np.zeros((size // 2, 3))
+    z2 = np.zeros(size // 2)
+    counts = np.zeros(size // 2, dtype=np.int64)
+    inverse = np.full(n, -1, dtype=np.int64)
+    row, n_vox = 0, 0
+    row_keys = np.full((2, w), -1, dtype=np.int64)
+    while True:
+        row, n_vox = _assign_depth(depth, ncoords, inv_leaf, min_depth, max_depth, row,
+                                   table_keys, table_vox, inverse, sums, z2, counts, n_vox,
+                                   row_keys)
+        if row >= h:
+            break
+        # Grown outside the hot loop: reassigning arrays inside it costs reference
+        # counting on every iteration.
+        table_keys, table_vox = _grow(table_keys, table_vox)
+        half = table_keys.shape[0] // 2
+        grown = np.zeros((half, 3))
+        grown[:n_vox] = sums[:n_vox]
+        sums = grown
+        grown_z2 = np.zeros(half)
+        grown_z2[:n_vox] = z2[:n_vox]
+        z2 = grown_z2
+        grown_counts = np.zeros(half, dtype=np.int64)
+        grown_counts[:n_vox] = counts[:n_vox]
+        counts = grown_counts
     cent = np.empty((n_vox, 3))
     for j in range(n_vox):
         for a in range(3):
@@ -234,7 +299,7 @@ def _voxel_grid_depth(depth, ncoords, leaf, min_depth, max_depth):
             if dd < best[j]:
                 best[j] = dd
                 rep[j] = i
-    return cent, counts, rep, inverse, z2
+    return cent, counts[:n_vox].copy(), rep, inverse, z2[:n_vox].copy()
 
 
 def voxel_grid(points: np.ndarray, leaf: float) -> VoxelGrid:
