@@ -27,7 +27,7 @@ from numba import njit  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
 from bayestrack.pointcloud import (PointCloudDetector, clustering, detection, filters,  # noqa: E402
-                                  planview)
+                                  ground, planview)
 from bayestrack.pointcloud.cloud import depth_to_cloud  # noqa: E402
 from bayestrack.pointcloud.filters import depth_voxel_grid  # noqa: E402
 
@@ -147,6 +147,12 @@ def _previous_depth_voxel_grid(depth, normalized_coordinates, leaf, min_depth=0.
                                                           float(max_depth)))
 
 
+def _previous_count_inliers(distances, offsets, threshold):
+    """RANSAC's inlier counts by numpy's abs, compare and sum (a numba pass replaced
+    them)."""
+    return (np.abs(distances + offsets) <= threshold).sum(axis=0)
+
+
 def _previous_extent(values):
     """The clusters' 5-95 % extents from np.percentile (a numba sort replaced it)."""
     if len(values) < 2:
@@ -159,6 +165,7 @@ PREVIOUS = [  # (module, name, previous implementation, the stage it is timed in
     (detection, "depth_voxel_grid", _previous_depth_voxel_grid, "voxel_grid"),
     (filters, "knn_distances", _previous_knn_distances, "outliers"),
     (clustering, "_nearest_mode", _previous_nearest_mode, "mean_shift"),
+    (ground, "_count_inliers", _previous_count_inliers, "ground"),
     (planview, "_extent", _previous_extent, "scoring"),
     (detection, "pixels_of_voxel_groups", _previous_pixels_of_voxel_groups, "output"),
 ]

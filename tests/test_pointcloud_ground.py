@@ -99,3 +99,21 @@ def test_height_tilt_pose(height, tilt):
     assert axis[1] > 0 and R[0] @ [0, 0, 1] == pytest.approx(0.0)  # forward +y, no roll
     # Image "down" has a downward world component.
     assert R[1][2] < 0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_inlier_counts_equal_the_vectorised_form(seed):
+    """RANSAC's per-hypothesis inlier counts (numba) are numpy's
+    ``(abs(D + offsets) <= threshold).sum(axis=0)``, ties at the threshold included."""
+    from bayestrack.pointcloud.ground import _count_inliers
+
+    rng = np.random.default_rng(seed)
+    D = rng.normal(0, 0.05, (500, 40))
+    offsets = rng.normal(0, 0.02, 40)
+    D[:20, 0] = 0.03 - offsets[0]  # exactly on the threshold
+    counts = _count_inliers(D, offsets, 0.03)
+    assert np.array_equal(counts, (np.abs(D + offsets) <= 0.03).sum(axis=0))
+    assert counts[0] >= 20 and counts.min() < counts.max()
+    pts = rng.normal(size=(300, 3))
+    plane, inliers = ransac_plane(pts, 0.5, rng=seed, iterations=30)
+    assert plane is not None and inliers.any()

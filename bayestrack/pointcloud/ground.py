@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from bayestrack.random import as_generator
 
@@ -99,6 +100,19 @@ def fit_plane(points: np.ndarray, orient: np.ndarray | None = None) -> Plane:
     return Plane(n, -n @ c)
 
 
+@njit(cache=True)
+def _count_inliers(distances, offsets, threshold):
+    """Per column j, how many ``|distances[i, j] + offsets[j]| <= threshold``: numpy's
+    element-wise arithmetic in one pass, without its three temporaries."""
+    n, m = distances.shape
+    counts = np.zeros(m, dtype=np.int64)
+    for i in range(n):
+        for j in range(m):
+            if abs(distances[i, j] + offsets[j]) <= threshold:
+                counts[j] += 1
+    return counts
+
+
 def ransac_plane(points: np.ndarray, threshold: float, rng=None, iterations: int = 100,
                  prior: Plane | None = None, max_angle: float = np.pi,
                  max_offset: float = np.inf, max_score_points: int = 4000
@@ -145,7 +159,11 @@ def ransac_plane(points: np.ndarray, threshold: float, rng=None, iterations: int
     rng = as_generator(rng)
     idx = rng.integers(0, n, size=(iterations, 3))
     p0, p1, p2 = pts[idx[:, 0]], pts[idx[:, 1]], pts[idx[:, 2]]
-    normals = np.cross(p1 - p0, p2 - p0)
+    a, b = p1 - p0, p2 - p0
+    # np.cross's own products and differences, without its overhead.
+    normals = np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                               a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                               a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
     norms = np.linalg.norm(normals, axis=1)
     ok = norms > 1e-9
     normals[ok] /= norms[ok, None]
@@ -161,7 +179,8 @@ def ransac_plane(points: np.ndarray, threshold: float, rng=None, iterations: int
     normals, offsets = normals[ok], offsets[ok]
     score_pts = pts if n <= max_score_points else pts[rng.choice(n, max_score_points,
                                                                  replace=False)]
-    counts = (np.abs(score_pts @ normals.T + offsets) <= threshold).sum(axis=0)
+    # The products stay numpy's (BLAS): the counts agree with the vectorised form.
+    counts = _count_inliers(score_pts @ normals.T, offsets, float(threshold))
     best = int(np.argmax(counts))
     plane = Plane(normals[best], offsets[best])
     inliers = np.abs(plane.distance(pts)) <= threshold
