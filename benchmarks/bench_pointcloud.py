@@ -161,22 +161,25 @@ def _previous_extent(values):
     return float(hi - lo)
 
 
-PREVIOUS = [  # (module, name, previous implementation, the stage it is timed in)
-    (detection, "depth_voxel_grid", _previous_depth_voxel_grid, "voxel_grid"),
-    (filters, "knn_distances", _previous_knn_distances, "outliers"),
-    (clustering, "_nearest_mode", _previous_nearest_mode, "mean_shift"),
-    (ground, "_count_inliers", _previous_count_inliers, "ground"),
-    (planview, "_extent", _previous_extent, "scoring"),
-    (detection, "pixels_of_voxel_groups", _previous_pixels_of_voxel_groups, "output"),
+PREVIOUS = [  # (module, name, previous implementation, the stage it is timed in, what)
+    (detection, "depth_voxel_grid", _previous_depth_voxel_grid, "voxel_grid",
+     "separate key, assignment and sum passes"),
+    (ground, "_count_inliers", _previous_count_inliers, "ground",
+     "numpy inlier counts (also in ceiling, scoring)"),
+    (filters, "knn_distances", _previous_knn_distances, "outliers", "scipy k-d tree"),
+    (clustering, "_nearest_mode", _previous_nearest_mode, "mean_shift", "k-d tree labels"),
+    (planview, "_extent", _previous_extent, "scoring", "np.percentile extents"),
+    (detection, "pixels_of_voxel_groups", _previous_pixels_of_voxel_groups, "output",
+     "numpy pixel rows"),
 ]
 
 
 @contextlib.contextmanager
 def previous_stages():
     """The detector with every replaced stage swapped back for its previous version."""
-    saved = [(mod, name, getattr(mod, name)) for mod, name, _, _ in PREVIOUS]
+    saved = [(mod, name, getattr(mod, name)) for mod, name, *_ in PREVIOUS]
     try:
-        for mod, name, old, _ in PREVIOUS:
+        for mod, name, old, *_ in PREVIOUS:
             setattr(mod, name, old)
         yield
     finally:
@@ -209,12 +212,14 @@ def main() -> int:
                                    dets["current"].stages[cam.name]))
     totals = {k: {} for k in dets}
     times = {k: [] for k in dets}
+    cpu = {k: [] for k in dets}
     for _ in range(args.repeat):
         for which, det in dets.items():
             with previous_stages() if which == "previous" else contextlib.nullcontext():
                 det.rng = np.random.default_rng(det.config.seed)
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 found = det.detect_cloud(cam, depth)
+                cpu[which].append(time.process_time() - c0)
                 times[which].append(time.perf_counter() - t0)
             for k, v in det.stages[cam.name].timings.items():
                 totals[which][k] = totals[which].get(k, 0.0) + v
@@ -226,19 +231,25 @@ def main() -> int:
     print(f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS')}, {args.repeat} rounds, "
           f"previous and current alternated")
     med = {k: float(np.median(v)) for k, v in times.items()}
+    med_cpu = {k: float(np.median(v)) for k, v in cpu.items()}
     for which in dets:
         t = np.array(times[which])
         print(f"detect_cloud, {which + ':':9s} median {1e3 * med[which]:6.2f} ms, best "
               f"{1e3 * t.min():6.2f} ms -> {1 / med[which]:5.1f} fps (median), "
-              f"{1 / t.min():5.1f} fps (best)")
-    print(f"speed-up {med['previous'] / med['current']:.2f}x (median times); output "
+              f"{1 / t.min():5.1f} fps (best); CPU time {1e3 * med_cpu[which]:6.2f} ms -> "
+              f"{1 / med_cpu[which]:5.1f} fps")
+    print(f"speed-up {med['previous'] / med['current']:.2f}x (median wall times), "
+          f"{med_cpu['previous'] / med_cpu['current']:.2f}x (median CPU times: the process's "
+          f"own, less hit by other jobs on a shared machine); output "
           f"{'identical' if same else 'DIFFERS'} (targets: 60 fps issue 17, 30 fps issue 16)")
-    replaced = {stage: fn.__doc__.split(" (")[0] for _, _, fn, stage in PREVIOUS}
+    replaced: dict[str, list[str]] = {}
+    for *_, stage, what in PREVIOUS:
+        replaced.setdefault(stage, []).append(what)
     whole = {k: sum(v.values()) for k, v in totals.items()}
     print(f"  {'stage':<12s} {'current':>9s} {'share':>7s} {'previous':>9s} {'ratio':>6s}")
     for k, v in totals["current"].items():
         old = totals["previous"][k]
-        note = f"  <- {replaced[k]}" if k in replaced else ""
+        note = f"  previous: {'; '.join(replaced[k])}" if k in replaced else ""
         print(f"  {k:<12s} {1e3 * v / args.repeat:6.2f} ms {100 * v / whole['current']:5.1f} % "
               f"{1e3 * old / args.repeat:6.2f} ms {old / v:5.2f}x{note}")
     cfg = dets["current"].config

@@ -397,8 +397,12 @@ class PointCloudDetector:
 
         areas = vg.z2_sum / (cam.K[0, 0] * cam.K[1, 1])
         accepted = []
+        # Members of every cluster at once: a stable sort keeps each cluster's points
+        # ascending, as np.nonzero(labels == k) lists them.
+        by_label = np.argsort(ms.labels, kind="stable")
+        bounds = np.searchsorted(ms.labels[by_label], np.arange(len(ms.modes) + 1))
         for k, mode in enumerate(ms.modes):
-            members = np.nonzero(ms.labels == k)[0]
+            members = by_label[bounds[k]:bounds[k + 1]]
             cl = ClusterStage(mode, idx[members])
             st.clusters.append(cl)
             self._judge(cl, cam, pts[cl.voxels], xy[members], h[cl.voxels], areas[cl.voxels])
@@ -492,7 +496,7 @@ class PointCloudDetector:
             return
         # Line of sight from the camera to the middle of the body.
         sight = cl.mode - cam.center[:2]
-        dist = float(np.linalg.norm(sight))
+        dist = _length(sight)
         elevation = np.arctan2(cam.center[2] - 0.5 * top, dist)
         mu_o = expected_occupancy(elevation, cfg.mu_o, cfg.mu_o_top)
         cl.score = gaussian_score(float(areas.sum()), top, mu_o, cfg.sigma_o, cfg.mu_h,
@@ -510,7 +514,7 @@ class PointCloudDetector:
         ``None``; fills ``cl.maps`` and ``cl.features``."""
         cfg = self.config
         sight = cl.mode - cam.center[:2]
-        dist = float(np.linalg.norm(sight))
+        dist = _length(sight)
         cl.maps = plan_view_maps(xy, h, areas, cfg.plan_cell)
         # Widths across the line of sight are silhouette widths; straight below the
         # camera there is no line of sight on the ground and the principal axis is used.
@@ -537,7 +541,7 @@ class PointCloudDetector:
         out = []
         for cl, (pixels, z) in zip(accepted, groups):
             view = cl.mode - center
-            dist = float(np.linalg.norm(view))
+            dist = _length(view)
             along = view / dist if dist > 0 else np.array([0.0, 1.0])
             xy = cl.mode + cfg.center_offset * along
             zmed = float(np.median(z)) if len(z) else dist
@@ -548,6 +552,12 @@ class PointCloudDetector:
             out.append(PersonDetection(xy, float(cl.score), float(cl.features.height),
                                        cam.name, pixels, z, cov))
         return out
+
+
+def _length(v: np.ndarray) -> float:
+    """``np.linalg.norm(v)`` of a vector by its own arithmetic (``sqrt(v . v)``),
+    without its overhead (it is called per cluster)."""
+    return float(np.sqrt(v.dot(v)))
 
 
 class _Clock:

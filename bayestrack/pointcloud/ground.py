@@ -37,7 +37,8 @@ class Plane:
 
     def __post_init__(self):
         n = np.asarray(self.normal, dtype=np.float64).reshape(3)
-        norm = np.linalg.norm(n)
+        # np.linalg.norm's own arithmetic for a vector, without its overhead.
+        norm = float(np.sqrt(n.dot(n)))
         if not norm > 0:
             raise ValueError("plane normal must be non-zero")
         object.__setattr__(self, "normal", n / norm)
