@@ -652,17 +652,31 @@ def points_of_voxel_groups(grid: VoxelGrid, voxel_label: np.ndarray, n_groups: i
 
 
 @njit(cache=True)
-def _pixel_rows(flat, width, depth_flat):
-    """Image rows ``(v, u)`` (int32) and float64 depths of flat pixel indices."""
-    n = flat.shape[0]
-    rows = np.empty((n, 2), dtype=np.int32)
-    z = np.empty(n)
-    for i in range(n):
-        p = flat[i]
-        rows[i, 0] = p // width
-        rows[i, 1] = p % width
-        z[i] = depth_flat[p]
-    return rows, z
+def _group_pixels(inverse, voxel_label, n_groups, depth):
+    """:func:`_group_by_label` over an image's pixels, straight to rows ``(v, u)``
+    (int32) and float64 depths (the nested loops give ``v`` and ``u`` without a
+    division per pixel)."""
+    h, w = depth.shape
+    counts = np.zeros(n_groups + 1, dtype=np.int64)
+    for i in range(h * w):
+        j = inverse[i]
+        if j >= 0 and voxel_label[j] >= 0:
+            counts[voxel_label[j] + 1] += 1
+    for g in range(n_groups):
+        counts[g + 1] += counts[g]
+    rows = np.empty((counts[n_groups], 2), dtype=np.int32)
+    z = np.empty(counts[n_groups])
+    fill = counts[:n_groups].copy()
+    for v in range(h):
+        for u in range(w):
+            j = inverse[v * w + u]
+            if j >= 0 and voxel_label[j] >= 0:
+                g = voxel_label[j]
+                rows[fill[g], 0] = v
+                rows[fill[g], 1] = u
+                z[fill[g]] = depth[v, u]
+                fill[g] += 1
+    return rows, z, counts
 
 
 def pixels_of_voxel_groups(grid: VoxelGrid, voxel_label: np.ndarray, n_groups: int,
@@ -688,8 +702,7 @@ def pixels_of_voxel_groups(grid: VoxelGrid, voxel_label: np.ndarray, n_groups: i
         float64 depths.
     """
     label = np.ascontiguousarray(voxel_label, dtype=np.int64)
-    flat, bounds = _group_by_label(grid.inverse, label, int(n_groups))
-    depth = np.asarray(depth)
-    rows, z = _pixel_rows(flat, depth.shape[1], np.ascontiguousarray(depth).reshape(-1))
+    rows, z, bounds = _group_pixels(grid.inverse, label, int(n_groups),
+                                    np.ascontiguousarray(depth))
     return [(rows[bounds[g]:bounds[g + 1]], z[bounds[g]:bounds[g + 1]])
             for g in range(n_groups)]
