@@ -421,6 +421,31 @@ def _cell_lists(points, lo, cell, nx, ny, nz):
 
 
 @njit(cache=True)
+def _within_visited(qx, qy, qz, cx, cy, cz, r, lo, cell, nx, ny, nz, worst):
+    """Whether squared distance ``worst`` from ``q`` (in cell ``c``) is below that of
+    every point outside the cube of cells within ``r`` of ``c``: unvisited points lie
+    beyond a face of the cube that has cells behind it (the margin covers the rounding
+    of the binning); with no such face the whole grid has been visited."""
+    bound = np.inf
+    if cx - r > 0:
+        bound = min(bound, qx - (lo[0] + (cx - r) * cell))
+    if cx + r < nx - 1:
+        bound = min(bound, lo[0] + (cx + r + 1) * cell - qx)
+    if cy - r > 0:
+        bound = min(bound, qy - (lo[1] + (cy - r) * cell))
+    if cy + r < ny - 1:
+        bound = min(bound, lo[1] + (cy + r + 1) * cell - qy)
+    if cz - r > 0:
+        bound = min(bound, qz - (lo[2] + (cz - r) * cell))
+    if cz + r < nz - 1:
+        bound = min(bound, lo[2] + (cz + r + 1) * cell - qz)
+    if bound == np.inf:
+        return True
+    bound -= 1e-9 * cell
+    return bound > 0 and worst < bound * bound
+
+
+@njit(cache=True)
 def _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best):
     """Squared distances, ascending, from sorted point ``ii`` to its ``len(best)``
     nearest other points, into ``best``.
@@ -464,25 +489,7 @@ def _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best):
                                 b -= 1
                             best[b] = d2
                             worst = best[last]
-        # Unvisited points lie beyond a face of the visited cube that has cells behind
-        # it; the margin covers the rounding of the binning.
-        bound = np.inf
-        if cx - r > 0:
-            bound = min(bound, qx - (lo[0] + (cx - r) * cell))
-        if cx + r < nx - 1:
-            bound = min(bound, lo[0] + (cx + r + 1) * cell - qx)
-        if cy - r > 0:
-            bound = min(bound, qy - (lo[1] + (cy - r) * cell))
-        if cy + r < ny - 1:
-            bound = min(bound, lo[1] + (cy + r + 1) * cell - qy)
-        if cz - r > 0:
-            bound = min(bound, qz - (lo[2] + (cz - r) * cell))
-        if cz + r < nz - 1:
-            bound = min(bound, lo[2] + (cz + r + 1) * cell - qz)
-        if bound == np.inf:
-            return  # the whole grid is visited
-        bound -= 1e-9 * cell
-        if bound > 0 and worst < bound * bound:
+        if _within_visited(qx, qy, qz, cx, cy, cz, r, lo, cell, nx, ny, nz, worst):
             return
         r += 1
 
@@ -507,15 +514,58 @@ def _knn_grid(points, cell):
 
 @njit(cache=True)
 def _knn_distances(points, k, cell):
-    """Distances to the ``k`` nearest other points of each point, ascending; queries
-    in cell order, so that neighbouring queries share cache lines."""
+    """Distances to the ``k`` nearest other points of each point, ascending, cell by
+    cell: the points of the 3x3x3 cells around a cell are gathered once for all the
+    queries in it, and a query whose k-th distance is not within that cube's faces
+    (few: isolated points) continues with :func:`_knn_query`'s growing shells."""
     sp, order, start, lo, dims = _knn_grid(points, cell)
-    out = np.empty((points.shape[0], k))
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    n = points.shape[0]
+    out = np.empty((n, k))
     best = np.empty(k)
-    for ii in range(points.shape[0]):
-        _knn_query(ii, sp, start, lo, cell, dims[0], dims[1], dims[2], best)
-        for b in range(k):
-            out[order[ii], b] = np.sqrt(best[b])
+    near = np.empty((n, 3))
+    near_index = np.empty(n, dtype=np.int64)
+    last = k - 1
+    for c in range(nx * ny * nz):
+        if start[c] == start[c + 1]:
+            continue
+        cx = c // (ny * nz)
+        cy = (c // nz) % ny
+        cz = c % nz
+        m = 0
+        for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
+            for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+                column = (gx * ny + gy) * nz
+                for j in range(start[column + max(cz - 1, 0)],
+                               start[column + min(cz + 1, nz - 1) + 1]):
+                    near[m, 0] = sp[j, 0]
+                    near[m, 1] = sp[j, 1]
+                    near[m, 2] = sp[j, 2]
+                    near_index[m] = j
+                    m += 1
+        for ii in range(start[c], start[c + 1]):
+            qx, qy, qz = sp[ii, 0], sp[ii, 1], sp[ii, 2]
+            for b in range(k):
+                best[b] = np.inf
+            worst = np.inf
+            for t in range(m):
+                if near_index[t] == ii:
+                    continue
+                dx = qx - near[t, 0]
+                dy = qy - near[t, 1]
+                dz = qz - near[t, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 < worst:
+                    b = last
+                    while b > 0 and best[b - 1] > d2:
+                        best[b] = best[b - 1]
+                        b -= 1
+                    best[b] = d2
+                    worst = best[last]
+            if not _within_visited(qx, qy, qz, cx, cy, cz, 1, lo, cell, nx, ny, nz, worst):
+                _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best)
+            for b in range(k):
+                out[order[ii], b] = np.sqrt(best[b])
     return out
 
 
