@@ -9,8 +9,10 @@ in the same run, the previous implementation of every stage that was replaced: t
 detector runs with the previous stages patched in and with the current ones, round
 after round alternately (so that a change of the machine's load hits both alike), its
 output is checked identical, and each stage's time is set against the previous one as
-a ratio.  Also the numpy voxel grid (np.unique on integer voxel coordinates) against
-the fused numba one.
+a ratio.  Frame times are given as wall time and as the process's CPU time (on a
+machine shared with other jobs the wall time also counts the waits for a core).  Also
+the numpy voxel grid (np.unique on integer voxel coordinates) against the fused numba
+one.  Exits 1 when the two outputs differ.
 """
 from __future__ import annotations
 
@@ -26,8 +28,8 @@ import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
-from bayestrack.pointcloud import (PointCloudDetector, clustering, detection, filters,  # noqa: E402
-                                  ground, planview)
+from bayestrack.pointcloud import (  # noqa: E402
+    PointCloudDetector, clustering, detection, filters, ground, planview)
 from bayestrack.pointcloud.cloud import depth_to_cloud  # noqa: E402
 from bayestrack.pointcloud.filters import depth_voxel_grid  # noqa: E402
 

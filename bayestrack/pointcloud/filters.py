@@ -658,7 +658,8 @@ def statistical_outlier_removal(points: np.ndarray, k: int = 8, std_mul: float =
 
 
 @njit(cache=True)
-def _group_by_label(inverse, voxel_label, n_groups):
+def _group_bounds(inverse, voxel_label, n_groups):
+    """Counting sort's bounds: group g's points go to ``counts[g]:counts[g + 1]``."""
     counts = np.zeros(n_groups + 1, dtype=np.int64)
     for i in range(inverse.shape[0]):
         j = inverse[i]
@@ -666,6 +667,12 @@ def _group_by_label(inverse, voxel_label, n_groups):
             counts[voxel_label[j] + 1] += 1
     for g in range(n_groups):
         counts[g + 1] += counts[g]
+    return counts
+
+
+@njit(cache=True)
+def _group_by_label(inverse, voxel_label, n_groups):
+    counts = _group_bounds(inverse, voxel_label, n_groups)
     out = np.empty(counts[n_groups], dtype=np.int64)
     fill = counts[:n_groups].copy()
     for i in range(inverse.shape[0]):
@@ -707,13 +714,7 @@ def _group_pixels(inverse, voxel_label, n_groups, depth):
     (int32) and float64 depths (the nested loops give ``v`` and ``u`` without a
     division per pixel)."""
     h, w = depth.shape
-    counts = np.zeros(n_groups + 1, dtype=np.int64)
-    for i in range(h * w):
-        j = inverse[i]
-        if j >= 0 and voxel_label[j] >= 0:
-            counts[voxel_label[j] + 1] += 1
-    for g in range(n_groups):
-        counts[g + 1] += counts[g]
+    counts = _group_bounds(inverse, voxel_label, n_groups)
     rows = np.empty((counts[n_groups], 2), dtype=np.int32)
     z = np.empty(counts[n_groups])
     fill = counts[:n_groups].copy()
