@@ -3,8 +3,11 @@
 The voxel grid is the first stage and the only one that sees every pixel, so it runs
 as one numba pass that hashes integer voxel coordinates into an open-addressing table
 (no sort).  For an organised depth image :func:`depth_voxel_grid` fuses
-back-projection, the pass-through on depth and the voxel grid into that single pass,
-so a 640x480 frame is never materialised as a float cloud.
+back-projection, the pass-through on depth and the voxel grid (keys, assignment and
+sums) into that single pass, so a 640x480 frame is never materialised as a float
+cloud; a second pass picks each voxel's representative pixel.  Outlier removal finds
+its k nearest neighbours on a uniform grid of cells, exactly (the same distances as a
+k-d tree, to the bit) and faster on the few thousand voxels it sees.
 """
 from __future__ import annotations
 
