@@ -4,8 +4,10 @@ import pytest
 
 from bayestrack.geometry import Camera
 from bayestrack.pointcloud.cloud import depth_to_cloud
-from bayestrack.pointcloud.filters import (depth_voxel_grid, pass_through,
-                                           points_of_voxel_groups,
+from scipy.spatial import cKDTree
+
+from bayestrack.pointcloud.filters import (depth_voxel_grid, knn_distances, pass_through,
+                                           pixels_of_voxel_groups, points_of_voxel_groups,
                                            statistical_outlier_removal, voxel_grid)
 
 
@@ -82,12 +84,51 @@ def test_depth_voxel_grid_equals_voxel_grid_of_cloud(seed):
     assert np.all((d[kept] >= 0.5) & (d[kept] <= 5.0))
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_depth_voxel_grid_of_smooth_surfaces_equals_voxel_grid_to_the_bit(seed):
+    """Smooth surfaces (a tilted floor, a wall, holes): long runs of pixels in one voxel
+    and keys shared with the row above, the cases the fused pass shortcuts; a table
+    that has to grow several times (leaf 2 cm)."""
+    rng = np.random.default_rng(seed)
+    cam = _camera(160, 120, 140.0)
+    v, u = np.mgrid[0:cam.height, 0:cam.width]
+    depth = (1.0 + 4.0 * v / cam.height + 0.5 * np.sin(u / 17.0 + seed)).astype(np.float32)
+    depth += rng.normal(0, 3e-3, depth.shape).astype(np.float32)
+    depth[:, rng.integers(0, cam.width, 10)] = 0
+    depth[rng.random(cam.shape) < 0.02] = np.nan
+    for leaf in (0.02, 0.06):
+        vg = depth_voxel_grid(depth, cam.normalized_coordinates, leaf, 0.5, 4.5)
+        cloud = depth_to_cloud(cam, depth, min_depth=0.5, max_depth=4.5)
+        ref = voxel_grid(cloud.points, leaf)
+        assert len(vg) > 2048 or leaf > 0.02
+        np.testing.assert_array_equal(vg.centroids, ref.centroids)
+        np.testing.assert_array_equal(vg.z2_sum, ref.z2_sum)
+        np.testing.assert_array_equal(vg.counts, ref.counts)
+        flat = cloud.flat_index
+        np.testing.assert_array_equal(vg.representative, flat[ref.representative])
+        inv = np.full(depth.size, -1)
+        inv[flat] = ref.inverse
+        np.testing.assert_array_equal(vg.inverse, inv)
+
+
 def test_points_of_voxel_groups():
     pts = np.array([[0.05, 0, 0], [0.5, 0, 0], [0.06, 0.01, 0], [0.55, 0, 0], [2, 2, 2]])
     vg = voxel_grid(pts, 0.1)
     label = np.array([1, 0, -1])  # voxels in order of first point
     groups = points_of_voxel_groups(vg, label, 2)
     assert [list(g) for g in groups] == [[1, 3], [0, 2]]
+
+
+def test_pixels_of_voxel_groups_are_the_groups_pixels_and_depths():
+    cam = _camera()
+    depth = np.random.default_rng(0).uniform(0.6, 4.0, cam.shape).astype(np.float32)
+    vg = depth_voxel_grid(depth, cam.normalized_coordinates, 0.2)
+    label = np.arange(len(vg)) % 4 - 1  # three groups and unlabelled voxels
+    flat_groups = points_of_voxel_groups(vg, label, 3)
+    for flat, (rows, z) in zip(flat_groups, pixels_of_voxel_groups(vg, label, 3, depth)):
+        assert rows.dtype == np.int32 and z.dtype == np.float64 and len(flat) > 0
+        np.testing.assert_array_equal(rows, np.column_stack(np.unravel_index(flat, cam.shape)))
+        np.testing.assert_array_equal(z, depth.ravel()[flat])
 
 
 def test_pass_through():
@@ -117,3 +158,36 @@ def test_statistical_outlier_removal_known_set(seed):
 
 def test_statistical_outlier_removal_small_cloud_keeps_all():
     assert statistical_outlier_removal(np.zeros((5, 3)), k=8).all()
+
+
+def _kdtree_sor(pts, k, m):
+    """Reference: the k-d tree implementation the grid search replaced."""
+    dist, _ = cKDTree(pts).query(pts, k=k + 1)
+    mean_d = dist[:, 1:].mean(axis=1)
+    return dist[:, 1:], mean_d <= mean_d.mean() + m * mean_d.std(ddof=1)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("kind", ["blob", "duplicates", "flat", "lattice"])
+def test_knn_distances_equal_kdtree_to_the_bit(seed, kind):
+    """The grid search returns scipy's distances exactly, so the outlier mask is the
+    k-d tree's: on clouds with duplicates, a zero-thickness plane and a lattice (many
+    equal distances)."""
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(size=(2000, 3)) * rng.uniform(0.05, 3.0, 3)
+    if kind == "duplicates":
+        pts[:100] = pts[100:200]
+    elif kind == "flat":
+        pts[:, 2] = 0.5
+    elif kind == "lattice":
+        pts = np.round(pts / 0.06) * 0.06
+    k = int(rng.integers(1, 12))
+    ref, ref_mask = _kdtree_sor(pts, k, 1.5)
+    assert np.array_equal(knn_distances(pts, k), ref)
+    assert np.array_equal(statistical_outlier_removal(pts, k, 1.5), ref_mask)
+    assert not ref_mask.all()  # the masks compared do mark outliers
+
+
+def test_knn_distances_rejects_too_few_points():
+    with pytest.raises(ValueError):
+        knn_distances(np.zeros((3, 3)), 3)

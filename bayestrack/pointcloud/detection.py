@@ -30,7 +30,7 @@ from bayestrack.errors import FrameError, UsageError
 from bayestrack.geometry import Camera
 from bayestrack.pointcloud.cloud import cloud_to_depth, read_pcd
 from bayestrack.pointcloud.clustering import MeanShiftResult, mean_shift
-from bayestrack.pointcloud.filters import (VoxelGrid, depth_voxel_grid, points_of_voxel_groups,
+from bayestrack.pointcloud.filters import (VoxelGrid, depth_voxel_grid, pixels_of_voxel_groups,
                                            statistical_outlier_removal)
 from bayestrack.pointcloud.fusion import fuse_detections
 from bayestrack.pointcloud.ground import Plane, height_tilt_pose, ransac_plane
@@ -397,8 +397,12 @@ class PointCloudDetector:
 
         areas = vg.z2_sum / (cam.K[0, 0] * cam.K[1, 1])
         accepted = []
+        # Members of every cluster at once: a stable sort keeps each cluster's points
+        # ascending, as np.nonzero(labels == k) lists them.
+        by_label = np.argsort(ms.labels, kind="stable")
+        bounds = np.searchsorted(ms.labels[by_label], np.arange(len(ms.modes) + 1))
         for k, mode in enumerate(ms.modes):
-            members = np.nonzero(ms.labels == k)[0]
+            members = by_label[bounds[k]:bounds[k + 1]]
             cl = ClusterStage(mode, idx[members])
             st.clusters.append(cl)
             self._judge(cl, cam, pts[cl.voxels], xy[members], h[cl.voxels], areas[cl.voxels])
@@ -492,7 +496,7 @@ class PointCloudDetector:
             return
         # Line of sight from the camera to the middle of the body.
         sight = cl.mode - cam.center[:2]
-        dist = float(np.linalg.norm(sight))
+        dist = _length(sight)
         elevation = np.arctan2(cam.center[2] - 0.5 * top, dist)
         mu_o = expected_occupancy(elevation, cfg.mu_o, cfg.mu_o_top)
         cl.score = gaussian_score(float(areas.sum()), top, mu_o, cfg.sigma_o, cfg.mu_h,
@@ -510,7 +514,7 @@ class PointCloudDetector:
         ``None``; fills ``cl.maps`` and ``cl.features``."""
         cfg = self.config
         sight = cl.mode - cam.center[:2]
-        dist = float(np.linalg.norm(sight))
+        dist = _length(sight)
         cl.maps = plan_view_maps(xy, h, areas, cfg.plan_cell)
         # Widths across the line of sight are silhouette widths; straight below the
         # camera there is no line of sight on the ground and the principal axis is used.
@@ -532,25 +536,28 @@ class PointCloudDetector:
         label = np.full(len(vg), -1, dtype=np.int64)
         for k, cl in enumerate(accepted):
             label[cl.voxels] = k
-        groups = points_of_voxel_groups(vg, label, len(accepted))
-        depth_flat = np.asarray(depth).reshape(-1)
+        groups = pixels_of_voxel_groups(vg, label, len(accepted), depth)
         center = cam.center[:2]
         out = []
-        for cl, pix in zip(accepted, groups):
+        for cl, (pixels, z) in zip(accepted, groups):
             view = cl.mode - center
-            dist = float(np.linalg.norm(view))
+            dist = _length(view)
             along = view / dist if dist > 0 else np.array([0.0, 1.0])
             xy = cl.mode + cfg.center_offset * along
-            z = depth_flat[pix].astype(np.float64)
             zmed = float(np.median(z)) if len(z) else dist
             s_along = np.hypot(cfg.position_sigma, cfg.depth_noise * zmed ** 2)
             across = np.array([-along[1], along[0]])
             cov = (s_along ** 2 * np.outer(along, along)
                    + cfg.position_sigma ** 2 * np.outer(across, across))
-            pixels = np.column_stack([pix // cam.width, pix % cam.width]).astype(np.int32)
             out.append(PersonDetection(xy, float(cl.score), float(cl.features.height),
                                        cam.name, pixels, z, cov))
         return out
+
+
+def _length(v: np.ndarray) -> float:
+    """``np.linalg.norm(v)`` of a vector by its own arithmetic (``sqrt(v . v)``),
+    without its overhead (it is called per cluster)."""
+    return float(np.sqrt(v.dot(v)))
 
 
 class _Clock:

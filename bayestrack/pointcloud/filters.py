@@ -3,8 +3,11 @@
 The voxel grid is the first stage and the only one that sees every pixel, so it runs
 as one numba pass that hashes integer voxel coordinates into an open-addressing table
 (no sort).  For an organised depth image :func:`depth_voxel_grid` fuses
-back-projection, the pass-through on depth and the voxel grid into that single pass,
-so a 640x480 frame is never materialised as a float cloud.
+back-projection, the pass-through on depth and the voxel grid (keys, assignment and
+sums) into that single pass, so a 640x480 frame is never materialised as a float
+cloud; a second pass picks each voxel's representative pixel.  Outlier removal finds
+its k nearest neighbours on a uniform grid of cells, exactly (the same distances as a
+k-d tree, to the bit) and faster on the few thousand voxels it sees.
 """
 from __future__ import annotations
 
@@ -13,10 +16,10 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
 __all__ = ["VoxelGrid", "voxel_grid", "depth_voxel_grid", "points_of_voxel_groups",
-           "pass_through", "statistical_outlier_removal"]
+           "pixels_of_voxel_groups", "pass_through", "knn_distances",
+           "statistical_outlier_removal"]
 
 # Integer voxel coordinates are packed 21 bits each into one int64 key; the offset makes
 # them non-negative, which covers +-2^20 voxels (+-63 km at 6 cm leaves) per axis.
@@ -186,36 +189,101 @@ def _voxel_grid_points(points, leaf):
 
 
 @njit(cache=True)
+def _assign_depth(depth, ncoords, inv_leaf, min_depth, max_depth, start, table_keys,
+                  table_vox, inverse, sums, z2, counts, n_vox, row_keys):
+    """Back-project, pass-through, assign voxels and accumulate their sums in one
+    pass over the image rows from ``start`` on, until the table is half full
+    (``sums``, ``z2`` and ``counts`` hold that many voxels); returns (next row, voxel
+    count).  ``row_keys[v % 2]`` (2, W) holds the keys of row ``v`` (-1 where the
+    pixel is out), that of row ``start - 1`` on entry.
+
+    Consecutive pixels usually share a voxel, so the previous key is checked before
+    the table, and a voxel's running sums stay in registers while its run lasts (added
+    one pixel at a time, in pixel order, so they are the same sums to the bit)."""
+    h, w = depth.shape
+    limit = table_keys.shape[0] // 2
+    for v in range(start, h):
+        # A row needs at most w new voxels: stop before it when they might not fit.
+        if n_vox + w > limit:
+            return v, n_vox
+        last_key = np.int64(-1)
+        j = -1
+        above = (v - 1) * w
+        keys_above = row_keys[(v + 1) % 2]
+        keys_here = row_keys[v % 2]
+        sx = sy = sz = s2 = 0.0
+        cnt = 0
+        row = v * w
+        for u in range(w):
+            d = np.float64(depth[v, u])
+            # NaN fails both comparisons, so it goes with the out-of-range depths.
+            if not (d >= min_depth and d <= max_depth):
+                keys_here[u] = -1
+                continue
+            x = ncoords[v, u, 0] * d
+            y = ncoords[v, u, 1] * d
+            key = _voxel_key(x, y, d, inv_leaf)
+            if key != last_key:
+                if j >= 0:
+                    sums[j, 0], sums[j, 1], sums[j, 2], z2[j], counts[j] = sx, sy, sz, s2, cnt
+                # A key that is not the left neighbour's is most often the one above's
+                # (rows of the image cross the voxels' vertical faces), which saves
+                # most of the table's lookups.
+                if v > 0 and keys_above[u] == key:
+                    j = inverse[above + u]
+                else:
+                    j, new = _lookup(key, table_keys, table_vox, n_vox)
+                    if new:
+                        n_vox += 1
+                last_key = key
+                sx, sy, sz, s2, cnt = sums[j, 0], sums[j, 1], sums[j, 2], z2[j], counts[j]
+            inverse[row + u] = j
+            keys_here[u] = key
+            sx += x
+            sy += y
+            sz += d
+            s2 += d * d
+            cnt += 1
+        if j >= 0:
+            sums[j, 0], sums[j, 1], sums[j, 2], z2[j], counts[j] = sx, sy, sz, s2, cnt
+    return h, n_vox
+
+
+@njit(cache=True)
 def _voxel_grid_depth(depth, ncoords, leaf, min_depth, max_depth):
     h, w = depth.shape
     n = h * w
     inv_leaf = 1.0 / leaf
-    keys = np.empty(n, dtype=np.int64)
-    valid = np.empty(n, dtype=np.bool_)
-    for v in range(h):
-        for u in range(w):
-            i = v * w + u
-            d = np.float64(depth[v, u])
-            # NaN fails both comparisons, so it goes with the out-of-range depths.
-            ok = d >= min_depth and d <= max_depth
-            valid[i] = ok
-            if ok:
-                keys[i] = _voxel_key(ncoords[v, u, 0] * d, ncoords[v, u, 1] * d, d, inv_leaf)
-    inverse, n_vox = _accumulate(keys, valid, n)
-    sums = np.zeros((n_vox, 3))
-    counts = np.zeros(n_vox, dtype=np.int64)
-    z2 = np.zeros(n_vox)
-    for v in range(h):
-        for u in range(w):
-            i = v * w + u
-            j = inverse[i]
-            if j >= 0:
-                d = np.float64(depth[v, u])
-                sums[j, 0] += ncoords[v, u, 0] * d
-                sums[j, 1] += ncoords[v, u, 1] * d
-                sums[j, 2] += d
-                z2[j] += d * d
-                counts[j] += 1
+    size = 1 << 12
+    while size // 2 < w:
+        size *= 2
+    table_keys = np.full(size, -1, dtype=np.int64)
+    table_vox = np.empty(size, dtype=np.int64)
+    sums = np.zeros((size // 2, 3))
+    z2 = np.zeros(size // 2)
+    counts = np.zeros(size // 2, dtype=np.int64)
+    inverse = np.full(n, -1, dtype=np.int64)
+    row, n_vox = 0, 0
+    row_keys = np.full((2, w), -1, dtype=np.int64)
+    while True:
+        row, n_vox = _assign_depth(depth, ncoords, inv_leaf, min_depth, max_depth, row,
+                                   table_keys, table_vox, inverse, sums, z2, counts, n_vox,
+                                   row_keys)
+        if row >= h:
+            break
+        # Grown outside the hot loop: reassigning arrays inside it costs reference
+        # counting on every iteration.
+        table_keys, table_vox = _grow(table_keys, table_vox)
+        half = table_keys.shape[0] // 2
+        grown = np.zeros((half, 3))
+        grown[:n_vox] = sums[:n_vox]
+        sums = grown
+        grown_z2 = np.zeros(half)
+        grown_z2[:n_vox] = z2[:n_vox]
+        z2 = grown_z2
+        grown_counts = np.zeros(half, dtype=np.int64)
+        grown_counts[:n_vox] = counts[:n_vox]
+        counts = grown_counts
     cent = np.empty((n_vox, 3))
     for j in range(n_vox):
         for a in range(3):
@@ -234,7 +302,7 @@ def _voxel_grid_depth(depth, ncoords, leaf, min_depth, max_depth):
             if dd < best[j]:
                 best[j] = dd
                 rep[j] = i
-    return cent, counts, rep, inverse, z2
+    return cent, counts[:n_vox].copy(), rep, inverse, z2[:n_vox].copy()
 
 
 def voxel_grid(points: np.ndarray, leaf: float) -> VoxelGrid:
@@ -332,16 +400,241 @@ def pass_through(values: np.ndarray, low: float = -np.inf, high: float = np.inf)
         return np.isfinite(values) & (values >= low) & (values <= high)
 
 
+@njit(cache=True)
+def _cell_lists(points, lo, cell, nx, ny, nz):
+    """Points sorted by their cell of a dense ``nx x ny x nz`` grid of side ``cell``
+    from ``lo``: ``order`` and, per cell, ``start[c]:start[c + 1]`` into it."""
+    n = points.shape[0]
+    cid = np.empty(n, dtype=np.int64)
+    start = np.zeros(nx * ny * nz + 1, dtype=np.int64)
+    for i in range(n):
+        ix = min(int((points[i, 0] - lo[0]) / cell), nx - 1)
+        iy = min(int((points[i, 1] - lo[1]) / cell), ny - 1)
+        iz = min(int((points[i, 2] - lo[2]) / cell), nz - 1)
+        cid[i] = (ix * ny + iy) * nz + iz
+        start[cid[i] + 1] += 1
+    for c in range(nx * ny * nz):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        order[fill[cid[i]]] = i
+        fill[cid[i]] += 1
+    return order, start
+
+
+@njit(cache=True)
+def _within_visited(qx, qy, qz, cx, cy, cz, r, lo, cell, nx, ny, nz, worst):
+    """Whether squared distance ``worst`` from ``q`` (in cell ``c``) is below that of
+    every point outside the cube of cells within ``r`` of ``c``: unvisited points lie
+    beyond a face of the cube that has cells behind it (the margin covers the rounding
+    of the binning); with no such face the whole grid has been visited."""
+    bound = np.inf
+    if cx - r > 0:
+        bound = min(bound, qx - (lo[0] + (cx - r) * cell))
+    if cx + r < nx - 1:
+        bound = min(bound, lo[0] + (cx + r + 1) * cell - qx)
+    if cy - r > 0:
+        bound = min(bound, qy - (lo[1] + (cy - r) * cell))
+    if cy + r < ny - 1:
+        bound = min(bound, lo[1] + (cy + r + 1) * cell - qy)
+    if cz - r > 0:
+        bound = min(bound, qz - (lo[2] + (cz - r) * cell))
+    if cz + r < nz - 1:
+        bound = min(bound, lo[2] + (cz + r + 1) * cell - qz)
+    if bound == np.inf:
+        return True
+    bound -= 1e-9 * cell
+    return bound > 0 and worst < bound * bound
+
+
+@njit(cache=True)
+def _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best):
+    """Squared distances, ascending, from sorted point ``ii`` to its ``len(best)``
+    nearest other points, into ``best``.
+
+    The query visits the cells in growing cubic shells around its own until its k-th
+    distance is below the distance to the nearest face of the visited cube that has
+    cells beyond it, so the result is exact whatever ``cell`` (which only sets the
+    speed)."""
+    k = best.shape[0]
+    last = k - 1
+    for b in range(k):
+        best[b] = np.inf
+    worst = np.inf
+    qx, qy, qz = sp[ii, 0], sp[ii, 1], sp[ii, 2]
+    cx = min(int((qx - lo[0]) / cell), nx - 1)
+    cy = min(int((qy - lo[1]) / cell), ny - 1)
+    cz = min(int((qz - lo[2]) / cell), nz - 1)
+    r = 0
+    while True:
+        for gx in range(max(cx - r, 0), min(cx + r, nx - 1) + 1):
+            x_face = gx == cx - r or gx == cx + r
+            for gy in range(max(cy - r, 0), min(cy + r, ny - 1) + 1):
+                # Inside the shell's x and y faces only its two z faces are new.
+                step = 1 if (x_face or gy == cy - r or gy == cy + r or r == 0) else 2 * r
+                for gz in range(cz - r, cz + r + 1, step):
+                    if gz < 0 or gz >= nz:
+                        continue
+                    c = (gx * ny + gy) * nz + gz
+                    for j in range(start[c], start[c + 1]):
+                        if j == ii:
+                            continue
+                        # scipy's order of operations, so the distances agree to the bit.
+                        dx = qx - sp[j, 0]
+                        dy = qy - sp[j, 1]
+                        dz = qz - sp[j, 2]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 < worst:
+                            b = last
+                            while b > 0 and best[b - 1] > d2:
+                                best[b] = best[b - 1]
+                                b -= 1
+                            best[b] = d2
+                            worst = best[last]
+        if _within_visited(qx, qy, qz, cx, cy, cz, r, lo, cell, nx, ny, nz, worst):
+            return
+        r += 1
+
+
+@njit(cache=True)
+def _knn_grid(points, cell):
+    """The points sorted by cell (``sp``, ``order``), the cell bounds ``start``, the
+    grid's corner ``lo`` and dimensions."""
+    n = points.shape[0]
+    lo = np.empty(3)
+    dims = np.empty(3, dtype=np.int64)
+    for a in range(3):
+        lo[a] = points[:, a].min()
+        dims[a] = int((points[:, a].max() - lo[a]) / cell) + 1
+    order, start = _cell_lists(points, lo, cell, dims[0], dims[1], dims[2])
+    sp = np.empty((n, 3))
+    for ii in range(n):
+        for a in range(3):
+            sp[ii, a] = points[order[ii], a]
+    return sp, order, start, lo, dims
+
+
+@njit(cache=True)
+def _knn_distances(points, k, cell):
+    """Distances to the ``k`` nearest other points of each point, ascending, cell by
+    cell: the points of the 3x3x3 cells around a cell are gathered once for all the
+    queries in it, and a query whose k-th distance is not within that cube's faces
+    (few: isolated points) continues with :func:`_knn_query`'s growing shells."""
+    sp, order, start, lo, dims = _knn_grid(points, cell)
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    n = points.shape[0]
+    out = np.empty((n, k))
+    best = np.empty(k)
+    near = np.empty((n, 3))
+    near_index = np.empty(n, dtype=np.int64)
+    last = k - 1
+    for c in range(nx * ny * nz):
+        if start[c] == start[c + 1]:
+            continue
+        cx = c // (ny * nz)
+        cy = (c // nz) % ny
+        cz = c % nz
+        m = 0
+        for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
+            for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+                column = (gx * ny + gy) * nz
+                for j in range(start[column + max(cz - 1, 0)],
+                               start[column + min(cz + 1, nz - 1) + 1]):
+                    near[m, 0] = sp[j, 0]
+                    near[m, 1] = sp[j, 1]
+                    near[m, 2] = sp[j, 2]
+                    near_index[m] = j
+                    m += 1
+        for ii in range(start[c], start[c + 1]):
+            qx, qy, qz = sp[ii, 0], sp[ii, 1], sp[ii, 2]
+            for b in range(k):
+                best[b] = np.inf
+            worst = np.inf
+            for t in range(m):
+                if near_index[t] == ii:
+                    continue
+                dx = qx - near[t, 0]
+                dy = qy - near[t, 1]
+                dz = qz - near[t, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 < worst:
+                    b = last
+                    while b > 0 and best[b - 1] > d2:
+                        best[b] = best[b - 1]
+                        b -= 1
+                    best[b] = d2
+                    worst = best[last]
+            if not _within_visited(qx, qy, qz, cx, cy, cz, 1, lo, cell, nx, ny, nz, worst):
+                _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best)
+            for b in range(k):
+                out[order[ii], b] = np.sqrt(best[b])
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _knn_distances_threaded(points, k, cell):
+    """:func:`_knn_distances` with the queries on numba's threads: each writes only its
+    own row, so the result does not depend on the thread count."""
+    sp, order, start, lo, dims = _knn_grid(points, cell)
+    out = np.empty((points.shape[0], k))
+    for ii in numba.prange(points.shape[0]):
+        best = np.empty(k)
+        _knn_query(ii, sp, start, lo, cell, dims[0], dims[1], dims[2], best)
+        for b in range(k):
+            out[order[ii], b] = np.sqrt(best[b])
+    return out
+
+
+def knn_distances(points: np.ndarray, k: int) -> np.ndarray:
+    """Distances from each point to its ``k`` nearest other points, ascending: the
+    same values, bit for bit, as scipy's ``cKDTree(points).query(points, k + 1)``
+    without its first column, from a grid of about one cell per point; the queries
+    run on numba's threads (``NUMBA_NUM_THREADS``), with the same result whatever
+    their number.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 3)
+        The points (N > k).
+    k : int
+        Neighbours per point.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, k)
+        The distances.
+    """
+    pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    n = len(pts)
+    if not 0 < k < n:
+        raise ValueError(f"need 0 < k < number of points, got k={k} for {n} points")
+    extent = pts.max(axis=0) - pts.min(axis=0)
+    # About one cell per point over the bounding box (for a surface cloud such as a
+    # voxelised depth image a few points per occupied cell); a flat or degenerate
+    # box gets cells as large as it takes to keep the grid within 4 cells per point.
+    cell = float(np.cbrt(np.prod(extent) / n))
+    top = float(extent.max())
+    if not cell > 0:
+        cell = top / n if top > 0 else 1.0
+    while np.prod(np.floor(extent / cell) + 1) > 4 * n + 64:
+        cell *= 1.5
+    # One thread: the serial kernel (a parallel one's scheduling costs more than it
+    # saves there).
+    kernel = _knn_distances_threaded if numba.get_num_threads() > 1 else _knn_distances
+    return kernel(pts, int(k), cell)
+
+
 def statistical_outlier_removal(points: np.ndarray, k: int = 8, std_mul: float = 2.0
                                 ) -> np.ndarray:
     """Mask of the inliers of PCL's StatisticalOutlierRemoval.
 
     For each point the mean distance to its ``k`` nearest neighbours (itself excluded,
-    from a scipy k-d tree) is computed; points whose mean distance exceeds the mean of
-    those distances plus ``std_mul`` standard deviations over the cloud are outliers.
-    The queries run on numba's threads (``numba.get_num_threads()``, so that
-    ``NUMBA_NUM_THREADS`` sets every kernel's cores); each point's neighbours are its
-    own query, so the mask is the same whatever the number.
+    :func:`knn_distances`, which equals a k-d tree's to the bit) is computed; points
+    whose mean distance exceeds the mean of those distances plus ``std_mul`` standard
+    deviations over the cloud are outliers.  The queries run on numba's threads
+    (``NUMBA_NUM_THREADS``); each point's neighbours are its own query, so the mask is
+    the same whatever the number.
 
     Parameters
     ----------
@@ -361,16 +654,15 @@ def statistical_outlier_removal(points: np.ndarray, k: int = 8, std_mul: float =
     n = len(pts)
     if n <= k:
         return np.ones(n, dtype=bool)
-    # k + 1 neighbours: the nearest is the point itself.
-    dist, _ = cKDTree(pts).query(pts, k=k + 1, workers=numba.get_num_threads())
-    mean_d = dist[:, 1:].mean(axis=1)
+    mean_d = knn_distances(pts, k).mean(axis=1)
     # PCL uses the sample standard deviation (n - 1).
     threshold = mean_d.mean() + std_mul * mean_d.std(ddof=1)
     return mean_d <= threshold
 
 
 @njit(cache=True)
-def _group_by_label(inverse, voxel_label, n_groups):
+def _group_bounds(inverse, voxel_label, n_groups):
+    """Counting sort's bounds: group g's points go to ``counts[g]:counts[g + 1]``."""
     counts = np.zeros(n_groups + 1, dtype=np.int64)
     for i in range(inverse.shape[0]):
         j = inverse[i]
@@ -378,6 +670,12 @@ def _group_by_label(inverse, voxel_label, n_groups):
             counts[voxel_label[j] + 1] += 1
     for g in range(n_groups):
         counts[g + 1] += counts[g]
+    return counts
+
+
+@njit(cache=True)
+def _group_by_label(inverse, voxel_label, n_groups):
+    counts = _group_bounds(inverse, voxel_label, n_groups)
     out = np.empty(counts[n_groups], dtype=np.int64)
     fill = counts[:n_groups].copy()
     for i in range(inverse.shape[0]):
@@ -411,3 +709,54 @@ def points_of_voxel_groups(grid: VoxelGrid, voxel_label: np.ndarray, n_groups: i
     label = np.ascontiguousarray(voxel_label, dtype=np.int64)
     out, bounds = _group_by_label(grid.inverse, label, int(n_groups))
     return [out[bounds[g]:bounds[g + 1]] for g in range(n_groups)]
+
+
+@njit(cache=True)
+def _group_pixels(inverse, voxel_label, n_groups, depth):
+    """:func:`_group_by_label` over an image's pixels, straight to rows ``(v, u)``
+    (int32) and float64 depths (the nested loops give ``v`` and ``u`` without a
+    division per pixel)."""
+    h, w = depth.shape
+    counts = _group_bounds(inverse, voxel_label, n_groups)
+    rows = np.empty((counts[n_groups], 2), dtype=np.int32)
+    z = np.empty(counts[n_groups])
+    fill = counts[:n_groups].copy()
+    for v in range(h):
+        for u in range(w):
+            j = inverse[v * w + u]
+            if j >= 0 and voxel_label[j] >= 0:
+                g = voxel_label[j]
+                rows[fill[g], 0] = v
+                rows[fill[g], 1] = u
+                z[fill[g]] = depth[v, u]
+                fill[g] += 1
+    return rows, z, counts
+
+
+def pixels_of_voxel_groups(grid: VoxelGrid, voxel_label: np.ndarray, n_groups: int,
+                           depth: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """For each group of :func:`points_of_voxel_groups` on the voxel grid of the depth
+    image ``depth``, its pixels as rows ``(v, u)`` and their depths.
+
+    Parameters
+    ----------
+    grid : VoxelGrid
+        The voxel grid of ``depth`` (:func:`depth_voxel_grid`).
+    voxel_label : array_like of int, shape (M,)
+        Group of each voxel (-1: no group).
+    n_groups : int
+        Number of groups.
+    depth : numpy.ndarray, shape (H, W)
+        The depth image.
+
+    Returns
+    -------
+    list of (numpy.ndarray, numpy.ndarray)
+        Per group, the (N, 2) int32 pixel rows (ascending flat index) and the (N,)
+        float64 depths.
+    """
+    label = np.ascontiguousarray(voxel_label, dtype=np.int64)
+    rows, z, bounds = _group_pixels(grid.inverse, label, int(n_groups),
+                                    np.ascontiguousarray(depth))
+    return [(rows[bounds[g]:bounds[g + 1]], z[bounds[g]:bounds[g + 1]])
+            for g in range(n_groups)]
