@@ -44,11 +44,13 @@ def test_gradient_matches_finite_differences(seed, loss):
     g = J.T @ r
     fd = _fd_gradient(model, X, obs, h=0.01 + 0.01 * seed)
     cos = g @ fd / (np.linalg.norm(g) * np.linalg.norm(fd))
-    # The half-and-half edge split makes J^T r the exact mean edge-crossing cost for the
-    # Gaussian loss; the robust loss saturates across big depth jumps, so there it is
-    # only a linearisation (known: cosine about 0.85-0.9).
-    assert cos > (0.95 if loss == "gaussian" else 0.8)
-    assert np.linalg.norm(g - fd) / np.linalg.norm(fd) < (0.3 if loss == "gaussian" else 0.75)
+    # The half-and-half edge split makes J^T r the mean edge-crossing cost for the
+    # Gaussian loss, and the robust loss's edge rows price the jump by the residual's
+    # secant (its local slope vanishes across a big depth jump: measured cosine
+    # 0.84-0.96 and relative error 0.39-0.64 with it, seeds 0-5; 0.99 and 0.03-0.13
+    # with the secant, as the Gaussian's).
+    assert cos > 0.95
+    assert np.linalg.norm(g - fd) / np.linalg.norm(fd) < 0.3
 
 
 def test_normal_equations_match_the_jacobian():

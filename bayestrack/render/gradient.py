@@ -34,8 +34,15 @@ moves by a pixel either way (the squared jump terms cancel), so the gradient agr
 with finite differences of the objective rather than only its linearisation.
 
 Residuals are ``e = sqrt(w) (obs - S)`` for the Gaussian loss; for the robust loss
-they are ``sign(e) sqrt(2 rho(e))`` (see :meth:`SceneModel.residuals`), whose
-derivative is ``psi(e) / r`` times ``de/dp``.  The kernels take the renderer's
+they are ``r(e) = sign(e) sqrt(2 rho(e))`` (see :meth:`SceneModel.residuals`), whose
+derivative is ``psi(e) / r`` times ``de/dp`` in the interior.  An edge term stands for
+a jump of the pixel's depth to its neighbour's, and across a jump of a person's
+depth against the room ``e`` saturates on both sides, where ``psi`` is about 0: the
+local slope would hide every misplaced silhouette (a MAP stalled 15 cm off the
+mode).  So an edge term's slope is the residual's secant over that jump, ``(r(e') -
+r(e)) / (e' - e)`` with ``e'`` the raw residual at the neighbour's depth (1 for the
+Gaussian loss, so nothing changes there), and the Gauss-Newton model prices the
+pixel's flip as the Gaussian's does.  The kernels take the renderer's
 committed buffers (``depth``, ``ids``, ``bboxes``) and the flat arrays of
 :mod:`bayestrack.render.kernels`.
 """
@@ -71,6 +78,20 @@ def residual_scale(e, loss, kappa):
     return r, psi / r
 
 
+@njit(cache=True, inline="always")
+def residual_secant(r, s, e, e_to, loss, kappa):
+    """``dr/de`` of a pixel whose residual ``r`` (slope ``s``) at raw residual ``e``
+    would become the one at ``e_to`` when an edge crosses it: the secant of the
+    residual over that jump, so that the edge term prices the jump itself (see the
+    module docstring); 1 for the Gaussian loss."""
+    if loss == LOSS_GAUSSIAN:
+        return 1.0
+    de = e_to - e
+    if abs(de) < 1e-6:
+        return s
+    return (residual_scale(e_to, loss, kappa)[0] - r) / de
+
+
 @njit(cache=True)
 def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, visit, bboxes, obs,
                 weight, depth, ids, loss, kappa, edge_scale, stamp, gen, JtJ, Jtr, pix, col,
@@ -95,6 +116,7 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
     npar = 3 if heights else 2
     dzc = dhb + drh
     hs = np.empty(5)  # scale of each entry in J^T J: 1 interior, edge_scale on edges
+    fs = np.empty(5)  # d(residual)/d(depth) of each entry (see residual_secant)
     m = positions.shape[0]
     count = 0
     for ci in range(dims.shape[0]):
@@ -133,6 +155,9 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                     # passing arrays to a function per pixel costs more than the maths.
                     cnt = 0
                     kk = ids[i]
+                    sw = math.sqrt(weight[i])
+                    e = sw * (obs[i] - depth[i])
+                    r, s = residual_scale(e, loss, kappa)
                     if kk >= 0:
                         t = depth[i]
                         rx = rays[i, 0]
@@ -171,6 +196,7 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                             dy[cnt] = gy
                             dh[cnt] = gh
                             hs[cnt] = 1.0
+                            fs[cnt] = -sw * s
                             cnt += 1
                         elif gh != 0.0:
                             ks[cnt] = kk
@@ -178,6 +204,7 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                             dy[cnt] = 0.0
                             dh[cnt] = gh
                             hs[cnt] = 1.0
+                            fs[cnt] = -sw * s
                             cnt += 1
                     for nb in range(4):  # right, left (axis 0: u), down, up (axis 1: v)
                         axis = nb // 2
@@ -233,31 +260,31 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                                               + (proj[ci, axis, 1] - pu * proj[ci, 2, 1]) * my
                                               + (proj[ci, axis, 2] - pu * proj[ci, 2, 2]) * mz)
                         hs[cnt] = edge_scale
+                        fs[cnt] = -sw * residual_secant(r, s, e, sw * (obs[i] - depth[n]),
+                                                        loss, kappa)
                         cnt += 1
                     if cnt == 0:
                         continue
-                    sw = math.sqrt(weight[i])
-                    r, s = residual_scale(sw * (obs[i] - depth[i]), loss, kappa)
-                    f = -sw * s
                     if heights:
                         if entries:
                             for a in range(cnt):
                                 for c3 in range(3):
                                     pix[count] = i
                                     col[count] = 3 * ks[a] + c3
-                                    val[count] = f * (dx[a] if c3 == 0 else
-                                                      (dy[a] if c3 == 1 else dh[a]))
+                                    val[count] = fs[a] * (dx[a] if c3 == 0 else
+                                                          (dy[a] if c3 == 1 else dh[a]))
                                     count += 1
                             continue
                         count += 1
                         for a in range(cnt):
                             pa = 3 * ks[a]
-                            ja = (f * dx[a], f * dy[a], f * dh[a])
+                            ja = (fs[a] * dx[a], fs[a] * dy[a], fs[a] * dh[a])
                             for c3 in range(3):
                                 Jtr[pa + c3] += ja[c3] * r
                             for b in range(cnt):
                                 pb = 3 * ks[b]
-                                jb = (f * dx[b] * hs[b], f * dy[b] * hs[b], f * dh[b] * hs[b])
+                                fb = fs[b] * hs[b]
+                                jb = (fb * dx[b], fb * dy[b], fb * dh[b])
                                 for c3 in range(3):
                                     for d3 in range(3):
                                         JtJ[pa + c3, pb + d3] += ja[c3] * hs[a] * jb[d3]
@@ -266,16 +293,16 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                         for a in range(cnt):
                             pix[count] = i
                             col[count] = 2 * ks[a]
-                            val[count] = f * dx[a]
+                            val[count] = fs[a] * dx[a]
                             pix[count + 1] = i
                             col[count + 1] = 2 * ks[a] + 1
-                            val[count + 1] = f * dy[a]
+                            val[count + 1] = fs[a] * dy[a]
                             count += 2
                         continue
                     count += 1
                     if cnt == 1:  # the common case: one person's interior or edge
-                        ja_x = f * dx[0]
-                        ja_y = f * dy[0]
+                        ja_x = fs[0] * dx[0]
+                        ja_y = fs[0] * dy[0]
                         pa = 2 * ks[0]
                         Jtr[pa] += ja_x * r
                         Jtr[pa + 1] += ja_y * r
@@ -287,16 +314,16 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                         JtJ[pa + 1, pa + 1] += hy * hy
                         continue
                     for a in range(cnt):
-                        ja_x = f * dx[a]
-                        ja_y = f * dy[a]
+                        ja_x = fs[a] * dx[a]
+                        ja_y = fs[a] * dy[a]
                         pa = 2 * ks[a]
                         Jtr[pa] += ja_x * r
                         Jtr[pa + 1] += ja_y * r
                         ja_x *= hs[a]
                         ja_y *= hs[a]
                         for b in range(cnt):
-                            jb_x = f * dx[b] * hs[b]
-                            jb_y = f * dy[b] * hs[b]
+                            jb_x = fs[b] * dx[b] * hs[b]
+                            jb_y = fs[b] * dy[b] * hs[b]
                             pb = 2 * ks[b]
                             JtJ[pa, pb] += ja_x * jb_x
                             JtJ[pa, pb + 1] += ja_x * jb_y
