@@ -116,7 +116,6 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
     npar = 3 if heights else 2
     dzc = dhb + drh
     hs = np.empty(5)  # scale of each entry in J^T J: 1 interior, edge_scale on edges
-    fs = np.empty(5)  # d(residual)/d(depth) of each entry (see residual_secant)
     m = positions.shape[0]
     count = 0
     for ci in range(dims.shape[0]):
@@ -155,9 +154,10 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                     # passing arrays to a function per pixel costs more than the maths.
                     cnt = 0
                     kk = ids[i]
-                    sw = math.sqrt(weight[i])
-                    e = sw * (obs[i] - depth[i])
-                    r, s = residual_scale(e, loss, kappa)
+                    # each entry is dr_i/dp: the residual's slope is folded in, and the
+                    # pixel priced once, when it has an entry (seen, or on an edge)
+                    priced = False
+                    sw = r = s = e = 0.0
                     if kk >= 0:
                         t = depth[i]
                         rx = rays[i, 0]
@@ -182,29 +182,33 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                             gh = dhb / rz
                         if heights:
                             gh = max(-MAX_DEPTH_SLOPE, min(MAX_DEPTH_SLOPE, gh))
+                        if qd < 0.0 or gh != 0.0:
+                            sw = math.sqrt(weight[i])
+                            e = sw * (obs[i] - depth[i])
+                            r, s = residual_scale(e, loss, kappa)
+                            priced = True
                         if qd < 0.0:
                             inv = 1.0 / qd
                             gx = qx * inv
                             gy = qy * inv
                             g2 = gx * gx + gy * gy
+                            c = -sw * s
                             if g2 > MAX_DEPTH_SLOPE * MAX_DEPTH_SLOPE:
-                                c = MAX_DEPTH_SLOPE / math.sqrt(g2)
-                                gx *= c
-                                gy *= c
+                                c *= MAX_DEPTH_SLOPE / math.sqrt(g2)
+                            gx *= c
+                            gy *= c
                             ks[cnt] = kk
                             dx[cnt] = gx
                             dy[cnt] = gy
-                            dh[cnt] = gh
+                            dh[cnt] = -sw * s * gh
                             hs[cnt] = 1.0
-                            fs[cnt] = -sw * s
                             cnt += 1
                         elif gh != 0.0:
                             ks[cnt] = kk
                             dx[cnt] = 0.0
                             dy[cnt] = 0.0
-                            dh[cnt] = gh
+                            dh[cnt] = -sw * s * gh
                             hs[cnt] = 1.0
-                            fs[cnt] = -sw * s
                             cnt += 1
                     for nb in range(4):  # right, left (axis 0: u), down, up (axis 1: v)
                         axis = nb // 2
@@ -239,6 +243,13 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                         # image gradient along the axis (towards higher coordinates)
                         # times the projected motion of the owner's surface point
                         grad = -0.5 * (depth[n] - depth[i]) * step / w
+                        if not priced:
+                            sw = math.sqrt(weight[i])
+                            e = sw * (obs[i] - depth[i])
+                            r, s = residual_scale(e, loss, kappa)
+                            priced = True
+                        grad *= -sw * residual_secant(r, s, e, sw * (obs[i] - depth[n]),
+                                                      loss, kappa)
                         ks[cnt] = owner
                         dx[cnt] = grad * (proj[ci, axis, 0] - pu * proj[ci, 2, 0])
                         dy[cnt] = grad * (proj[ci, axis, 1] - pu * proj[ci, 2, 1])
@@ -260,8 +271,6 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                                               + (proj[ci, axis, 1] - pu * proj[ci, 2, 1]) * my
                                               + (proj[ci, axis, 2] - pu * proj[ci, 2, 2]) * mz)
                         hs[cnt] = edge_scale
-                        fs[cnt] = -sw * residual_secant(r, s, e, sw * (obs[i] - depth[n]),
-                                                        loss, kappa)
                         cnt += 1
                     if cnt == 0:
                         continue
@@ -271,20 +280,19 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                                 for c3 in range(3):
                                     pix[count] = i
                                     col[count] = 3 * ks[a] + c3
-                                    val[count] = fs[a] * (dx[a] if c3 == 0 else
-                                                          (dy[a] if c3 == 1 else dh[a]))
+                                    val[count] = dx[a] if c3 == 0 else \
+                                        (dy[a] if c3 == 1 else dh[a])
                                     count += 1
                             continue
                         count += 1
                         for a in range(cnt):
                             pa = 3 * ks[a]
-                            ja = (fs[a] * dx[a], fs[a] * dy[a], fs[a] * dh[a])
+                            ja = (dx[a], dy[a], dh[a])
                             for c3 in range(3):
                                 Jtr[pa + c3] += ja[c3] * r
                             for b in range(cnt):
                                 pb = 3 * ks[b]
-                                fb = fs[b] * hs[b]
-                                jb = (fb * dx[b], fb * dy[b], fb * dh[b])
+                                jb = (dx[b] * hs[b], dy[b] * hs[b], dh[b] * hs[b])
                                 for c3 in range(3):
                                     for d3 in range(3):
                                         JtJ[pa + c3, pb + d3] += ja[c3] * hs[a] * jb[d3]
@@ -293,16 +301,16 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                         for a in range(cnt):
                             pix[count] = i
                             col[count] = 2 * ks[a]
-                            val[count] = fs[a] * dx[a]
+                            val[count] = dx[a]
                             pix[count + 1] = i
                             col[count + 1] = 2 * ks[a] + 1
-                            val[count + 1] = fs[a] * dy[a]
+                            val[count + 1] = dy[a]
                             count += 2
                         continue
                     count += 1
                     if cnt == 1:  # the common case: one person's interior or edge
-                        ja_x = fs[0] * dx[0]
-                        ja_y = fs[0] * dy[0]
+                        ja_x = dx[0]
+                        ja_y = dy[0]
                         pa = 2 * ks[0]
                         Jtr[pa] += ja_x * r
                         Jtr[pa + 1] += ja_y * r
@@ -314,16 +322,16 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                         JtJ[pa + 1, pa + 1] += hy * hy
                         continue
                     for a in range(cnt):
-                        ja_x = fs[a] * dx[a]
-                        ja_y = fs[a] * dy[a]
+                        ja_x = dx[a]
+                        ja_y = dy[a]
                         pa = 2 * ks[a]
                         Jtr[pa] += ja_x * r
                         Jtr[pa + 1] += ja_y * r
                         ja_x *= hs[a]
                         ja_y *= hs[a]
                         for b in range(cnt):
-                            jb_x = fs[b] * dx[b] * hs[b]
-                            jb_y = fs[b] * dy[b] * hs[b]
+                            jb_x = dx[b] * hs[b]
+                            jb_y = dy[b] * hs[b]
                             pb = 2 * ks[b]
                             JtJ[pa, pb] += ja_x * jb_x
                             JtJ[pa, pb + 1] += ja_x * jb_y
