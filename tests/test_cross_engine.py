@@ -75,16 +75,16 @@ def _recording(tmp_path, seed, people, frames):
     return load_recording(tmp_path / "rec")
 
 
-COUNTING_SHORTFALL = pytest.mark.xfail(
-    strict=False, reason="issue 14: map on the counting methods' posterior (robust loss, "
-    "beta 1), 2 people, seed 0: 14 cm from the ensemble's mean, log posterior 2300 "
-    "below it (the mean is 1 cm from the truth)")
+#: (seed, spec) pairs: on the counting methods' posterior (robust loss, beta 1, 2 people)
+#: map stalled 14 cm (seed 0) and 4.5 cm (seed 2) off the ensemble's mean, 2300 and 400
+#: nats below it, while the robust residual's edge rows had its local slope (about 0
+#: across a silhouette); with the secant (render/gradient.py) 0.3-0.6 cm, seeds 0-4.
+MAP_CASES = [pytest.param(0, MAP_SPEC, id="0-map-model"),
+             pytest.param(3, MAP_SPEC, id="3-map-model")] + \
+    [pytest.param(seed, SPEC, id=f"{seed}-counting-model") for seed in (0, 2, 3)]
 
 
-@pytest.mark.parametrize("spec", [pytest.param(MAP_SPEC, id="map-model"),
-                                  pytest.param(SPEC, id="counting-model",
-                                               marks=COUNTING_SHORTFALL)])
-@pytest.mark.parametrize("seed", [0, 3])
+@pytest.mark.parametrize("seed, spec", MAP_CASES)
 def test_map_agrees_with_the_ensemble_mean(seed, spec, tmp_path):
     from bayestrack.inference import MapAdapter
 
