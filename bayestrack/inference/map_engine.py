@@ -939,9 +939,13 @@ class MapAdapter:
     :meth:`MapEngine.track` (warm-started frames linked into tracks), ``detect`` a
     cold-start :meth:`MapEngine.fit` per frame.  ``rng`` is accepted for the protocol;
     the MAP is deterministic.  The model is the common one (:class:`~bayestrack.models.
-    ModelSpec`'s defaults, the paper's Gaussian loss): on simulated scenes (4 people,
-    12 frames, 3 cameras at 188x120, seeds 0 and 2) the robust loss raised the MOTP
-    from 0.029 and 0.002 m to 0.064 and 0.049 m at the same MOTA.
+    ModelSpec`'s defaults, the paper's Gaussian loss).  On simulated scenes (4 people,
+    12 frames, 3 cameras at 188x120, seeds 0 and 2, MOTA 1 throughout) the robust loss
+    gives MOTP 0.050 and 0.036 m against the Gaussian's 0.099 and 0.055 m (realistic
+    people), 0.010 and 0.007 m against 0.012 and 0.006 m (``--ideal``); before the
+    robust residual's silhouette rows used its secant
+    (:mod:`bayestrack.render.gradient`) it stalled at 0.113 and 0.120 m (0.057 and
+    0.037 m ideal), which is why the Gaussian loss was kept.
 
     Parameters
     ----------

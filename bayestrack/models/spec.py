@@ -24,9 +24,11 @@ __all__ = ["ModelSpec", "COUNTING_MODEL"]
 #:   thousands a real person's pixels are worth, and ~9000 for a "split" person
 #:   0.13 m apart; chosen on simulations with model mismatch).
 #:
-#: ``map`` keeps the Gaussian loss: on simulated scenes the robust one cost it 3-5 cm
-#: of MOTP (see :class:`~bayestrack.inference.map_engine.MapAdapter`); ``pf`` gives
-#: the same figures with either distance weight (MOTP 0.036 m, 4 seeds, 6 people).
+#: ``map`` keeps the Gaussian loss, chosen when the robust one cost it 3-5 cm of MOTP;
+#: since its Jacobian prices silhouettes by the residual's secant the robust loss
+#: does as well or better (see :class:`~bayestrack.inference.map_engine.MapAdapter`).
+#: ``pf`` gives the same figures with either distance weight (MOTP 0.036 m, 4 seeds,
+#: 6 people).
 COUNTING_MODEL = {"observation.loss": "robust", "prior.beta": 1.0}
 
 
