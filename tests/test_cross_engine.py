@@ -59,7 +59,8 @@ def test_rjmcmc_at_the_true_count_agrees_with_the_ensemble(seed, tmp_path):
 
 # -- map against the ensemble, pf against batch ------------------------------------
 # One posterior each time: the map engine's own (ModelSpec's defaults, the paper's
-# Gaussian loss), on the model's own family (ideal), 3 cameras at 94x60.
+# Gaussian loss) or, for map, the counting methods' too; on the model's own family
+# (ideal), 3 cameras at 94x60.
 MAP_SPEC = ModelSpec()
 #: The pixel-quantised likelihood is rugged at the scale of a pixel's footprint, so
 #: the mode of a posterior a few millimetres wide need not sit at its mean: measured
