@@ -193,3 +193,19 @@ def test_pcl_five_people(shared_data):
         d = cdist(gt, est.positions)
         r, c = linear_sum_assignment(d)
         assert len(r) == 5 and np.all(d[r, c] < 0.4)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_known_count_is_always_met(seed):
+    """``fit(people=n)`` returns n people even where the data explain fewer: with every
+    foreground pixel explained, the extra people go to the best remaining places (on
+    two people's foreground there is room for about four more at the minimum
+    separation, then the area), and the true people stay where they were found."""
+    scene, model, obs = sim_scene(seed, 2, 1, ideal=True)
+    engine = MapEngine(model)
+    free = engine.fit(obs[0])
+    forced = engine.fit(obs[0], people=free.n + 6)
+    assert forced.n == free.n + 6
+    d = cdist(free.positions, forced.positions)
+    r, c = linear_sum_assignment(d)
+    assert np.all(d[r, c] < 0.05)

@@ -721,21 +721,37 @@ class MapEngine:
             out[k] = d_lik + (lp_prior - self.model.log_prior(np.delete(X, k, axis=0)))
         return out
 
-    def _candidate(self, X: np.ndarray, obs: Observation, reference: float):
+    def _candidate(self, X: np.ndarray, obs: Observation, reference: float,
+                   anywhere: bool = False):
         """The strongest peak of the foreground no one explains, or ``None``; with
-        heights, the peak's state (its data height, see :meth:`_with_heights`)."""
+        heights, the peak's state (its data height, see :meth:`_with_heights`).
+        ``anywhere``, for a known count still short of its people: the peak may be as
+        weak as any, and when everything is explained it may lie on explained
+        foreground, or failing that anywhere in the area, so that ``fit(people=n)``
+        returns n people."""
         r = self._renderer(0, obs)
         show(r, X)
-        mask = obs.foreground & (r.ids < 0) & (obs.weight > 0)
-        if not mask.any():
-            return None
-        occ = occupancy_map(self.model.pack, obs.raw, mask, self.model.area)
-        peaks = occ.peaks(self.config.min_separation,
-                          min_evidence=max(self.config.birth_evidence * reference,
-                                           self._min_evidence))
-        for p in peaks:
-            if not len(X) or np.min(np.hypot(*(X[:, :2] - p).T)) >= self.config.min_separation:
-                return self._with_heights(p[None], obs)[0] if self.config.heights else p
+        valid = obs.foreground & (obs.weight > 0)
+        masks = [valid & (r.ids < 0)] + ([valid] if anywhere else [])
+        floor = 1e-12 if anywhere else max(self.config.birth_evidence * reference,
+                                           self._min_evidence)
+        for mask in masks:
+            if not mask.any():
+                continue
+            occ = occupancy_map(self.model.pack, obs.raw, mask, self.model.area)
+            for p in occ.peaks(self.config.min_separation, min_evidence=floor):
+                if not len(X) or \
+                        np.min(np.hypot(*(X[:, :2] - p).T)) >= self.config.min_separation:
+                    return self._with_heights(p[None], obs)[0] if self.config.heights else p
+        if anywhere:  # no foreground left at a distance: the spot of the area farthest
+            a = self.model.area  # from everyone (the count is given, not found)
+            gx, gy = np.meshgrid(np.linspace(a.xmin, a.xmax, 25), np.linspace(a.ymin, a.ymax, 25))
+            grid = np.column_stack([gx.ravel(), gy.ravel()])
+            far = np.min(np.hypot(grid[:, None, 0] - X[None, :, 0],
+                                  grid[:, None, 1] - X[None, :, 1]), axis=1) if len(X) else \
+                -np.hypot(*(grid - grid.mean(axis=0)).T)
+            p = grid[int(np.argmax(far))]
+            return self._with_heights(p[None], obs)[0] if self.config.heights else p
         return None
 
     def _with_heights(self, X: np.ndarray, obs: Observation) -> np.ndarray:
@@ -813,7 +829,8 @@ class MapEngine:
                 gains = self._removal_gains(X, obs)
                 X, lp = refine(np.delete(X, np.argsort(gains)[:len(X) - people], axis=0))
                 changed = True
-            cand = self._candidate(X, obs, reference)
+            short = people is not None and len(X) < people
+            cand = self._candidate(X, obs, reference, anywhere=short)
             if cand is not None and len(X) < (max_people if people is None else people):
                 Y, lpy = refine(np.vstack([X, cand]))
                 if people is not None or lpy > lp:
