@@ -141,18 +141,23 @@ def test_a_height_outside_the_range_has_infinite_energy(scene):
 
 
 def test_temporal_gamma_is_a_step_sd(scene):
-    """gamma's scale: the paper's 0.01 with sigma 0.05 is a random walk of 0.5 m steps,
-    and temporal_gamma inverts BatchEngine.step_sd."""
-    from bayestrack.inference.batch import BatchEngine
+    """gamma's scale: the paper's 0.01 with sigma 0.05 is a random walk of 0.5 m steps
+    (batch's paper form, ``speed=None``), temporal_gamma inverts BatchEngine.step_sd,
+    and by default the step is a walking speed over the rig's fps."""
+    from bayestrack.inference.batch import BatchConfig, BatchEngine
     from bayestrack.models.priors import temporal_gamma
 
     rig, _ = scene
-    engine = BatchEngine(SceneModel(rig))
+    paper = BatchConfig(speed=None)
+    engine = BatchEngine(SceneModel(rig), paper)
     assert engine.step_sd == pytest.approx(0.5)
     scale = engine.model.observation_model.energy_scale
     assert temporal_gamma(engine.step_sd, scale) == pytest.approx(ScenePrior().gamma)
     walk = temporal_gamma(1.4 / 10, scale)  # 1.4 m/s at 10 fps
-    fast = BatchEngine(SceneModel(rig, prior=ScenePrior(gamma=walk)))
+    fast = BatchEngine(SceneModel(rig, prior=ScenePrior(gamma=walk)), paper)
     assert fast.step_sd == pytest.approx(0.14)
+    walking = BatchEngine(SceneModel(rig), BatchConfig(speed=1.4))
+    assert walking.step_sd == pytest.approx(1.4 / rig.fps)
+    assert walking.gamma == pytest.approx(temporal_gamma(1.4 / rig.fps, scale))
     with pytest.raises(ValueError):
         temporal_gamma(0.0, scale)
