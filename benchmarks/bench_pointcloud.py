@@ -64,9 +64,18 @@ def _numpy_voxel_grid(cam, depth, leaf, lo, hi):
 
 # -- the previous implementations of the stages replaced (issue 17) ---------------
 def _previous_knn_distances(points, k):
-    """Outlier removal's neighbours from scipy's k-d tree (the grid search replaced it)."""
+    """Outlier removal's neighbours from scipy's k-d tree (the grid search replaced it;
+    printed as a baseline)."""
     dist, _ = cKDTree(points).query(points, k=k + 1, workers=1)
     return dist[:, 1:]
+
+
+def _previous_grid_knn_distances(points, k):
+    """Outlier removal's grid search with one cell per point of the bounding box and
+    the fallback starting its shells over (a few points per cell and a fallback going
+    on from the scanned cube replaced them)."""
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    return filters._knn_distances(pts, int(k), filters._volume_cell(pts), 0)
 
 
 def _previous_nearest_mode(points, modes, max_distance):
@@ -168,7 +177,8 @@ PREVIOUS = [  # (module, name, previous implementation, the stage it is timed in
      "separate key, assignment and sum passes"),
     (ground, "_count_inliers", _previous_count_inliers, "ground",
      "numpy inlier counts (also in ceiling, scoring)"),
-    (filters, "knn_distances", _previous_knn_distances, "outliers", "scipy k-d tree"),
+    (filters, "knn_distances", _previous_grid_knn_distances, "outliers",
+     "grid k-nearest with the volume's cell, fallback starting over"),
     (clustering, "_nearest_mode", _previous_nearest_mode, "mean_shift", "k-d tree labels"),
     (planview, "_extent", _previous_extent, "scoring", "np.percentile extents"),
     (detection, "pixels_of_voxel_groups", _previous_pixels_of_voxel_groups, "output",
@@ -267,6 +277,18 @@ def main() -> int:
     t_nb = (time.perf_counter() - t0) / reps
     print(f"voxel grid baseline: numpy np.unique {1e3 * t_np:.2f} ms vs fused numba "
           f"{1e3 * t_nb:.2f} ms ({t_np / t_nb:.1f}x)")
+    h = st.heights
+    near = st.points[(h > cfg.ground_clearance) & (h < cfg.max_point_height)]
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        _previous_knn_distances(near, cfg.outlier_k)
+    t_tree = (time.perf_counter() - t0) / reps
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        filters.knn_distances(near, cfg.outlier_k)
+    t_grid = (time.perf_counter() - t0) / reps
+    print(f"k-nearest baseline ({len(near)} voxels): scipy k-d tree {1e3 * t_tree:.2f} ms vs "
+          f"grid {1e3 * t_grid:.2f} ms ({t_tree / t_grid:.1f}x)")
     return 0 if same else 1
 
 

@@ -449,24 +449,27 @@ def _within_visited(qx, qy, qz, cx, cy, cz, r, lo, cell, nx, ny, nz, worst):
 
 
 @njit(cache=True)
-def _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best):
+def _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best, first_shell=0):
     """Squared distances, ascending, from sorted point ``ii`` to its ``len(best)``
     nearest other points, into ``best``.
 
     The query visits the cells in growing cubic shells around its own until its k-th
     distance is below the distance to the nearest face of the visited cube that has
     cells beyond it, so the result is exact whatever ``cell`` (which only sets the
-    speed)."""
+    speed).  With ``first_shell`` r > 0, ``best`` already holds the nearest among the
+    cube of shells below r and the search goes on from shell r (the same set of
+    candidates, so the same distances)."""
     k = best.shape[0]
     last = k - 1
-    for b in range(k):
-        best[b] = np.inf
-    worst = np.inf
+    if first_shell == 0:
+        for b in range(k):
+            best[b] = np.inf
+    worst = best[last]
     qx, qy, qz = sp[ii, 0], sp[ii, 1], sp[ii, 2]
     cx = min(int((qx - lo[0]) / cell), nx - 1)
     cy = min(int((qy - lo[1]) / cell), ny - 1)
     cz = min(int((qz - lo[2]) / cell), nz - 1)
-    r = 0
+    r = first_shell
     while True:
         for gx in range(max(cx - r, 0), min(cx + r, nx - 1) + 1):
             x_face = gx == cx - r or gx == cx + r
@@ -516,11 +519,13 @@ def _knn_grid(points, cell):
 
 
 @njit(cache=True)
-def _knn_distances(points, k, cell):
+def _knn_distances(points, k, cell, fallback_shell=2):
     """Distances to the ``k`` nearest other points of each point, ascending, cell by
     cell: the points of the 3x3x3 cells around a cell are gathered once for all the
     queries in it, and a query whose k-th distance is not within that cube's faces
-    (few: isolated points) continues with :func:`_knn_query`'s growing shells."""
+    (few: isolated points) continues with :func:`_knn_query`'s growing shells from
+    ``fallback_shell`` (2: on from the cube scanned; 0 starts over, as the previous
+    search did, which the benchmark times)."""
     sp, order, start, lo, dims = _knn_grid(points, cell)
     nx, ny, nz = dims[0], dims[1], dims[2]
     n = points.shape[0]
@@ -566,7 +571,7 @@ def _knn_distances(points, k, cell):
                     best[b] = d2
                     worst = best[last]
             if not _within_visited(qx, qy, qz, cx, cy, cz, 1, lo, cell, nx, ny, nz, worst):
-                _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best)
+                _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best, fallback_shell)
             for b in range(k):
                 out[order[ii], b] = np.sqrt(best[b])
     return out
@@ -586,10 +591,52 @@ def _knn_distances_threaded(points, k, cell):
     return out
 
 
+def _volume_cell(pts: np.ndarray) -> float:
+    """About one cell per point over the bounding box; a flat or degenerate box gets
+    cells as large as it takes to keep the grid within 4 cells per point (the grid
+    search's cell before :func:`_knn_cell` refined it; the benchmark times it)."""
+    n = len(pts)
+    extent = pts.max(axis=0) - pts.min(axis=0)
+    cell = float(np.cbrt(np.prod(extent) / n))
+    top = float(extent.max())
+    if not cell > 0:
+        cell = top / n if top > 0 else 1.0
+    while np.prod(np.floor(extent / cell) + 1) > 4 * n + 64:
+        cell *= 1.5
+    return cell
+
+
+def _knn_cell(pts: np.ndarray) -> float:
+    """The grid search's cell: :func:`_volume_cell`, shrunk for a cloud that fills
+    its bounding box unevenly.  On a surface cloud such as a voxelised depth image
+    (walls, bodies) the volume cell holds some 20 points, so a query scans some 150
+    for its k nearest; cells shrunk (as a surface's, by the square root) to about
+    ``_KNN_CELL_POINTS`` points each scan some 40 and need the next shell rarely.
+    The grid stays within 16 cells per point."""
+    n = len(pts)
+    cell = _volume_cell(pts)
+    lo = pts.min(axis=0)
+    extent = pts.max(axis=0) - lo
+    ids = np.floor((pts - lo) / cell).astype(np.int64)
+    dims = ids.max(axis=0) + 1
+    occupied = len(np.unique((ids[:, 0] * dims[1] + ids[:, 1]) * dims[2] + ids[:, 2]))
+    per_cell = n / occupied
+    if per_cell > _KNN_CELL_POINTS:
+        shrunk = cell * np.sqrt(_KNN_CELL_POINTS / per_cell)
+        if np.prod(np.floor(extent / shrunk) + 1) <= 16 * n + 64:
+            cell = float(shrunk)
+    return cell
+
+
+# Points per occupied cell the grid search aims at (timed on the pcl-five-people frame's
+# voxels: 3-6 are equally fast, twice as fast as 20).
+_KNN_CELL_POINTS = 4.0
+
+
 def knn_distances(points: np.ndarray, k: int) -> np.ndarray:
     """Distances from each point to its ``k`` nearest other points, ascending: the
     same values, bit for bit, as scipy's ``cKDTree(points).query(points, k + 1)``
-    without its first column, from a grid of about one cell per point; the queries
+    without its first column, from a grid of cells of a few points each; the queries
     run on numba's threads (``NUMBA_NUM_THREADS``), with the same result whatever
     their number.
 
@@ -609,16 +656,7 @@ def knn_distances(points: np.ndarray, k: int) -> np.ndarray:
     n = len(pts)
     if not 0 < k < n:
         raise ValueError(f"need 0 < k < number of points, got k={k} for {n} points")
-    extent = pts.max(axis=0) - pts.min(axis=0)
-    # About one cell per point over the bounding box (for a surface cloud such as a
-    # voxelised depth image a few points per occupied cell); a flat or degenerate
-    # box gets cells as large as it takes to keep the grid within 4 cells per point.
-    cell = float(np.cbrt(np.prod(extent) / n))
-    top = float(extent.max())
-    if not cell > 0:
-        cell = top / n if top > 0 else 1.0
-    while np.prod(np.floor(extent / cell) + 1) > 4 * n + 64:
-        cell *= 1.5
+    cell = _knn_cell(pts)
     # One thread: the serial kernel (a parallel one's scheduling costs more than it
     # saves there).
     kernel = _knn_distances_threaded if numba.get_num_threads() > 1 else _knn_distances
