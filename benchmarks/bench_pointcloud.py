@@ -86,6 +86,25 @@ def _previous_nearest_mode(points, modes, max_distance):
     return labels
 
 
+def _previous_distinct_modes(modes, support, bandwidth):
+    """Mean shift's distinct modes by np.unique, np.lexsort and a k-d tree's ball
+    queries (one numba kernel replaced them)."""
+    keep = support > 0
+    modes, support = modes[keep], support[keep]
+    modes, first = np.unique(modes, axis=0, return_index=True)
+    support = support[first]
+    order = np.lexsort((-modes[:, 1], -modes[:, 0], -support))
+    modes, support = modes[order], support[order]
+    unique = np.ones(len(modes), dtype=bool)
+    if len(modes) > 1:
+        tree = cKDTree(modes)
+        for i in range(len(modes)):
+            if unique[i]:
+                unique[tree.query_ball_point(modes[i], bandwidth)] = False
+                unique[i] = True
+    return modes[unique], support[unique]
+
+
 def _previous_pixels_of_voxel_groups(grid, voxel_label, n_groups, depth):
     """Detections' pixel rows by numpy's // and % (the numba gather replaced it)."""
     width = depth.shape[1]
@@ -180,6 +199,8 @@ PREVIOUS = [  # (module, name, previous implementation, the stage it is timed in
     (filters, "knn_distances", _previous_grid_knn_distances, "outliers",
      "grid k-nearest with the volume's cell, fallback starting over"),
     (clustering, "_nearest_mode", _previous_nearest_mode, "mean_shift", "k-d tree labels"),
+    (clustering, "_distinct_modes", _previous_distinct_modes, "mean_shift",
+     "np.unique and k-d tree duplicate modes"),
     (planview, "_extent", _previous_extent, "scoring", "np.percentile extents"),
     (detection, "pixels_of_voxel_groups", _previous_pixels_of_voxel_groups, "output",
      "numpy pixel rows"),

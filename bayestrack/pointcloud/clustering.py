@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
 __all__ = ["MeanShiftResult", "mean_shift", "bin_seeds"]
 
@@ -155,6 +154,51 @@ def _nearest_mode(points, modes, max_distance):
     return labels
 
 
+@njit(cache=True)
+def _distinct_modes(modes, support, bandwidth):
+    """The converged points with support, each distinct one once (with the support of
+    its first seed, as ``np.unique(axis=0, return_index=True)`` picks), ordered as
+    scikit-learn orders them: by support, then by coordinates, descending; then those
+    within ``bandwidth`` of a mode of larger support dropped (the squared distance
+    against the squared radius, as scipy's ``query_ball_point`` compares them).  One
+    kernel: the few dozen modes made numpy's and scipy's calls the cost."""
+    keep = np.nonzero(support > 0)[0]
+    # Stable sorts, last key first: rows by (x, y), equal rows by seed.
+    by = keep[np.argsort(modes[keep, 1], kind="mergesort")]
+    by = by[np.argsort(modes[by, 0], kind="mergesort")]
+    first = np.empty(by.shape[0], dtype=np.int64)
+    m = 0
+    for t in range(by.shape[0]):
+        i = by[t]
+        if m == 0 or not (modes[i, 0] == modes[first[m - 1], 0]
+                          and modes[i, 1] == modes[first[m - 1], 1]):
+            first[m] = i
+            m += 1
+    first = first[:m]
+    order = first[np.argsort(-modes[first, 1], kind="mergesort")]
+    order = order[np.argsort(-modes[order, 0], kind="mergesort")]
+    order = order[np.argsort(-support[order], kind="mergesort")]
+    r2 = bandwidth * bandwidth
+    unique = np.ones(m, dtype=np.bool_)
+    for a in range(m):
+        if not unique[a]:
+            continue
+        i = order[a]
+        for b in range(m):
+            j = order[b]
+            d0 = modes[j, 0] - modes[i, 0]
+            d1 = modes[j, 1] - modes[i, 1]
+            if d0 * d0 + d1 * d1 <= r2:
+                unique[b] = False
+        unique[a] = True
+    kept = order[unique]
+    out = np.empty((kept.shape[0], 2))
+    for a in range(kept.shape[0]):
+        out[a, 0] = modes[kept[a], 0]
+        out[a, 1] = modes[kept[a], 1]
+    return out, support[kept]
+
+
 def mean_shift(points: np.ndarray, bandwidth: float, seeds: np.ndarray | None = None,
                min_bin_freq: int = 1, max_iter: int = 300,
                max_label_distance: float = np.inf) -> MeanShiftResult:
@@ -202,22 +246,7 @@ def mean_shift(points: np.ndarray, bandwidth: float, seeds: np.ndarray | None = 
         seeds = bin_seeds(pts, bandwidth, min_bin_freq)
     seeds = np.ascontiguousarray(seeds, dtype=np.float64).reshape(-1, 2)
     modes, support = _climb(pts, seeds, float(bandwidth), int(max_iter))
-    keep = support > 0
-    modes, support = modes[keep], support[keep]
-    # Distinct converged points only (seeds often reach the very same fixed point),
-    # ordered as scikit-learn orders them: by support, then by coordinates, descending.
-    modes, first = np.unique(modes, axis=0, return_index=True)
-    support = support[first]
-    order = np.lexsort((-modes[:, 1], -modes[:, 0], -support))
-    modes, support = modes[order], support[order]
-    unique = np.ones(len(modes), dtype=bool)
-    if len(modes) > 1:
-        tree = cKDTree(modes)
-        for i in range(len(modes)):
-            if unique[i]:
-                unique[tree.query_ball_point(modes[i], bandwidth)] = False
-                unique[i] = True
-    modes, support = modes[unique], support[unique]
+    modes, support = _distinct_modes(modes, support, float(bandwidth))
     # A few dozen modes: a direct scan beats building and querying a tree.
     labels = _nearest_mode(pts, np.ascontiguousarray(modes), float(max_label_distance))
     return MeanShiftResult(modes, support, labels)
