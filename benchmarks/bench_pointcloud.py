@@ -75,7 +75,20 @@ def _previous_grid_knn_distances(points, k):
     the fallback starting its shells over (a few points per cell and a fallback going
     on from the scanned cube replaced them)."""
     pts = np.ascontiguousarray(points, dtype=np.float64)
-    return filters._knn_distances(pts, int(k), filters._volume_cell(pts), 0)
+    return filters._knn_distances(pts, int(k), _previous_knn_cell(pts), 0)
+
+
+def _previous_knn_cell(points):
+    """The grid search's cell, one per point of the bounding box, by numpy calls."""
+    extent = points.max(axis=0) - points.min(axis=0)
+    n = len(points)
+    cell = float(np.cbrt(np.prod(extent) / n))
+    top = float(extent.max())
+    if not cell > 0:
+        cell = top / n if top > 0 else 1.0
+    while np.prod(np.floor(extent / cell) + 1) > 4 * n + 64:
+        cell *= 1.5
+    return cell
 
 
 def _previous_nearest_mode(points, modes, max_distance):
@@ -197,13 +210,14 @@ PREVIOUS = [  # (module, name, previous implementation, the stage it is timed in
     (ground, "_count_inliers", _previous_count_inliers, "ground",
      "numpy inlier counts (also in ceiling, scoring)"),
     (filters, "knn_distances", _previous_grid_knn_distances, "outliers",
-     "grid k-nearest with the volume's cell, fallback starting over"),
+     "grid k-nearest, numpy-chosen volume cell, fallback starting over"),
     (clustering, "_nearest_mode", _previous_nearest_mode, "mean_shift", "k-d tree labels"),
     (clustering, "_distinct_modes", _previous_distinct_modes, "mean_shift",
      "np.unique and k-d tree duplicate modes"),
     (planview, "_extent", _previous_extent, "scoring", "np.percentile extents"),
     (detection, "pixels_of_voxel_groups", _previous_pixels_of_voxel_groups, "output",
      "numpy pixel rows"),
+    (detection, "_median", np.median, "output", "np.median depths"),
 ]
 
 

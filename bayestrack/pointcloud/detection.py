@@ -25,6 +25,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from bayestrack.errors import FrameError, UsageError
 from bayestrack.geometry import Camera
@@ -544,7 +545,7 @@ class PointCloudDetector:
             dist = _length(view)
             along = view / dist if dist > 0 else np.array([0.0, 1.0])
             xy = cl.mode + cfg.center_offset * along
-            zmed = float(np.median(z)) if len(z) else dist
+            zmed = float(_median(z)) if len(z) else dist
             s_along = np.hypot(cfg.position_sigma, cfg.depth_noise * zmed ** 2)
             across = np.array([-along[1], along[0]])
             cov = (s_along ** 2 * np.outer(along, along)
@@ -552,6 +553,14 @@ class PointCloudDetector:
             out.append(PersonDetection(xy, float(cl.score), float(cl.features.height),
                                        cam.name, pixels, z, cov))
         return out
+
+
+@njit(cache=True)
+def _median(values):
+    """``np.median`` of a detection's depths: numba's selects the same order
+    statistics (and averages the middle two alike), at a fraction of numpy's cost on
+    the tens of thousands of pixels of a person."""
+    return np.median(values)
 
 
 def _length(v: np.ndarray) -> float:

@@ -591,41 +591,60 @@ def _knn_distances_threaded(points, k, cell):
     return out
 
 
-def _volume_cell(pts: np.ndarray) -> float:
-    """About one cell per point over the bounding box; a flat or degenerate box gets
-    cells as large as it takes to keep the grid within 4 cells per point (the grid
-    search's cell before :func:`_knn_cell` refined it; the benchmark times it)."""
-    n = len(pts)
-    extent = pts.max(axis=0) - pts.min(axis=0)
-    cell = float(np.cbrt(np.prod(extent) / n))
-    top = float(extent.max())
+@njit(cache=True)
+def _knn_cell(points, cell_points):
+    """The grid search's cell (it sets only the speed: the search is exact whatever the
+    cell).  First about one cell per point over the bounding box, a flat or
+    degenerate box getting cells as large as it takes to keep the grid within 4 cells
+    per point; with ``cell_points`` > 0 that cell is then shrunk for a cloud that fills
+    its box unevenly.  On a surface cloud such as a voxelised depth image (walls,
+    bodies) the volume cell holds some 20 points, so a query scans some 150 for its k
+    nearest; cells shrunk (as a surface's, by the square root) to about
+    ``cell_points`` points each scan some 40 and need the next shell rarely.  The grid
+    stays within 16 cells per point."""
+    n = points.shape[0]
+    lo = np.empty(3)
+    extent = np.empty(3)
+    for a in range(3):
+        lo[a] = points[:, a].min()
+        extent[a] = points[:, a].max() - lo[a]
+    top = max(extent[0], extent[1], extent[2])
+    cell = np.cbrt(extent[0] * extent[1] * extent[2] / n)
     if not cell > 0:
         cell = top / n if top > 0 else 1.0
-    while np.prod(np.floor(extent / cell) + 1) > 4 * n + 64:
+    while _grid_size(extent, cell) > 4 * n + 64:
         cell *= 1.5
-    return cell
-
-
-def _knn_cell(pts: np.ndarray) -> float:
-    """The grid search's cell: :func:`_volume_cell`, shrunk for a cloud that fills
-    its bounding box unevenly.  On a surface cloud such as a voxelised depth image
-    (walls, bodies) the volume cell holds some 20 points, so a query scans some 150
-    for its k nearest; cells shrunk (as a surface's, by the square root) to about
-    ``_KNN_CELL_POINTS`` points each scan some 40 and need the next shell rarely.
-    The grid stays within 16 cells per point."""
-    n = len(pts)
-    cell = _volume_cell(pts)
-    lo = pts.min(axis=0)
-    extent = pts.max(axis=0) - lo
-    ids = np.floor((pts - lo) / cell).astype(np.int64)
-    dims = ids.max(axis=0) + 1
-    occupied = len(np.unique((ids[:, 0] * dims[1] + ids[:, 1]) * dims[2] + ids[:, 2]))
+    if cell_points <= 0:
+        return cell
+    nx = int(extent[0] / cell) + 1
+    ny = int(extent[1] / cell) + 1
+    nz = int(extent[2] / cell) + 1
+    seen = np.zeros(nx * ny * nz, dtype=np.bool_)
+    occupied = 0
+    for i in range(n):
+        ix = min(int((points[i, 0] - lo[0]) / cell), nx - 1)
+        iy = min(int((points[i, 1] - lo[1]) / cell), ny - 1)
+        iz = min(int((points[i, 2] - lo[2]) / cell), nz - 1)
+        c = (ix * ny + iy) * nz + iz
+        if not seen[c]:
+            seen[c] = True
+            occupied += 1
     per_cell = n / occupied
-    if per_cell > _KNN_CELL_POINTS:
-        shrunk = cell * np.sqrt(_KNN_CELL_POINTS / per_cell)
-        if np.prod(np.floor(extent / shrunk) + 1) <= 16 * n + 64:
-            cell = float(shrunk)
+    if per_cell > cell_points:
+        shrunk = cell * np.sqrt(cell_points / per_cell)
+        if _grid_size(extent, shrunk) <= 16 * n + 64:
+            cell = shrunk
     return cell
+
+
+@njit(cache=True)
+def _grid_size(extent, cell):
+    """Cells of the grid of side ``cell`` over a box of ``extent`` (as a float: it
+    may overflow an integer)."""
+    size = 1.0
+    for a in range(3):
+        size *= np.floor(extent[a] / cell) + 1
+    return size
 
 
 # Points per occupied cell the grid search aims at (timed on the pcl-five-people frame's
@@ -656,7 +675,7 @@ def knn_distances(points: np.ndarray, k: int) -> np.ndarray:
     n = len(pts)
     if not 0 < k < n:
         raise ValueError(f"need 0 < k < number of points, got k={k} for {n} points")
-    cell = _knn_cell(pts)
+    cell = _knn_cell(pts, _KNN_CELL_POINTS)
     # One thread: the serial kernel (a parallel one's scheduling costs more than it
     # saves there).
     kernel = _knn_distances_threaded if numba.get_num_threads() > 1 else _knn_distances
