@@ -196,6 +196,21 @@ def _previous_count_inliers(distances, offsets, threshold):
     return (np.abs(distances + offsets) <= threshold).sum(axis=0)
 
 
+def _previous_plan_view_maps(ground_xy, heights, areas, cell):
+    """The clusters' plan-view maps by numpy's bincount and maximum.at (one numba
+    kernel replaced them)."""
+    xy = np.asarray(ground_xy, dtype=np.float64).reshape(-1, 2)
+    origin = np.floor(xy.min(axis=0) / cell) * cell if len(xy) else np.zeros(2)
+    ij = np.floor((xy - origin) / cell).astype(np.int64)
+    shape = tuple(ij.max(axis=0) + 1) if len(xy) else (0, 0)
+    flat = ij[:, 0] * shape[1] + ij[:, 1] if len(xy) else ij[:, 0]
+    size = shape[0] * shape[1]
+    occ = np.bincount(flat, weights=areas, minlength=size).reshape(shape)
+    hmap = np.zeros(size)
+    np.maximum.at(hmap, flat, np.asarray(heights, dtype=np.float64))
+    return planview.PlanViewMaps(occ, hmap.reshape(shape), origin, float(cell))
+
+
 def _previous_extent(values):
     """The clusters' 5-95 % extents from np.percentile (a numba sort replaced it)."""
     if len(values) < 2:
@@ -215,6 +230,8 @@ PREVIOUS = [  # (module, name, previous implementation, the stage it is timed in
     (clustering, "_distinct_modes", _previous_distinct_modes, "mean_shift",
      "np.unique and k-d tree duplicate modes"),
     (planview, "_extent", _previous_extent, "scoring", "np.percentile extents"),
+    (detection, "plan_view_maps", _previous_plan_view_maps, "scoring",
+     "numpy plan-view maps"),
     (detection, "pixels_of_voxel_groups", _previous_pixels_of_voxel_groups, "output",
      "numpy pixel rows"),
     (detection, "_median", np.median, "output", "np.median depths"),

@@ -76,16 +76,37 @@ def plan_view_maps(ground_xy: np.ndarray, heights: np.ndarray, areas: np.ndarray
     PlanViewMaps
         The maps.
     """
-    xy = np.asarray(ground_xy, dtype=np.float64).reshape(-1, 2)
-    origin = np.floor(xy.min(axis=0) / cell) * cell if len(xy) else np.zeros(2)
-    ij = np.floor((xy - origin) / cell).astype(np.int64)
-    shape = tuple(ij.max(axis=0) + 1) if len(xy) else (0, 0)
-    flat = ij[:, 0] * shape[1] + ij[:, 1] if len(xy) else ij[:, 0]
-    size = shape[0] * shape[1]
-    occ = np.bincount(flat, weights=areas, minlength=size).reshape(shape)
-    hmap = np.zeros(size)
-    np.maximum.at(hmap, flat, np.asarray(heights, dtype=np.float64))
-    return PlanViewMaps(occ, hmap.reshape(shape), origin, float(cell))
+    xy = np.ascontiguousarray(ground_xy, dtype=np.float64).reshape(-1, 2)
+    if len(xy) == 0:
+        return PlanViewMaps(np.zeros((0, 0)), np.zeros((0, 0)), np.zeros(2), float(cell))
+    occ, hmap, origin = _plan_view(xy, np.ascontiguousarray(heights, dtype=np.float64),
+                                   np.ascontiguousarray(areas, dtype=np.float64), float(cell))
+    return PlanViewMaps(occ, hmap, origin, float(cell))
+
+
+@njit(cache=True)
+def _plan_view(xy, heights, areas, cell):
+    """The maps of :func:`plan_view_maps` in one kernel: numpy's ``bincount`` (sums in
+    point order from 0) and ``maximum.at`` (from 0), with its binning arithmetic, so
+    the maps are the same to the bit; its dozen calls cost more than a cluster's few
+    hundred points."""
+    n = xy.shape[0]
+    origin = np.empty(2)
+    for a in range(2):
+        origin[a] = np.floor(xy[:, a].min() / cell) * cell
+    ij = np.empty((n, 2), dtype=np.int64)
+    shape = np.zeros(2, dtype=np.int64)
+    for i in range(n):
+        for a in range(2):
+            ij[i, a] = np.int64(np.floor((xy[i, a] - origin[a]) / cell))
+            shape[a] = max(shape[a], ij[i, a] + 1)
+    occ = np.zeros((shape[0], shape[1]))
+    hmap = np.zeros((shape[0], shape[1]))
+    for i in range(n):
+        r, c = ij[i, 0], ij[i, 1]
+        occ[r, c] += areas[i]
+        hmap[r, c] = np.maximum(hmap[r, c], heights[i])
+    return occ, hmap, origin
 
 
 @dataclass
