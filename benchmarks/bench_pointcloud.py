@@ -64,9 +64,31 @@ def _numpy_voxel_grid(cam, depth, leaf, lo, hi):
 
 # -- the previous implementations of the stages replaced (issue 17) ---------------
 def _previous_knn_distances(points, k):
-    """Outlier removal's neighbours from scipy's k-d tree (the grid search replaced it)."""
+    """Outlier removal's neighbours from scipy's k-d tree (the grid search replaced it;
+    printed as a baseline)."""
     dist, _ = cKDTree(points).query(points, k=k + 1, workers=1)
     return dist[:, 1:]
+
+
+def _previous_grid_knn_distances(points, k):
+    """Outlier removal's grid search with one cell per point of the bounding box and
+    the fallback starting its shells over (a few points per cell and a fallback going
+    on from the scanned cube replaced them)."""
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    return filters._knn_distances(pts, int(k), _previous_knn_cell(pts), 0)
+
+
+def _previous_knn_cell(points):
+    """The grid search's cell, one per point of the bounding box, by numpy calls."""
+    extent = points.max(axis=0) - points.min(axis=0)
+    n = len(points)
+    cell = float(np.cbrt(np.prod(extent) / n))
+    top = float(extent.max())
+    if not cell > 0:
+        cell = top / n if top > 0 else 1.0
+    while np.prod(np.floor(extent / cell) + 1) > 4 * n + 64:
+        cell *= 1.5
+    return cell
 
 
 def _previous_nearest_mode(points, modes, max_distance):
@@ -75,6 +97,25 @@ def _previous_nearest_mode(points, modes, max_distance):
     labels = labels.astype(np.int64)
     labels[dist > max_distance] = -1
     return labels
+
+
+def _previous_distinct_modes(modes, support, bandwidth):
+    """Mean shift's distinct modes by np.unique, np.lexsort and a k-d tree's ball
+    queries (one numba kernel replaced them)."""
+    keep = support > 0
+    modes, support = modes[keep], support[keep]
+    modes, first = np.unique(modes, axis=0, return_index=True)
+    support = support[first]
+    order = np.lexsort((-modes[:, 1], -modes[:, 0], -support))
+    modes, support = modes[order], support[order]
+    unique = np.ones(len(modes), dtype=bool)
+    if len(modes) > 1:
+        tree = cKDTree(modes)
+        for i in range(len(modes)):
+            if unique[i]:
+                unique[tree.query_ball_point(modes[i], bandwidth)] = False
+                unique[i] = True
+    return modes[unique], support[unique]
 
 
 def _previous_pixels_of_voxel_groups(grid, voxel_label, n_groups, depth):
@@ -155,6 +196,21 @@ def _previous_count_inliers(distances, offsets, threshold):
     return (np.abs(distances + offsets) <= threshold).sum(axis=0)
 
 
+def _previous_plan_view_maps(ground_xy, heights, areas, cell):
+    """The clusters' plan-view maps by numpy's bincount and maximum.at (one numba
+    kernel replaced them)."""
+    xy = np.asarray(ground_xy, dtype=np.float64).reshape(-1, 2)
+    origin = np.floor(xy.min(axis=0) / cell) * cell if len(xy) else np.zeros(2)
+    ij = np.floor((xy - origin) / cell).astype(np.int64)
+    shape = tuple(ij.max(axis=0) + 1) if len(xy) else (0, 0)
+    flat = ij[:, 0] * shape[1] + ij[:, 1] if len(xy) else ij[:, 0]
+    size = shape[0] * shape[1]
+    occ = np.bincount(flat, weights=areas, minlength=size).reshape(shape)
+    hmap = np.zeros(size)
+    np.maximum.at(hmap, flat, np.asarray(heights, dtype=np.float64))
+    return planview.PlanViewMaps(occ, hmap.reshape(shape), origin, float(cell))
+
+
 def _previous_extent(values):
     """The clusters' 5-95 % extents from np.percentile (a numba sort replaced it)."""
     if len(values) < 2:
@@ -168,11 +224,17 @@ PREVIOUS = [  # (module, name, previous implementation, the stage it is timed in
      "separate key, assignment and sum passes"),
     (ground, "_count_inliers", _previous_count_inliers, "ground",
      "numpy inlier counts (also in ceiling, scoring)"),
-    (filters, "knn_distances", _previous_knn_distances, "outliers", "scipy k-d tree"),
+    (filters, "knn_distances", _previous_grid_knn_distances, "outliers",
+     "grid k-nearest, numpy-chosen volume cell, fallback starting over"),
     (clustering, "_nearest_mode", _previous_nearest_mode, "mean_shift", "k-d tree labels"),
+    (clustering, "_distinct_modes", _previous_distinct_modes, "mean_shift",
+     "np.unique and k-d tree duplicate modes"),
     (planview, "_extent", _previous_extent, "scoring", "np.percentile extents"),
+    (detection, "plan_view_maps", _previous_plan_view_maps, "scoring",
+     "numpy plan-view maps"),
     (detection, "pixels_of_voxel_groups", _previous_pixels_of_voxel_groups, "output",
      "numpy pixel rows"),
+    (detection, "_median", np.median, "output", "np.median depths"),
 ]
 
 
@@ -267,6 +329,18 @@ def main() -> int:
     t_nb = (time.perf_counter() - t0) / reps
     print(f"voxel grid baseline: numpy np.unique {1e3 * t_np:.2f} ms vs fused numba "
           f"{1e3 * t_nb:.2f} ms ({t_np / t_nb:.1f}x)")
+    h = st.heights
+    near = st.points[(h > cfg.ground_clearance) & (h < cfg.max_point_height)]
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        _previous_knn_distances(near, cfg.outlier_k)
+    t_tree = (time.perf_counter() - t0) / reps
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        filters.knn_distances(near, cfg.outlier_k)
+    t_grid = (time.perf_counter() - t0) / reps
+    print(f"k-nearest baseline ({len(near)} voxels): scipy k-d tree {1e3 * t_tree:.2f} ms vs "
+          f"grid {1e3 * t_grid:.2f} ms ({t_tree / t_grid:.1f}x)")
     return 0 if same else 1
 
 
