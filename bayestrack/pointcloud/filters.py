@@ -423,6 +423,19 @@ def _cell_lists(points, lo, cell, nx, ny, nz):
     return order, start
 
 
+@njit(cache=True, inline="always")
+def _keep_nearest(best, d2):
+    """Insert ``d2`` into ``best``, the k smallest squared distances so far in ascending
+    order (the largest drops out); returns the new k-th.  The caller has checked
+    ``d2 < best[-1]``."""
+    b = best.shape[0] - 1
+    while b > 0 and best[b - 1] > d2:
+        best[b] = best[b - 1]
+        b -= 1
+    best[b] = d2
+    return best[best.shape[0] - 1]
+
+
 @njit(cache=True)
 def _within_visited(qx, qy, qz, cx, cy, cz, r, lo, cell, nx, ny, nz, worst):
     """Whether squared distance ``worst`` from ``q`` (in cell ``c``) is below that of
@@ -460,11 +473,10 @@ def _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best, first_shell=0):
     cube of shells below r and the search goes on from shell r (the same set of
     candidates, so the same distances)."""
     k = best.shape[0]
-    last = k - 1
     if first_shell == 0:
         for b in range(k):
             best[b] = np.inf
-    worst = best[last]
+    worst = best[k - 1]
     qx, qy, qz = sp[ii, 0], sp[ii, 1], sp[ii, 2]
     cx = min(int((qx - lo[0]) / cell), nx - 1)
     cy = min(int((qy - lo[1]) / cell), ny - 1)
@@ -489,12 +501,7 @@ def _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best, first_shell=0):
                         dz = qz - sp[j, 2]
                         d2 = dx * dx + dy * dy + dz * dz
                         if d2 < worst:
-                            b = last
-                            while b > 0 and best[b - 1] > d2:
-                                best[b] = best[b - 1]
-                                b -= 1
-                            best[b] = d2
-                            worst = best[last]
+                            worst = _keep_nearest(best, d2)
         if _within_visited(qx, qy, qz, cx, cy, cz, r, lo, cell, nx, ny, nz, worst):
             return
         r += 1
@@ -533,7 +540,6 @@ def _knn_distances(points, k, cell, fallback_shell=2):
     best = np.empty(k)
     near = np.empty((n, 3))
     near_index = np.empty(n, dtype=np.int64)
-    last = k - 1
     for c in range(nx * ny * nz):
         if start[c] == start[c + 1]:
             continue
@@ -564,12 +570,7 @@ def _knn_distances(points, k, cell, fallback_shell=2):
                 dz = qz - near[t, 2]
                 d2 = dx * dx + dy * dy + dz * dz
                 if d2 < worst:
-                    b = last
-                    while b > 0 and best[b - 1] > d2:
-                        best[b] = best[b - 1]
-                        b -= 1
-                    best[b] = d2
-                    worst = best[last]
+                    worst = _keep_nearest(best, d2)
             if not _within_visited(qx, qy, qz, cx, cy, cz, 1, lo, cell, nx, ny, nz, worst):
                 _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best, fallback_shell)
             for b in range(k):
