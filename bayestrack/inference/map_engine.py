@@ -735,6 +735,9 @@ class MapEngine:
         masks = [valid & (r.ids < 0)] + ([valid] if anywhere else [])
         floor = 1e-12 if anywhere else max(self.config.birth_evidence * reference,
                                            self._min_evidence)
+        def place(p):
+            return self._with_heights(p[None], obs)[0] if self.config.heights else p
+
         for mask in masks:
             if not mask.any():
                 continue
@@ -742,7 +745,7 @@ class MapEngine:
             for p in occ.peaks(self.config.min_separation, min_evidence=floor):
                 if not len(X) or \
                         np.min(np.hypot(*(X[:, :2] - p).T)) >= self.config.min_separation:
-                    return self._with_heights(p[None], obs)[0] if self.config.heights else p
+                    return place(p)
         if anywhere:  # no foreground left at a distance: the spot of the area farthest
             a = self.model.area  # from everyone (the count is given, not found)
             gx, gy = np.meshgrid(np.linspace(a.xmin, a.xmax, 25), np.linspace(a.ymin, a.ymax, 25))
@@ -750,8 +753,7 @@ class MapEngine:
             far = np.min(np.hypot(grid[:, None, 0] - X[None, :, 0],
                                   grid[:, None, 1] - X[None, :, 1]), axis=1) if len(X) else \
                 -np.hypot(*(grid - grid.mean(axis=0)).T)
-            p = grid[int(np.argmax(far))]
-            return self._with_heights(p[None], obs)[0] if self.config.heights else p
+            return place(grid[int(np.argmax(far))])
         return None
 
     def _with_heights(self, X: np.ndarray, obs: Observation) -> np.ndarray:
