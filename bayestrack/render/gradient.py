@@ -79,6 +79,15 @@ def residual_scale(e, loss, kappa):
 
 
 @njit(cache=True, inline="always")
+def _price(weight, obs, depth, loss, kappa):
+    """A pixel's ``sqrt(weight)``, raw residual ``e``, residual ``r`` and ``dr/de``."""
+    sw = math.sqrt(weight)
+    e = sw * (obs - depth)
+    r, s = residual_scale(e, loss, kappa)
+    return sw, e, r, s
+
+
+@njit(cache=True, inline="always")
 def residual_secant(r, s, e, e_to, loss, kappa):
     """``dr/de`` of a pixel whose residual ``r`` (slope ``s``) at raw residual ``e``
     would become the one at ``e_to`` when an edge crosses it: the secant of the
@@ -183,9 +192,7 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                         if heights:
                             gh = max(-MAX_DEPTH_SLOPE, min(MAX_DEPTH_SLOPE, gh))
                         if qd < 0.0 or gh != 0.0:
-                            sw = math.sqrt(weight[i])
-                            e = sw * (obs[i] - depth[i])
-                            r, s = residual_scale(e, loss, kappa)
+                            sw, e, r, s = _price(weight[i], obs[i], depth[i], loss, kappa)
                             priced = True
                         if qd < 0.0:
                             inv = 1.0 / qd
@@ -244,9 +251,7 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                         # times the projected motion of the owner's surface point
                         grad = -0.5 * (depth[n] - depth[i]) * step / w
                         if not priced:
-                            sw = math.sqrt(weight[i])
-                            e = sw * (obs[i] - depth[i])
-                            r, s = residual_scale(e, loss, kappa)
+                            sw, e, r, s = _price(weight[i], obs[i], depth[i], loss, kappa)
                             priced = True
                         grad *= -sw * residual_secant(r, s, e, sw * (obs[i] - depth[n]),
                                                       loss, kappa)
