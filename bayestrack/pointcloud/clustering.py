@@ -59,17 +59,41 @@ def bin_seeds(points: np.ndarray, bin_size: float, min_bin_freq: int = 1) -> np.
     numpy.ndarray, shape (S, 2)
         The seeds.
     """
-    binned = np.round(np.asarray(points, dtype=np.float64).reshape(-1, 2) / bin_size)
-    if len(binned) == 0:
+    pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(pts) == 0:
         return np.empty((0, 2))
-    # One int64 key per bin: np.unique on rows (axis=0) is several times slower.
-    b = binned.astype(np.int64)
-    lo = b.min(axis=0)
-    span = b[:, 1].max() - lo[1] + 1
-    keys, freq = np.unique((b[:, 0] - lo[0]) * span + (b[:, 1] - lo[1]), return_counts=True)
-    keys = keys[freq >= min_bin_freq]
-    cells = np.column_stack([keys // span + lo[0], keys % span + lo[1]])
-    return cells.astype(np.float64) * bin_size
+    return _bin_seeds(pts, float(bin_size), int(min_bin_freq))
+
+
+@njit(cache=True)
+def _bin_seeds(points, bin_size, min_bin_freq):
+    """:func:`bin_seeds` in one kernel: the bins' int64 keys sorted and counted in
+    runs, as ``np.unique(return_counts=True)`` lists them (numpy's calls cost more than
+    the few thousand points)."""
+    n = points.shape[0]
+    b = np.empty((n, 2), dtype=np.int64)
+    for i in range(n):
+        for a in range(2):
+            b[i, a] = np.int64(np.round(points[i, a] / bin_size))
+    lo0 = b[:, 0].min()
+    lo1 = b[:, 1].min()
+    span = b[:, 1].max() - lo1 + 1
+    keys = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        keys[i] = (b[i, 0] - lo0) * span + (b[i, 1] - lo1)
+    keys = np.sort(keys)
+    cells = np.empty((n, 2))
+    m = 0
+    run = 0
+    for i in range(n):
+        run += 1
+        if i == n - 1 or keys[i + 1] != keys[i]:
+            if run >= min_bin_freq:
+                cells[m, 0] = np.float64(keys[i] // span + lo0) * bin_size
+                cells[m, 1] = np.float64(keys[i] % span + lo1) * bin_size
+                m += 1
+            run = 0
+    return cells[:m].copy()
 
 
 @njit(cache=True)

@@ -532,14 +532,21 @@ def _knn_distances(points, k, cell, fallback_shell=2):
     queries in it, and a query whose k-th distance is not within that cube's faces
     (few: isolated points) continues with :func:`_knn_query`'s growing shells from
     ``fallback_shell`` (2: on from the cube scanned; 0 starts over, as the previous
-    search did, which the benchmark times)."""
+    search did, which the benchmark times).
+
+    The gathered points are kept one array per coordinate and a query's squared
+    distances to all of them computed in a loop of their own, which numba vectorises;
+    only then are the k smallest picked.  The query's own entry is set to infinity
+    rather than tested for in the loop."""
     sp, order, start, lo, dims = _knn_grid(points, cell)
     nx, ny, nz = dims[0], dims[1], dims[2]
     n = points.shape[0]
     out = np.empty((n, k))
     best = np.empty(k)
-    near = np.empty((n, 3))
-    near_index = np.empty(n, dtype=np.int64)
+    near_x = np.empty(n)
+    near_y = np.empty(n)
+    near_z = np.empty(n)
+    d2s = np.empty(n)
     for c in range(nx * ny * nz):
         if start[c] == start[c + 1]:
             continue
@@ -547,30 +554,34 @@ def _knn_distances(points, k, cell, fallback_shell=2):
         cy = (c // nz) % ny
         cz = c % nz
         m = 0
+        # Position in the gathered arrays of sorted point j of the own column: j + own.
+        own = 0
         for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
             for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
                 column = (gx * ny + gy) * nz
-                for j in range(start[column + max(cz - 1, 0)],
-                               start[column + min(cz + 1, nz - 1) + 1]):
-                    near[m, 0] = sp[j, 0]
-                    near[m, 1] = sp[j, 1]
-                    near[m, 2] = sp[j, 2]
-                    near_index[m] = j
+                first = start[column + max(cz - 1, 0)]
+                if gx == cx and gy == cy:
+                    own = m - first
+                for j in range(first, start[column + min(cz + 1, nz - 1) + 1]):
+                    near_x[m] = sp[j, 0]
+                    near_y[m] = sp[j, 1]
+                    near_z[m] = sp[j, 2]
                     m += 1
         for ii in range(start[c], start[c + 1]):
             qx, qy, qz = sp[ii, 0], sp[ii, 1], sp[ii, 2]
+            for t in range(m):
+                # scipy's order of operations, so the distances agree to the bit.
+                dx = qx - near_x[t]
+                dy = qy - near_y[t]
+                dz = qz - near_z[t]
+                d2s[t] = dx * dx + dy * dy + dz * dz
+            d2s[own + ii] = np.inf
             for b in range(k):
                 best[b] = np.inf
             worst = np.inf
             for t in range(m):
-                if near_index[t] == ii:
-                    continue
-                dx = qx - near[t, 0]
-                dy = qy - near[t, 1]
-                dz = qz - near[t, 2]
-                d2 = dx * dx + dy * dy + dz * dz
-                if d2 < worst:
-                    worst = _keep_nearest(best, d2)
+                if d2s[t] < worst:
+                    worst = _keep_nearest(best, d2s[t])
             if not _within_visited(qx, qy, qz, cx, cy, cz, 1, lo, cell, nx, ny, nz, worst):
                 _knn_query(ii, sp, start, lo, cell, nx, ny, nz, best, fallback_shell)
             for b in range(k):
@@ -719,21 +730,21 @@ def statistical_outlier_removal(points: np.ndarray, k: int = 8, std_mul: float =
 
 
 @njit(cache=True)
-def _group_bounds(inverse, voxel_label, n_groups):
-    """Counting sort's bounds: group g's points go to ``counts[g]:counts[g + 1]``."""
+def _group_bounds(voxel_counts, voxel_label, n_groups):
+    """Counting sort's bounds: group g's points go to ``counts[g]:counts[g + 1]``.
+    Summed over the voxels (each knows how many points it has), not the points."""
     counts = np.zeros(n_groups + 1, dtype=np.int64)
-    for i in range(inverse.shape[0]):
-        j = inverse[i]
-        if j >= 0 and voxel_label[j] >= 0:
-            counts[voxel_label[j] + 1] += 1
+    for j in range(voxel_label.shape[0]):
+        if voxel_label[j] >= 0:
+            counts[voxel_label[j] + 1] += voxel_counts[j]
     for g in range(n_groups):
         counts[g + 1] += counts[g]
     return counts
 
 
 @njit(cache=True)
-def _group_by_label(inverse, voxel_label, n_groups):
-    counts = _group_bounds(inverse, voxel_label, n_groups)
+def _group_by_label(inverse, voxel_counts, voxel_label, n_groups):
+    counts = _group_bounds(voxel_counts, voxel_label, n_groups)
     out = np.empty(counts[n_groups], dtype=np.int64)
     fill = counts[:n_groups].copy()
     for i in range(inverse.shape[0]):
@@ -765,17 +776,17 @@ def points_of_voxel_groups(grid: VoxelGrid, voxel_label: np.ndarray, n_groups: i
         Input point indices per group.
     """
     label = np.ascontiguousarray(voxel_label, dtype=np.int64)
-    out, bounds = _group_by_label(grid.inverse, label, int(n_groups))
+    out, bounds = _group_by_label(grid.inverse, grid.counts, label, int(n_groups))
     return [out[bounds[g]:bounds[g + 1]] for g in range(n_groups)]
 
 
 @njit(cache=True)
-def _group_pixels(inverse, voxel_label, n_groups, depth):
+def _group_pixels(inverse, voxel_counts, voxel_label, n_groups, depth):
     """:func:`_group_by_label` over an image's pixels, straight to rows ``(v, u)``
     (int32) and float64 depths (the nested loops give ``v`` and ``u`` without a
     division per pixel)."""
     h, w = depth.shape
-    counts = _group_bounds(inverse, voxel_label, n_groups)
+    counts = _group_bounds(voxel_counts, voxel_label, n_groups)
     rows = np.empty((counts[n_groups], 2), dtype=np.int32)
     z = np.empty(counts[n_groups])
     fill = counts[:n_groups].copy()
@@ -814,7 +825,7 @@ def pixels_of_voxel_groups(grid: VoxelGrid, voxel_label: np.ndarray, n_groups: i
         float64 depths.
     """
     label = np.ascontiguousarray(voxel_label, dtype=np.int64)
-    rows, z, bounds = _group_pixels(grid.inverse, label, int(n_groups),
+    rows, z, bounds = _group_pixels(grid.inverse, grid.counts, label, int(n_groups),
                                     np.ascontiguousarray(depth))
     return [(rows[bounds[g]:bounds[g + 1]], z[bounds[g]:bounds[g + 1]])
             for g in range(n_groups)]

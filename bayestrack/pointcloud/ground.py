@@ -114,6 +114,39 @@ def _count_inliers(distances, offsets, threshold):
     return counts
 
 
+@njit(cache=True)
+def _hypotheses(points, idx):
+    """Unit normals of the planes through the point triples ``idx`` (M, 3) and whether
+    each is one (the triple not collinear): numpy's cross product, ``np.linalg.norm``
+    (``sqrt((x^2 + y^2) + z^2)``) and division, element by element, so the normals are
+    the same to the bit; its dozen calls on a hundred triples cost more than the
+    arithmetic.  A degenerate triple's normal is left unnormalised."""
+    m = idx.shape[0]
+    normals = np.empty((m, 3))
+    ok = np.empty(m, dtype=np.bool_)
+    for h in range(m):
+        i0, i1, i2 = idx[h, 0], idx[h, 1], idx[h, 2]
+        ax = points[i1, 0] - points[i0, 0]
+        ay = points[i1, 1] - points[i0, 1]
+        az = points[i1, 2] - points[i0, 2]
+        bx = points[i2, 0] - points[i0, 0]
+        by = points[i2, 1] - points[i0, 1]
+        bz = points[i2, 2] - points[i0, 2]
+        nx = ay * bz - az * by
+        ny = az * bx - ax * bz
+        nz = ax * by - ay * bx
+        norm = np.sqrt(nx * nx + ny * ny + nz * nz)
+        ok[h] = norm > 1e-9
+        if ok[h]:
+            nx /= norm
+            ny /= norm
+            nz /= norm
+        normals[h, 0] = nx
+        normals[h, 1] = ny
+        normals[h, 2] = nz
+    return normals, ok
+
+
 def ransac_plane(points: np.ndarray, threshold: float, rng=None, iterations: int = 100,
                  prior: Plane | None = None, max_angle: float = np.pi,
                  max_offset: float = np.inf, max_score_points: int = 4000
@@ -159,15 +192,9 @@ def ransac_plane(points: np.ndarray, threshold: float, rng=None, iterations: int
         return None, none
     rng = as_generator(rng)
     idx = rng.integers(0, n, size=(iterations, 3))
-    p0, p1, p2 = pts[idx[:, 0]], pts[idx[:, 1]], pts[idx[:, 2]]
-    a, b = p1 - p0, p2 - p0
-    # np.cross's own products and differences, without its overhead.
-    normals = np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-                               a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                               a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
-    norms = np.linalg.norm(normals, axis=1)
-    ok = norms > 1e-9
-    normals[ok] /= norms[ok, None]
+    pts = np.ascontiguousarray(pts)
+    normals, ok = _hypotheses(pts, idx)
+    p0 = pts[idx[:, 0]]
     if prior is not None:
         flip = normals @ prior.normal < 0
         normals[flip] *= -1
