@@ -219,6 +219,7 @@ def _assign_depth(depth, ncoords, inv_leaf, min_depth, max_depth, start, table_k
             # NaN fails both comparisons, so it goes with the out-of-range depths.
             if not (d >= min_depth and d <= max_depth):
                 keys_here[u] = -1
+                inverse[row + u] = -1
                 continue
             x = ncoords[v, u, 0] * d
             y = ncoords[v, u, 1] * d
@@ -262,7 +263,8 @@ def _voxel_grid_depth(depth, ncoords, leaf, min_depth, max_depth):
     sums = np.zeros((size // 2, 3))
     z2 = np.zeros(size // 2)
     counts = np.zeros(size // 2, dtype=np.int64)
-    inverse = np.full(n, -1, dtype=np.int64)
+    # Every pixel's entry is written in the pass (-1 where it is out): no fill first.
+    inverse = np.empty(n, dtype=np.int64)
     row, n_vox = 0, 0
     row_keys = np.full((2, w), -1, dtype=np.int64)
     while True:
@@ -534,10 +536,10 @@ def _knn_distances(points, k, cell, fallback_shell=2):
     ``fallback_shell`` (2: on from the cube scanned; 0 starts over, as the previous
     search did, which the benchmark times).
 
-    The gathered points are kept one array per coordinate and a query's squared
-    distances to all of them computed in a loop of their own, which numba vectorises;
-    only then are the k smallest picked.  The query's own entry is set to infinity
-    rather than tested for in the loop."""
+    The gathered points are kept one array per coordinate, the cell's own first, and a
+    query's squared distances to all of them computed in a loop of their own, which
+    numba vectorises; only then are the k smallest picked.  The query's own entry is
+    set to infinity rather than tested for in the loop."""
     sp, order, start, lo, dims = _knn_grid(points, cell)
     nx, ny, nz = dims[0], dims[1], dims[2]
     n = points.shape[0]
@@ -553,20 +555,27 @@ def _knn_distances(points, k, cell, fallback_shell=2):
         cx = c // (ny * nz)
         cy = (c // nz) % ny
         cz = c % nz
+        # The cell's own points first: the nearest are most often among them, so the
+        # k-th distance falls early and later points are seldom inserted.  Sorted
+        # point j of the cell is gathered point j + own.
         m = 0
-        # Position in the gathered arrays of sorted point j of the own column: j + own.
-        own = 0
+        for j in range(start[c], start[c + 1]):
+            near_x[m] = sp[j, 0]
+            near_y[m] = sp[j, 1]
+            near_z[m] = sp[j, 2]
+            m += 1
+        own = -start[c]
         for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
             for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
                 column = (gx * ny + gy) * nz
-                first = start[column + max(cz - 1, 0)]
-                if gx == cx and gy == cy:
-                    own = m - first
-                for j in range(first, start[column + min(cz + 1, nz - 1) + 1]):
-                    near_x[m] = sp[j, 0]
-                    near_y[m] = sp[j, 1]
-                    near_z[m] = sp[j, 2]
-                    m += 1
+                for gz in range(max(cz - 1, 0), min(cz + 1, nz - 1) + 1):
+                    if gx == cx and gy == cy and gz == cz:
+                        continue
+                    for j in range(start[column + gz], start[column + gz + 1]):
+                        near_x[m] = sp[j, 0]
+                        near_y[m] = sp[j, 1]
+                        near_z[m] = sp[j, 2]
+                        m += 1
         for ii in range(start[c], start[c + 1]):
             qx, qy, qz = sp[ii, 0], sp[ii, 1], sp[ii, 2]
             for t in range(m):
