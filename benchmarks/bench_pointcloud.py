@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -437,6 +438,28 @@ def _previous_fill_depth_voxel_grid(depth, normalized_coordinates, leaf, min_dep
                                                                float(max_depth)))
 
 
+@njit(cache=True)
+def _previous_count_kernel(distances, offsets, threshold):
+    """RANSAC's inlier counts over the BLAS product's (N, M) distances, per column j
+    how many ``|distances[i, j] + offsets[j]| <= threshold`` (one pass per plane over
+    the points replaced the product and it)."""
+    n, m = distances.shape
+    counts = np.zeros(m, dtype=np.int64)
+    for i in range(n):
+        for j in range(m):
+            if abs(distances[i, j] + offsets[j]) <= threshold:
+                counts[j] += 1
+    return counts
+
+
+_count_impl = _previous_count_kernel  # session 2's entry puts numpy's counts here
+
+
+def _previous_inlier_counts(points, normals, offsets, threshold):
+    """RANSAC's inlier counts from the BLAS product of the points and the normals."""
+    return _count_impl(points @ normals.T, offsets, threshold)
+
+
 def _previous_count_inliers(distances, offsets, threshold):
     """RANSAC's inlier counts by numpy's abs, compare and sum (a numba pass replaced
     them)."""
@@ -473,7 +496,7 @@ def _previous_extent(values):
 PREVIOUS = [
     (2, detection, "depth_voxel_grid", _previous_depth_voxel_grid, "voxel_grid",
      "separate key, assignment and sum passes"),
-    (2, ground, "_count_inliers", _previous_count_inliers, "ground",
+    (2, sys.modules[__name__], "_count_impl", _previous_count_inliers, "ground",
      "numpy inlier counts (also in ceiling, scoring)"),
     (2, filters, "knn_distances", _previous_grid_knn_distances, "outliers",
      "grid k-nearest, numpy-chosen volume cell, fallback starting over"),
@@ -492,6 +515,8 @@ PREVIOUS = [
      "k-nearest scan over one (N, 3) array, self tested in the loop"),
     (3, ground, "_hypotheses", _previous_hypotheses, "ground",
      "numpy RANSAC hypotheses (also in ceiling, scoring)"),
+    (3, ground, "_inlier_counts", _previous_inlier_counts, "ground",
+     "RANSAC counts over the BLAS product (also in ceiling, scoring)"),
     (3, clustering, "bin_seeds", _previous_bin_seeds, "mean_shift", "np.unique bin seeds"),
     (3, detection, "pixels_of_voxel_groups", _previous_pixels_of_voxel_groups_r3, "output",
      "group bounds counted over the pixels"),

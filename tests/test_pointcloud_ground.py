@@ -103,17 +103,30 @@ def test_height_tilt_pose(height, tilt):
 
 @pytest.mark.parametrize("seed", range(3))
 def test_inlier_counts_equal_the_vectorised_form(seed):
-    """RANSAC's per-hypothesis inlier counts (numba) are numpy's
-    ``(abs(D + offsets) <= threshold).sum(axis=0)``, ties at the threshold included."""
-    from bayestrack.pointcloud.ground import _count_inliers
+    """RANSAC's per-hypothesis inlier counts (numba, one pass per plane) are numpy's
+    ``(abs(P @ N.T + offsets) <= threshold).sum(axis=0)``, points on the threshold
+    included; the hypotheses' normals are numpy's cross products normalised, to the bit."""
+    from bayestrack.pointcloud.ground import _hypotheses, _inlier_counts
 
     rng = np.random.default_rng(seed)
-    D = rng.normal(0, 0.05, (500, 40))
+    P = rng.normal(0, 1.0, (500, 3))
+    N = rng.normal(size=(40, 3))
+    N /= np.linalg.norm(N, axis=1)[:, None]
     offsets = rng.normal(0, 0.02, 40)
-    D[:20, 0] = 0.03 - offsets[0]  # exactly on the threshold
-    counts = _count_inliers(D, offsets, 0.03)
-    assert np.array_equal(counts, (np.abs(D + offsets) <= 0.03).sum(axis=0))
+    # Points exactly on plane 0's threshold: on the axis it is parallel to, at 0.03.
+    N[0] = [0.0, 0.0, 1.0]
+    P[:20, 2] = 0.03 - offsets[0]
+    counts = _inlier_counts(P, N, offsets, 0.03)
+    assert np.array_equal(counts, (np.abs(P @ N.T + offsets) <= 0.03).sum(axis=0))
     assert counts[0] >= 20 and counts.min() < counts.max()
+    idx = rng.integers(0, len(P), size=(50, 3))
+    idx[0] = [3, 3, 4]  # a degenerate triple
+    a, b = P[idx[:, 1]] - P[idx[:, 0]], P[idx[:, 2]] - P[idx[:, 0]]
+    cross = np.cross(a, b)
+    norms = np.linalg.norm(cross, axis=1)
+    normals, ok = _hypotheses(P, idx)
+    assert np.array_equal(ok, norms > 1e-9) and not ok[0]
+    assert np.array_equal(normals[ok], cross[ok] / norms[ok, None])
     pts = rng.normal(size=(300, 3))
     plane, inliers = ransac_plane(pts, 0.5, rng=seed, iterations=30)
     assert plane is not None and inliers.any()

@@ -102,15 +102,29 @@ def fit_plane(points: np.ndarray, orient: np.ndarray | None = None) -> Plane:
 
 
 @njit(cache=True)
-def _count_inliers(distances, offsets, threshold):
-    """Per column j, how many ``|distances[i, j] + offsets[j]| <= threshold``: numpy's
-    element-wise arithmetic in one pass, without its three temporaries."""
-    n, m = distances.shape
-    counts = np.zeros(m, dtype=np.int64)
+def _inlier_counts(points, normals, offsets, threshold):
+    """Per plane j, how many points have ``|points . normals[j] + offsets[j]| <=
+    threshold``, in one pass per plane without the (N, M) product.  The dot products
+    are ``(x a + y b) + z c``: numpy's BLAS product may round them in another order
+    (with fused multiply-adds), which can change a count only for a point within a
+    rounding error (~1e-16 m) of the threshold."""
+    n = points.shape[0]
+    m = normals.shape[0]
+    xs = np.empty(n)
+    ys = np.empty(n)
+    zs = np.empty(n)
     for i in range(n):
-        for j in range(m):
-            if abs(distances[i, j] + offsets[j]) <= threshold:
-                counts[j] += 1
+        xs[i] = points[i, 0]
+        ys[i] = points[i, 1]
+        zs[i] = points[i, 2]
+    counts = np.zeros(m, dtype=np.int64)
+    for j in range(m):
+        a, b, c, d = normals[j, 0], normals[j, 1], normals[j, 2], offsets[j]
+        cnt = 0
+        for i in range(n):
+            if abs(xs[i] * a + ys[i] * b + zs[i] * c + d) <= threshold:
+                cnt += 1
+        counts[j] = cnt
     return counts
 
 
@@ -159,7 +173,7 @@ def ransac_plane(points: np.ndarray, threshold: float, rng=None, iterations: int
     counted on at most ``max_score_points`` random points for speed) is refitted by
     least squares on all its inliers; the refit replaces it if it still satisfies the
     constraints.  Returns ``(plane, inlier mask)``, or ``(None, all False)`` when no
-    admissible candidate exists.  All hypotheses are scored at once (vectorised).
+    admissible candidate exists.
 
     Parameters
     ----------
@@ -207,8 +221,8 @@ def ransac_plane(points: np.ndarray, threshold: float, rng=None, iterations: int
     normals, offsets = normals[ok], offsets[ok]
     score_pts = pts if n <= max_score_points else pts[rng.choice(n, max_score_points,
                                                                  replace=False)]
-    # The products stay numpy's (BLAS): the counts agree with the vectorised form.
-    counts = _count_inliers(score_pts @ normals.T, offsets, float(threshold))
+    counts = _inlier_counts(np.ascontiguousarray(score_pts), np.ascontiguousarray(normals),
+                            offsets, float(threshold))
     best = int(np.argmax(counts))
     plane = Plane(normals[best], offsets[best])
     inliers = np.abs(plane.distance(pts)) <= threshold
