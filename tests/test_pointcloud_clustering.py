@@ -37,6 +37,24 @@ def test_bin_seeding_agrees_with_sklearn(seed):
     np.testing.assert_allclose(ours.modes, ref.cluster_centers_, atol=1e-5)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_bin_seeds_are_the_bins_numpy_counts(seed):
+    """The numba bin seeds are the bins ``np.unique`` counts at least ``min_bin_freq``
+    points in, in its (row-sorted) order, to the bit; points half-way between bin
+    centres round to even, as ``np.round`` does."""
+    rng = np.random.default_rng(seed)
+    X = _blobs(rng, spread=0.3)
+    X[:40] = np.round(X[:40] * 4) / 4 + 0.125  # half-way for bins of 0.25
+    for bw, freq in ((0.25, 1), (0.25, 3), (0.5, 2)):
+        b = np.round(X / bw)
+        cells, counts = np.unique(b, axis=0, return_counts=True)
+        expected = cells[counts >= freq] * bw
+        ours = bin_seeds(X, bw, freq)
+        assert np.array_equal(ours, expected)
+        assert 0 < len(ours) < len(X)
+    assert bin_seeds(np.empty((0, 2)), 0.25).shape == (0, 2)
+
+
 def _epanechnikov_density(X, x, h):
     r2 = np.sum((X - x) ** 2, axis=-1) / h ** 2
     return np.sum(np.clip(1 - r2, 0, None), axis=-1)
