@@ -93,11 +93,24 @@ def _previous_knn_cell(points):
     return cell
 
 
+@njit(cache=True, inline="always")
+def _previous_keep_nearest(best, d2):
+    """The k nearest's insertion shifting the larger entries up until ``d2``'s place
+    (a branch-free pass replaced it); returns the new k-th."""
+    b = best.shape[0] - 1
+    while b > 0 and best[b - 1] > d2:
+        best[b] = best[b - 1]
+        b -= 1
+    best[b] = d2
+    return best[best.shape[0] - 1]
+
+
 @njit(cache=True)
 def _previous_knn_scan(points, k, cell, fallback_shell=2):
     """The grid k-nearest scan with the gathered points in one (N, 3) array and the
     query itself tested for in its loop (one array per coordinate and the distances in
-    a loop of their own replaced it); ``fallback_shell`` as in the current scan."""
+    a loop of their own replaced it) and the insertion by shifting; ``fallback_shell``
+    as in the current scan."""
     sp, order, start, lo, dims = filters._knn_grid(points, cell)
     nx, ny, nz = dims[0], dims[1], dims[2]
     n = points.shape[0]
@@ -135,7 +148,7 @@ def _previous_knn_scan(points, k, cell, fallback_shell=2):
                 dz = qz - near[t, 2]
                 d2 = dx * dx + dy * dy + dz * dz
                 if d2 < worst:
-                    worst = filters._keep_nearest(best, d2)
+                    worst = _previous_keep_nearest(best, d2)
             if not filters._within_visited(qx, qy, qz, cx, cy, cz, 1, lo, cell, nx, ny, nz, worst):
                 filters._knn_query(ii, sp, start, lo, cell, nx, ny, nz, best, fallback_shell)
             for b in range(k):
@@ -512,7 +525,8 @@ PREVIOUS = [
     (3, detection, "depth_voxel_grid", _previous_fill_depth_voxel_grid, "voxel_grid",
      "pixels' voxels filled with -1 first"),
     (3, filters, "knn_distances", _previous_knn_distances_r3, "outliers",
-     "k-nearest scan over one (N, 3) array, self tested in the loop"),
+     "k-nearest scan over one (N, 3) array, self tested in the loop, "
+     "insertion by shifting"),
     (3, ground, "_hypotheses", _previous_hypotheses, "ground",
      "numpy RANSAC hypotheses (also in ceiling, scoring)"),
     (3, ground, "_inlier_counts", _previous_inlier_counts, "ground",

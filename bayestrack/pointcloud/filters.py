@@ -429,12 +429,12 @@ def _cell_lists(points, lo, cell, nx, ny, nz):
 def _keep_nearest(best, d2):
     """Insert ``d2`` into ``best``, the k smallest squared distances so far in ascending
     order (the largest drops out); returns the new k-th.  The caller has checked
-    ``d2 < best[-1]``."""
-    b = best.shape[0] - 1
-    while b > 0 and best[b - 1] > d2:
-        best[b] = best[b - 1]
-        b -= 1
-    best[b] = d2
+    ``d2 < best[-1]``.  Without branches: each entry becomes the smaller of itself and
+    the larger of its left neighbour and ``d2`` (the same values as shifting the larger
+    ones up; a loop stopping at ``d2``'s place mispredicts its exit on every insertion)."""
+    for b in range(best.shape[0] - 1, 0, -1):
+        best[b] = min(best[b], max(best[b - 1], d2))
+    best[0] = min(best[0], d2)
     return best[best.shape[0] - 1]
 
 
