@@ -102,16 +102,63 @@ def fit_plane(points: np.ndarray, orient: np.ndarray | None = None) -> Plane:
 
 
 @njit(cache=True)
-def _count_inliers(distances, offsets, threshold):
-    """Per column j, how many ``|distances[i, j] + offsets[j]| <= threshold``: numpy's
-    element-wise arithmetic in one pass, without its three temporaries."""
-    n, m = distances.shape
-    counts = np.zeros(m, dtype=np.int64)
+def _inlier_counts(points, normals, offsets, threshold):
+    """Per plane j, how many points have ``|points . normals[j] + offsets[j]| <=
+    threshold``, in one pass per plane without the (N, M) product.  The dot products
+    are ``(x a + y b) + z c``: numpy's BLAS product may round them in another order
+    (with fused multiply-adds), which can change a count only for a point within a
+    rounding error (~1e-16 m) of the threshold."""
+    n = points.shape[0]
+    m = normals.shape[0]
+    xs = np.empty(n)
+    ys = np.empty(n)
+    zs = np.empty(n)
     for i in range(n):
-        for j in range(m):
-            if abs(distances[i, j] + offsets[j]) <= threshold:
-                counts[j] += 1
+        xs[i] = points[i, 0]
+        ys[i] = points[i, 1]
+        zs[i] = points[i, 2]
+    counts = np.zeros(m, dtype=np.int64)
+    for j in range(m):
+        a, b, c, d = normals[j, 0], normals[j, 1], normals[j, 2], offsets[j]
+        cnt = 0
+        for i in range(n):
+            if abs(xs[i] * a + ys[i] * b + zs[i] * c + d) <= threshold:
+                cnt += 1
+        counts[j] = cnt
     return counts
+
+
+@njit(cache=True)
+def _hypotheses(points, idx):
+    """Unit normals of the planes through the point triples ``idx`` (M, 3) and whether
+    each is one (the triple not collinear): numpy's cross product, ``np.linalg.norm``
+    (``sqrt((x^2 + y^2) + z^2)``) and division, element by element, so the normals are
+    the same to the bit; its dozen calls on a hundred triples cost more than the
+    arithmetic.  A degenerate triple's normal is left unnormalised."""
+    m = idx.shape[0]
+    normals = np.empty((m, 3))
+    ok = np.empty(m, dtype=np.bool_)
+    for h in range(m):
+        i0, i1, i2 = idx[h, 0], idx[h, 1], idx[h, 2]
+        ax = points[i1, 0] - points[i0, 0]
+        ay = points[i1, 1] - points[i0, 1]
+        az = points[i1, 2] - points[i0, 2]
+        bx = points[i2, 0] - points[i0, 0]
+        by = points[i2, 1] - points[i0, 1]
+        bz = points[i2, 2] - points[i0, 2]
+        nx = ay * bz - az * by
+        ny = az * bx - ax * bz
+        nz = ax * by - ay * bx
+        norm = np.sqrt(nx * nx + ny * ny + nz * nz)
+        ok[h] = norm > 1e-9
+        if ok[h]:
+            nx /= norm
+            ny /= norm
+            nz /= norm
+        normals[h, 0] = nx
+        normals[h, 1] = ny
+        normals[h, 2] = nz
+    return normals, ok
 
 
 def ransac_plane(points: np.ndarray, threshold: float, rng=None, iterations: int = 100,
@@ -126,7 +173,7 @@ def ransac_plane(points: np.ndarray, threshold: float, rng=None, iterations: int
     counted on at most ``max_score_points`` random points for speed) is refitted by
     least squares on all its inliers; the refit replaces it if it still satisfies the
     constraints.  Returns ``(plane, inlier mask)``, or ``(None, all False)`` when no
-    admissible candidate exists.  All hypotheses are scored at once (vectorised).
+    admissible candidate exists.
 
     Parameters
     ----------
@@ -159,15 +206,9 @@ def ransac_plane(points: np.ndarray, threshold: float, rng=None, iterations: int
         return None, none
     rng = as_generator(rng)
     idx = rng.integers(0, n, size=(iterations, 3))
-    p0, p1, p2 = pts[idx[:, 0]], pts[idx[:, 1]], pts[idx[:, 2]]
-    a, b = p1 - p0, p2 - p0
-    # np.cross's own products and differences, without its overhead.
-    normals = np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-                               a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                               a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
-    norms = np.linalg.norm(normals, axis=1)
-    ok = norms > 1e-9
-    normals[ok] /= norms[ok, None]
+    pts = np.ascontiguousarray(pts)
+    normals, ok = _hypotheses(pts, idx)
+    p0 = pts[idx[:, 0]]
     if prior is not None:
         flip = normals @ prior.normal < 0
         normals[flip] *= -1
@@ -180,8 +221,8 @@ def ransac_plane(points: np.ndarray, threshold: float, rng=None, iterations: int
     normals, offsets = normals[ok], offsets[ok]
     score_pts = pts if n <= max_score_points else pts[rng.choice(n, max_score_points,
                                                                  replace=False)]
-    # The products stay numpy's (BLAS): the counts agree with the vectorised form.
-    counts = _count_inliers(score_pts @ normals.T, offsets, float(threshold))
+    counts = _inlier_counts(np.ascontiguousarray(score_pts), np.ascontiguousarray(normals),
+                            offsets, float(threshold))
     best = int(np.argmax(counts))
     plane = Plane(normals[best], offsets[best])
     inliers = np.abs(plane.distance(pts)) <= threshold
