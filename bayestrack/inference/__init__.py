@@ -25,7 +25,7 @@ import importlib
 
 _EXPORTS = {
     "Engine": "base", "FrameEstimate": "base", "Posterior": "base",
-    "SequenceResult": "base", "Linker": "base", "link": "base",
+    "SequenceResult": "base", "Linker": "base", "link": "base", "report_statures": "base",
     "MapAdapter": "map_engine", "MapConfig": "map_engine", "MapEngine": "map_engine",
     "BatchAdapter": "batch", "BatchConfig": "batch", "BatchEngine": "batch",
     "RJMCMCAdapter": "rjmcmc", "RJMCMCConfig": "rjmcmc", "RJMCMC": "rjmcmc",

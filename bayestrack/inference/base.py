@@ -22,7 +22,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import pandas as pd
 
-__all__ = ["Engine", "FrameEstimate", "Posterior", "SequenceResult", "link", "Linker"]
+__all__ = ["Engine", "FrameEstimate", "Posterior", "SequenceResult", "link", "Linker",
+           "report_statures"]
 
 
 @dataclass
@@ -94,7 +95,10 @@ class FrameEstimate:
     ``log_posterior`` (with the count prior and normalisers, comparable across counts).
     ``heights`` (n,) each person's estimated height (top of the head, metres) and
     ``height_sd`` (n,) its posterior sd, where the engine estimates them (``None``
-    otherwise).
+    otherwise).  ``model_heights`` (n,), where set, are the state's heights: the
+    heights of the model's shape the engine fitted, which :func:`report_statures`
+    replaced by the measured statures in ``heights`` (:attr:`state` keeps them, so
+    a warm start goes on from the fit).
 
     Parameters
     ----------
@@ -120,6 +124,8 @@ class FrameEstimate:
         Estimated heights and their posterior sd, metres.
     posterior : Posterior, optional
         The sampled part, for sampling engines.
+    model_heights : numpy.ndarray, shape (n,), optional
+        The fitted shape heights, where ``heights`` are measured statures.
     """
 
     frame: int
@@ -134,6 +140,7 @@ class FrameEstimate:
     heights: np.ndarray | None = None
     height_sd: np.ndarray | None = None
     posterior: Posterior | None = None
+    model_heights: np.ndarray | None = None
 
     def __post_init__(self):
         self.positions = np.asarray(self.positions, dtype=np.float64).reshape(-1, 2)
@@ -145,6 +152,8 @@ class FrameEstimate:
             self.heights = np.asarray(self.heights, dtype=np.float64).reshape(n)
         if self.height_sd is not None:
             self.height_sd = np.asarray(self.height_sd, dtype=np.float64).reshape(n)
+        if self.model_heights is not None:
+            self.model_heights = np.asarray(self.model_heights, dtype=np.float64).reshape(n)
 
     @property
     def n(self) -> int:
@@ -152,10 +161,12 @@ class FrameEstimate:
 
     @property
     def state(self) -> np.ndarray:
-        """(n, 3) rows ``x, y, h`` with heights, else the (n, 2) positions."""
-        if self.heights is None:
+        """(n, 3) rows ``x, y, h`` with heights (the fitted ``model_heights`` where
+        set), else the (n, 2) positions."""
+        h = self.model_heights if self.model_heights is not None else self.heights
+        if h is None:
             return self.positions.copy()
-        return np.column_stack([self.positions, self.heights])
+        return np.column_stack([self.positions, h])
 
     def _height_fields(self, k: int) -> dict:
         out = {}
@@ -190,6 +201,41 @@ class FrameEstimate:
         return [{"x": float(p[0]), "y": float(p[1]),
                  **({} if np.isnan(s) else {"score": float(s)}), **self._height_fields(k)}
                 for k, (p, s) in enumerate(zip(self.positions, self.scores))]
+
+
+def report_statures(estimate: FrameEstimate, model, frame) -> FrameEstimate:
+    """``estimate`` with each person's height the stature the data measure
+    (:meth:`SceneModel.statures <bayestrack.models.SceneModel.statures>`: the top of the
+    foreground over the person) and its sd, the engine's fitted heights kept in
+    ``model_heights``: the one place every engine with heights in its state (map,
+    batch, rjmcmc, ensemble) turns them into the heights it reports.  Unchanged
+    without heights or when the model's ``observation.stature_sd`` is ``None``.
+
+    The shape's fitted height is biased low on real bodies (the cylinder is wider
+    than a torso, so a lower one shows more of the floor around a person) and
+    carries no stature information that the crown of the silhouette does not.
+
+    Parameters
+    ----------
+    estimate : FrameEstimate
+        An engine's estimate (changed in place).
+    model : bayestrack.models.SceneModel
+        The model it was made with.
+    frame : int or bayestrack.models.Observation
+        The frame it is of.
+
+    Returns
+    -------
+    FrameEstimate
+        ``estimate``.
+    """
+    if estimate.heights is None or estimate.model_heights is not None or \
+            model.observation_model.stature_sd is None:
+        return estimate
+    h, sd = model.statures(frame, estimate.positions)
+    estimate.model_heights = estimate.heights
+    estimate.heights, estimate.height_sd = h, sd
+    return estimate
 
 
 @dataclass

@@ -23,7 +23,8 @@ from dataclasses import dataclass, field, replace
 import emcee
 import numpy as np
 
-from bayestrack.inference.base import FrameEstimate, Linker, Posterior, link
+from bayestrack.inference.base import (FrameEstimate, Linker, Posterior, link,
+                                       report_statures)
 from bayestrack.inference.map_engine import MapConfig, MapEngine, ScenePyramid
 from bayestrack.inference.rjmcmc import RJMCMC, RJMCMCConfig
 from bayestrack.inference.samples import align_samples, aligned_covariances
@@ -740,10 +741,11 @@ class EnsembleAdapter:
             cov = res.cov.reshape(len(mean), mean.shape[1], mean.shape[1])
             hs = mean[:, 2] if mean.shape[1] == 3 else None
             height_sd = np.sqrt(np.maximum(cov[:, 2, 2], 0.0)) if hs is not None else None
-            yield FrameEstimate(f if not isinstance(f, Observation) else -1, mean[:, :2],
-                                linker(mean[:, :2]), cov[:, :2, :2],
-                                np.full(len(mean), np.nan), heights=hs,
-                                height_sd=height_sd, posterior=posterior)
+            yield report_statures(
+                FrameEstimate(f if not isinstance(f, Observation) else -1, mean[:, :2],
+                              linker(mean[:, :2]), cov[:, :2, :2],
+                              np.full(len(mean), np.nan), heights=hs,
+                              height_sd=height_sd, posterior=posterior), model, f)
 
 
 METHOD = register(Method("ensemble", "emcee ensemble sampler of positions at a fixed count "

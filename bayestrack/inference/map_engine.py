@@ -27,7 +27,8 @@ import cv2
 import numpy as np
 
 from bayestrack.geometry import Rig
-from bayestrack.inference.base import FrameEstimate, Linker, SequenceResult
+from bayestrack.inference.base import (FrameEstimate, Linker, SequenceResult,
+                                       report_statures)
 from bayestrack.inference.dogleg import DoglegConfig, dogleg, solve_normal
 from bayestrack.methods import Method, register
 from bayestrack.models.jacobian import (pixel_normal_equations, prior_normal_equations,
@@ -81,7 +82,10 @@ class MapConfig:
     :meth:`FrameProblem.extrapolate`).  With ``heights`` (the default) each person's
     height is a third parameter, started from the data
     (:meth:`SceneModel.data_heights`: the top of the foreground over the person) and
-    refined with the positions; without, everyone has the shape's height.
+    refined with the positions; without, everyone has the shape's height.  The
+    height reported is the measured stature
+    (:func:`~bayestrack.inference.base.report_statures`), the fitted one the
+    estimate's ``model_heights``.
     Reported covariances are the Laplace ones widened for the person model's shape
     bias, each person's image worth ``effective_pixels`` independent pixels
     (:func:`~bayestrack.models.tempering.shape_bias_covariance`; None: the plain
@@ -937,10 +941,11 @@ class MapEngine:
         scores = 1.0 / (1.0 + np.exp(-np.clip(gains, -50, 50)))
         heights = X[:, 2] if d == 3 else None
         height_sd = np.sqrt(np.maximum(cov[:, 2, 2], 0.0)) if d == 3 else None
-        return FrameEstimate(index, X[:, :2], np.arange(len(X)), cov[:, :2, :2], scores,
-                             cost=float(lik + m.prior_energy(X)), terms=terms,
-                             iterations=iterations, converged=converged, heights=heights,
-                             height_sd=height_sd)
+        est = FrameEstimate(index, X[:, :2], np.arange(len(X)), cov[:, :2, :2], scores,
+                            cost=float(lik + m.prior_energy(X)), terms=terms,
+                            iterations=iterations, converged=converged, heights=heights,
+                            height_sd=height_sd)
+        return report_statures(est, m, obs)
 
     def track(self, frames, people: int | None = None):
         """Per-frame MAP over ``frames``, each warm-started from the previous one, linked

@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 from bayestrack.inference import diagnostics
-from bayestrack.inference.base import FrameEstimate, Linker, Posterior
+from bayestrack.inference.base import FrameEstimate, Linker, Posterior, report_statures
 from bayestrack.inference.moves import (BirthDeath, ChainState, DiscSplit, GaussianStep,
                                         HeightProposal, HeightWalk, Move, MoveContext,
                                         RandomWalk, Relocate, SplitMerge)
@@ -1004,10 +1004,12 @@ class RJMCMCAdapter:
                                   diagnostics={"rhat": res.rhat, "ess": res.ess,
                                                "acceptance": res.acceptance},
                                   result=res)
-            yield FrameEstimate(res.frame, est[:, :2], linker(est[:, :2]), cov[:, :2, :2],
-                                np.full(len(est), np.nan),
-                                terms={"log_posterior": res.map_log_posterior},
-                                heights=heights, height_sd=height_sd, posterior=posterior)
+            yield report_statures(
+                FrameEstimate(res.frame, est[:, :2], linker(est[:, :2]), cov[:, :2, :2],
+                              np.full(len(est), np.nan),
+                              terms={"log_posterior": res.map_log_posterior},
+                              heights=heights, height_sd=height_sd, posterior=posterior),
+                model, f)
 
 
 METHOD = register(Method("rjmcmc", "reversible-jump MCMC over the number and positions of "

@@ -82,6 +82,16 @@ class ObservationModel:
     the robust loss scaling the weights tempers the Gaussian inlier part; the outlier
     floor ``kappa`` stays, so a pixel's cost is still capped.)
 
+    ``stature_sd``: a person's height (stature) is observed as the top of the
+    foreground over them (:meth:`SceneModel.statures
+    <bayestrack.models.SceneModel.statures>`: the head's crown, seen by any camera),
+    with this sd; every engine reports that as the person's height, and the height of
+    the model's shape that the depth fit finds (the state's ``h``) is a shape
+    parameter only.  The cylinder is wider than a real torso and head, so the depth
+    fit lowers ``h`` to show the floor around a person: 0.05-0.2 m too low on
+    articulated people, most for children, where the top is within a few centimetres
+    (``benchmarks/bench_height_error.py``).  ``None`` reports the fitted ``h``.
+
     Parameters
     ----------
     sigma : float, optional
@@ -102,6 +112,9 @@ class ObservationModel:
         Fit ``sensor`` from the recording when not given.
     tempering : float, optional
         The factor tau in (0, 1].
+    stature_sd : float or None, optional
+        Standard deviation of the observed top of a person, metres; ``None``: report
+        the fitted shape height.
     """
 
     sigma: float = 0.05
@@ -113,8 +126,11 @@ class ObservationModel:
     sensor: tuple[SensorNoise | None, ...] | None = None
     estimate_noise: bool = True
     tempering: float = 1.0
+    stature_sd: float | None = 0.04
 
     def __post_init__(self):
+        if self.stature_sd is not None and not self.stature_sd > 0:
+            raise ValueError("ObservationModel.stature_sd must be positive or None")
         if not 0 < self.tempering <= 1:
             raise ValueError("ObservationModel.tempering must be in (0, 1]")
         if not self.sigma > 0:

@@ -276,6 +276,18 @@ class HeightPrior:
         """The height of a person the data say nothing about: the adult mean."""
         return float(np.clip(self.adult_mean, *self.range))
 
+    @property
+    def sd(self) -> float:
+        """The mixture's standard deviation (the truncation left out): how little a
+        height is known where the data say nothing about it."""
+        w = self.child_weight
+        lo, hi = self.child_range
+        mc = 0.5 * (lo + hi)
+        mean = (1 - w) * self.adult_mean + w * mc
+        second = (1 - w) * (self.adult_sd ** 2 + self.adult_mean ** 2) + \
+            w * ((hi - lo) ** 2 / 12 + mc ** 2)
+        return float(math.sqrt(max(second - mean ** 2, 0.0)))
+
     def log_pdf(self, h, slope: bool = False):
         """log density of heights ``h`` (array); with ``slope`` also d/dh."""
         h = np.ascontiguousarray(np.atleast_1d(np.asarray(h, dtype=np.float64)))

@@ -302,11 +302,39 @@ class SceneModel:
         """A height (n,) for a person at each ground point ``xy`` (n, 2) from the data:
         the top of the frame's back-projected foreground there
         (:func:`~bayestrack.models.occupancy.point_heights`), inside the height prior's
-        range; the prior's mode where nothing is seen."""
+        range; the prior's mode where nothing is seen (:meth:`statures` without the
+        sd)."""
+        return self.statures(frame, xy, **kwargs)[0]
+
+    def statures(self, frame: int | Observation, xy, **kwargs
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Each person's height as the data measure it, and its sd: the top of the
+        foreground over each ground point ``xy`` (n, 2) (:meth:`data_heights`) with the
+        observation model's ``stature_sd``, or the height prior's mode and sd where
+        nothing is seen.  What every engine reports as a person's height (see
+        :class:`~bayestrack.models.observation.ObservationModel`).
+
+        Parameters
+        ----------
+        frame : int or Observation
+            The frame.
+        xy : array_like, shape (n, 2)
+            Ground positions, metres.
+        **kwargs
+            Passed to :func:`~bayestrack.models.occupancy.point_heights`.
+
+        Returns
+        -------
+        heights, sd : numpy.ndarray, shape (n,)
+            Heights and their sd, metres.
+        """
         obs = self.frame(frame)
-        h = point_heights(self.pack, obs.raw, obs.foreground, xy, **kwargs)
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        top = point_heights(self.pack, obs.raw, obs.foreground, xy, **kwargs)
         hp = self.prior.height
-        return hp.clip(np.where(np.isfinite(h), h, hp.mode))
+        seen = np.isfinite(top)
+        sd = np.where(seen, self.observation_model.stature_sd or hp.sd, hp.sd)
+        return hp.clip(np.where(seen, top, hp.mode)), sd
 
     # -- densities ----------------------------------------------------------
     @staticmethod

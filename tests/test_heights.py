@@ -1,0 +1,100 @@
+"""The heights the generative engines report (issue 19): the stature measured from the
+top of the foreground over each person (``report_statures``), not the fitted height
+of the model's shape, which the cylinder's mismatch with a real body biases low
+(``benchmarks/bench_height_error.py`` runs every engine over bands and seeds)."""
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial.distance import cdist
+
+from bayestrack.inference import FrameEstimate, report_statures
+from bayestrack.inference.map_engine import MapEngine
+from bayestrack.models import ObservationModel, SceneModel
+from bayestrack.sim import SimulationConfig, build_scene
+
+
+def _scene(seed, band, people=3):
+    """A realistic (articulated people, furniture, noise) one-frame scene of statures
+    uniform in ``band``, its model and its frame."""
+    cfg = SimulationConfig(people=people, frames=1, size=(188, 120), rgb=False,
+                           heights=band)
+    scene = build_scene(cfg, rng=seed)
+    model = SceneModel(scene.rig, backgrounds=[scene.background_measurement(i)
+                                               for i in range(len(scene.rig))])
+    obs = model.observe([d.astype(float) for d in scene.render(0).depth])
+    return scene, model, obs
+
+
+def _matched(gt, est):
+    d = cdist(gt[["x", "y"]].to_numpy(), est.positions)
+    r, c = linear_sum_assignment(d)
+    ok = d[r, c] < 0.3
+    return r[ok], c[ok]
+
+
+@pytest.mark.parametrize("band", [(1.1, 1.4), (1.6, 1.9)], ids=["children", "adults"])
+def test_map_reports_statures_within_5_cm(band):
+    """Measured (seeds 1-3, 3 people, one frame each): the reported height's median
+    error is 1.9 cm for children and 3.4 cm for adults (biased low: the crown's
+    quantile), the
+    fitted shape height's 17 cm for children (7 cm for adults); the reported sd
+    (0.04 m) gives errors of RMS 0.6-0.8 sd, the fitted height's Laplace sd, widened
+    for the shape bias, 4.6 sd for children and 2.8 for adults (negative control)."""
+    found = total = 0
+    err, fitted, z, z_fitted = [], [], [], []
+    for seed in (1, 2, 3):
+        scene, model, obs = _scene(seed, band)
+        gt = scene.ground_truth()
+        est = MapEngine(model).fit(obs, None)
+        r, c = _matched(gt, est)
+        found, total = found + len(r), total + len(gt)
+        truth = gt["height"].to_numpy()[r]
+        err += list(est.heights[c] - truth)
+        z += list((est.heights[c] - truth) / est.height_sd[c])
+        fitted += list(est.model_heights[c] - truth)
+        # the fit's own sd: the Laplace one, from the model that reports the fit
+        plain = SceneModel(model.rig, observation=ObservationModel(stature_sd=None),
+                           backgrounds=model.backgrounds)
+        raw = MapEngine(plain).estimate(-1, obs, est.state)
+        assert np.array_equal(raw.heights, est.model_heights)
+        z_fitted += list((raw.heights[c] - truth) / raw.height_sd[c])
+    assert found / total >= 0.95
+    assert np.median(np.abs(err)) <= 0.05
+    assert 0.3 <= np.sqrt(np.mean(np.square(z))) <= 2.0
+    if band[1] < 1.5:
+        # the fitted height: 20 cm low for children, its sd far too narrow
+        assert np.mean(fitted) < -0.1 and np.median(np.abs(fitted)) > 0.1
+        assert np.sqrt(np.mean(np.square(z_fitted))) > 3.0
+
+
+def test_report_statures_keeps_the_fit_in_the_state():
+    """The fitted heights stay the estimate's state (a warm start goes on from the
+    fit); without ``stature_sd`` (or without heights) nothing changes."""
+    scene, model, obs = _scene(1, (1.1, 1.4), people=2)
+    gt = scene.ground_truth()
+    X = gt[["x", "y", "height"]].to_numpy(float)
+    fit = X[:, 2] - 0.2
+
+    def estimate():
+        return FrameEstimate(0, X[:, :2], [0, 1], np.tile(np.eye(2), (2, 1, 1)), [1, 1],
+                             heights=fit.copy(), height_sd=[0.01, 0.01])
+
+    est = report_statures(estimate(), model, obs)
+    assert np.array_equal(est.state[:, 2], fit) and np.array_equal(est.model_heights, fit)
+    assert np.all(np.abs(est.heights - X[:, 2]) < 0.06)
+    assert np.all(est.height_sd == model.observation_model.stature_sd)
+    assert [r["height"] for r in est.track_rows()] == list(est.heights)
+    # a person where nothing is seen gets the prior's mode and sd
+    nowhere = FrameEstimate(0, [[50.0, 50.0]], [0], np.eye(2)[None], [1], heights=[1.5])
+    nowhere = report_statures(nowhere, model, obs)
+    hp = model.prior.height
+    assert nowhere.heights[0] == hp.mode and nowhere.height_sd[0] == pytest.approx(hp.sd)
+    assert 0.1 < hp.sd < 0.3
+    plain = SceneModel(model.rig, observation=ObservationModel(stature_sd=None),
+                       backgrounds=model.backgrounds)
+    kept = report_statures(estimate(), plain, obs)
+    assert np.array_equal(kept.heights, fit) and kept.model_heights is None
+    no_heights = FrameEstimate(0, X[:, :2], [0, 1], np.tile(np.eye(2), (2, 1, 1)), [1, 1])
+    assert report_statures(no_heights, model, obs).heights is None
+    with pytest.raises(ValueError):
+        ObservationModel(stature_sd=0.0)
