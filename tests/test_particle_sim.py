@@ -229,13 +229,8 @@ def _band_bodies(lo, hi):
                          mismatch_min_offset=(0.0, 0.0))
 
 
-_CHILD_HEIGHTS_XFAIL = pytest.mark.xfail(
-    strict=False, reason="issue 13: median height error 0.093 m for children on the "
-                         "realistic room and noise")
-
-
 @pytest.mark.parametrize("band,seed,ideal", [
-    ((1.1, 1.4), 1, True), pytest.param((1.1, 1.4), 1, False, marks=_CHILD_HEIGHTS_XFAIL),
+    ((1.1, 1.4), 1, True), ((1.1, 1.4), 1, False),
     ((1.85, 2.0), 2, True), ((1.85, 2.0), 2, False)],
     ids=["child-ideal", "child-realistic", "tall-ideal", "tall-realistic"])
 def test_particles_carry_heights(band, seed, ideal):

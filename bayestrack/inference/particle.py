@@ -458,11 +458,18 @@ class FactoredParticleFilter:
             observer(frame, self)
         rows = track_rows(self.tracks, c.max_targets)
         by_id = {t.id: t for t in self.tracks if t.id is not None}
-        for row in rows:
+        with_h = [row for row in rows if by_id[row["id"]].filter.heights is not None]
+        for row in with_h:
             pf = by_id[row["id"]].filter
-            if pf.heights is not None:
-                row["height"] = pf.height
-                row["sh"] = pf.height_sd
+            row["height"] = pf.height
+            row["sh"] = pf.height_sd
+        # the heights reported are those the data measure, as every engine's
+        # (report_statures): the particles' are the model shape's, biased low
+        measured = L.statures(np.array([[r["x"], r["y"]] for r in with_h]).reshape(-1, 2)) \
+            if with_h else None
+        if measured is not None:
+            for row, h, sd in zip(with_h, *measured):
+                row["height"], row["sh"] = float(h), float(sd)
         return rows
 
     def _births(self, frame: int, stats: dict) -> None:

@@ -64,6 +64,13 @@ class FactoredLikelihood(ABC):
         likelihood knows nothing of heights (the particles then carry none)."""
         return None
 
+    def statures(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The heights (n,) and sds the data measure for people at ``xy`` (n, 2)
+        this frame, which the filter reports instead of its particles' (see
+        :func:`~bayestrack.inference.base.report_statures`); ``None``: report the
+        particles' heights."""
+        return None
+
     @abstractmethod
     def remove(self, slot: int) -> None:
         """Person ``slot`` is gone for the rest of the frame."""
@@ -268,6 +275,11 @@ class RenderedLikelihood(FactoredLikelihood):
 
     def birth_height(self, xy):
         return float(self.model.data_heights(self.obs, np.asarray(xy, float)[None])[0])
+
+    def statures(self, xy):
+        if self.model.observation_model.stature_sd is None:
+            return None
+        return self.model.statures(self.obs, xy)
 
     def remove(self, slot):
         r = self.renderer
