@@ -33,13 +33,13 @@ def _matched(gt, est):
 
 
 @pytest.mark.parametrize("band", [(1.1, 1.4), (1.6, 1.9)], ids=["children", "adults"])
-def test_map_reports_statures_within_5_cm(band):
+def test_map_reports_statures_within_2_cm(band):
     """Measured (seeds 1-3, 3 people, one frame each): the reported height's median
-    error is 1.9 cm for children and 3.4 cm for adults (biased low: the crown's
-    quantile), the
-    fitted shape height's 17 cm for children (7 cm for adults); the reported sd
-    (0.04 m) gives errors of RMS 0.6-0.8 sd, the fitted height's Laplace sd, widened
-    for the shape bias, 4.6 sd for children and 2.8 for adults (negative control)."""
+    error is 0.7 cm for children and 0.5 cm for adults (the issue's target: 5 cm),
+    the fitted shape height's 20 cm for children (biased 20 cm low) and 7.6 cm for
+    adults; with the reported sd (0.02 m) the errors' RMS is 0.3-0.4 sd, with the
+    fitted height's Laplace sd, widened for the shape bias, 4.8 sd for children and
+    2.8 for adults (negative control)."""
     found = total = 0
     err, fitted, z, z_fitted = [], [], [], []
     for seed in (1, 2, 3):
@@ -59,8 +59,8 @@ def test_map_reports_statures_within_5_cm(band):
         assert np.array_equal(raw.heights, est.model_heights)
         z_fitted += list((raw.heights[c] - truth) / raw.height_sd[c])
     assert found / total >= 0.95
-    assert np.median(np.abs(err)) <= 0.05
-    assert 0.3 <= np.sqrt(np.mean(np.square(z))) <= 2.0
+    assert np.median(np.abs(err)) <= 0.02
+    assert 0.15 <= np.sqrt(np.mean(np.square(z))) <= 2.0
     if band[1] < 1.5:
         # the fitted height: 20 cm low for children, its sd far too narrow
         assert np.mean(fitted) < -0.1 and np.median(np.abs(fitted)) > 0.1
@@ -81,7 +81,7 @@ def test_report_statures_keeps_the_fit_in_the_state():
 
     est = report_statures(estimate(), model, obs)
     assert np.array_equal(est.state[:, 2], fit) and np.array_equal(est.model_heights, fit)
-    assert np.all(np.abs(est.heights - X[:, 2]) < 0.06)
+    assert np.all(np.abs(est.heights - X[:, 2]) < 0.03)
     assert np.all(est.height_sd == model.observation_model.stature_sd)
     assert [r["height"] for r in est.track_rows()] == list(est.heights)
     # a person where nothing is seen gets the prior's mode and sd

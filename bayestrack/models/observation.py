@@ -88,8 +88,10 @@ class ObservationModel:
     with this sd; every engine reports that as the person's height, and the height of
     the model's shape that the depth fit finds (the state's ``h``) is a shape
     parameter only.  The cylinder is wider than a real torso and head, so the depth
-    fit lowers ``h`` to show the floor around a person: 0.05-0.2 m too low on
-    articulated people, most for children, where the top is within a few centimetres
+    fit lowers ``h`` to show the floor around a person: on realistic simulations
+    (articulated people) its median error is 5-11 cm for adults and 18-33 cm for
+    children, all engines biased low, where the crown's is 0.2-0.6 cm, its errors'
+    RMS 0.2-0.4 of the 2 cm sd save where a person is misplaced or hidden
     (``benchmarks/bench_height_error.py``).  ``None`` reports the fitted ``h``.
 
     Parameters
@@ -126,7 +128,7 @@ class ObservationModel:
     sensor: tuple[SensorNoise | None, ...] | None = None
     estimate_noise: bool = True
     tempering: float = 1.0
-    stature_sd: float | None = 0.04
+    stature_sd: float | None = 0.02
 
     def __post_init__(self):
         if self.stature_sd is not None and not self.stature_sd > 0:

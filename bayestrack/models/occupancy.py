@@ -183,14 +183,20 @@ def occupancy_map(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, are
 
 
 def point_heights(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, xy: np.ndarray,
-                  radius: float = 0.25, quantile: float = 0.98,
+                  radius: float = 0.25, rank: int = 3,
                   max_height: float = 2.3) -> np.ndarray:
     """The height of the back-projected foreground above each ground point ``xy``
-    (n, 2): the ``quantile`` of the heights of the foreground points within
-    ``radius`` metres (horizontally) and below ``max_height``; ``nan`` where there are
-    none.  Where a person stands this is the top of the head (the highest surface any
-    camera sees there), the data-driven start of each person's height; a high
-    quantile rather than the maximum keeps a few noisy or mixed pixels out.
+    (n, 2): the ``rank``-th highest of the foreground points within ``radius`` metres
+    (horizontally) and below ``max_height`` (the lowest of them where there are
+    fewer); ``nan`` where there are none.  Where a person stands this is the top of
+    the head (the highest surface any camera sees there): the data-driven start of
+    each person's height and the stature the engines report
+    (:meth:`SceneModel.statures <bayestrack.models.SceneModel.statures>`).  A fixed
+    rank, not the maximum, keeps a few noisy or mixed pixels out; not a quantile,
+    whose rank grows with the points a body gives, so that the 0.98 quantile sat in
+    the head, 2-4 cm below the crown, most for tall people near a camera (realistic
+    simulations, people at their true positions, seeds 1-4: median error 0.4-0.7 cm
+    with rank 3, 2.0-4.2 cm with the quantile).
 
     Parameters
     ----------
@@ -204,8 +210,8 @@ def point_heights(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, xy:
         Ground points, metres.
     radius : float, optional
         Horizontal radius, metres.
-    quantile : float, optional
-        Quantile of the heights taken.
+    rank : int, optional
+        Which highest point is taken (1: the highest).
     max_height : float, optional
         Highest point counted, metres.
 
@@ -214,6 +220,8 @@ def point_heights(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, xy:
     numpy.ndarray, shape (n,)
         Heights, metres.
     """
+    if rank < 1:
+        raise ValueError(f"point_heights: rank must be at least 1, got {rank}")
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     out = np.full(len(xy), np.nan)
     if not len(xy) or not foreground.any():
@@ -229,9 +237,10 @@ def point_heights(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, xy:
     P = np.concatenate(pts)
     P = P[(P[:, 2] > 0.0) & (P[:, 2] <= max_height)]
     for k, (x, y) in enumerate(xy):
-        near = (P[:, 0] - x) ** 2 + (P[:, 1] - y) ** 2 <= radius * radius
-        if near.any():
-            out[k] = float(np.quantile(P[near, 2], quantile))
+        z = P[(P[:, 0] - x) ** 2 + (P[:, 1] - y) ** 2 <= radius * radius, 2]
+        if len(z):
+            j = max(len(z) - rank, 0)
+            out[k] = float(np.partition(z, j)[j])
     return out
 
 
