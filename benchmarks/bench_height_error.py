@@ -1,14 +1,38 @@
 """How well the generative engines estimate people's heights (issue 19).
 
 On realistic simulations (articulated people, furniture, sensor noise; 3 people,
-3 cameras at 188x120) of each height band and several seeds, every engine (map, batch,
-rjmcmc, ensemble; their registered defaults, the count unknown except for the
-ensemble, which is given it) runs once, and for each the table gives the recall of the
-people of the band, and the median absolute error and the bias of two heights of the
-same run (the median over the seeds of each seed's median): the one reported (the stature measured from the top of the foreground,
-:func:`~bayestrack.inference.base.report_statures`) and the fitted height of the
-model's shape (``FrameEstimate.model_heights``, what was reported before), plus the
-RMS of the reported height's error over its reported sd (about 1 if the sd is right).
+3 cameras at 188x120, 3 frames) of each height band and several seeds, every engine
+(map, batch, rjmcmc, ensemble; their registered defaults on the recording, as
+``track`` runs them; the count unknown except for the ensemble, which is given it)
+runs once, and the table gives the lowest recall of a height band over the seeds,
+and the median absolute error (the median over the seeds of each seed's median) and
+the bias of two heights of the same run: the one reported (the stature measured
+from the top of the foreground, :func:`~bayestrack.inference.base.report_statures`)
+and the fitted height of the model's shape (``FrameEstimate.model_heights``, what
+every engine reported before), plus the RMS of the reported height's error over its
+reported sd (about 1 if the sd is right).
+
+Measured (seeds 1-2).  rjmcmc's recall of 0 is its count's, not the heights': it
+loses short people over the warm-started frames (seed 1, three children: 2, 1, 0
+people found), the same with either height reported::
+
+    engine    band       seeds  recall  reported: median    bias  z rms    fitted: median    bias
+    map       1.10-1.40       2   1.00             0.004  +0.002   0.33             0.200  -0.208
+    map       1.50-1.65       2   1.00             0.005  -0.001   0.33             0.109  -0.112
+    map       1.65-1.85       2   1.00             0.002  -0.002   0.19             0.063  -0.054
+    map       1.85-2.00       2   1.00             0.003  -0.005   0.38             0.057  -0.050
+    batch     1.10-1.40       2   1.00             0.004  +0.002   0.33             0.202  -0.206
+    batch     1.50-1.65       2   1.00             0.005  -0.001   0.33             0.106  -0.110
+    batch     1.65-1.85       2   1.00             0.002  -0.002   0.19             0.060  -0.053
+    batch     1.85-2.00       2   1.00             0.003  -0.005   0.38             0.051  -0.048
+    rjmcmc    1.10-1.40       2   0.00             0.004  +0.002   0.27             0.184  -0.188
+    rjmcmc    1.50-1.65       2   0.00             0.006  -0.003   0.35             0.188  -0.191
+    rjmcmc    1.65-1.85       2   1.00             0.002  -0.002   0.19             0.105  -0.123
+    rjmcmc    1.85-2.00       2   1.00             0.003  -0.005   0.38             0.089  -0.088
+    ensemble  1.10-1.40       2   1.00             0.005  -0.013   3.22             0.330  -0.307
+    ensemble  1.50-1.65       2   1.00             0.005  -0.001   0.33             0.238  -0.212
+    ensemble  1.65-1.85       2   1.00             0.002  -0.002   0.19             0.262  -0.234
+    ensemble  1.85-2.00       2   1.00             0.003  -0.005   0.38             0.185  -0.180
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_height_error.py [--quick]
 """
