@@ -150,16 +150,18 @@ def test_config_output_round_trips_through_config(name, tmp_path, capsys):
 
 
 def test_model_defaults_are_declared_and_shown(capsys):
-    """One posterior per run: map and batch share the common model; rjmcmc, ensemble
-    and pf share the declared counting one; the table's ``model`` column shows each
-    method's differences."""
+    """One posterior per run: map and batch share the common model; rjmcmc and
+    ensemble share the declared counting one, pf its own (``PF_MODEL``); the table's
+    ``model`` column shows each method's differences."""
+    from bayestrack.inference.particle import PF_MODEL
+
     common = ModelSpec()
     assert get_method("map").default_settings().model == common
     assert get_method("batch").default_settings().model == common
     counting = get_method("rjmcmc").default_settings()
     assert counting.model == get_method("ensemble").default_settings().model == \
-        get_method("pf").default_settings().model == \
         apply_settings(common, COUNTING_MODEL.items())
+    assert get_method("pf").default_settings().model == apply_settings(common, PF_MODEL.items())
     assert counting.model.observation.loss == "robust" and counting.model.prior.beta == 1.0
     cols = settings_columns(get_method("rjmcmc"), counting)
     assert cols["model"] == "observation.loss=robust prior.beta=1.0"

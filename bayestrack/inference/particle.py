@@ -60,9 +60,10 @@ nobody shows, or someone else already explains, loses it.  Births are proposed a
 peaks of the ground occupancy of the foreground not covered by the current synthetic
 image (:meth:`RenderedLikelihood.birth_candidates`, issue 13, part 4: map's
 add/remove scheme finds its candidates the same way), weighed like everyone else,
-and kept when their updated ``r`` exceeds ``delete_existence``.  (Known limit on the
-realistic simulator, issue 13: a child the model's cylinder of its measured height
-overhangs has a negative factor at every height and is born and deleted again.)
+and kept when their updated ``r`` exceeds ``delete_existence``.  A birth's factor has
+the right sign only if the shape fits: a child under the adults' 0.2 m cylinder had a
+negative one at every height, so pf's bodies are as broad as their height makes them
+(:data:`PF_MODEL`).
 A track is reported (and
 gets its public id, which it keeps) while ``r >= report_existence`` and its mean is
 inside the area; it is deleted when ``r`` drops below ``delete_existence``.
@@ -102,8 +103,7 @@ from bayestrack.background import recording_backgrounds
 from bayestrack.models.observation import ObservationModel
 from bayestrack.models.priors import HeightPrior, ScenePrior
 from bayestrack.models.scene import SceneModel, auto_level, subsample
-from bayestrack.models.shape import PersonShape
-from bayestrack.models.spec import COUNTING_MODEL
+from bayestrack.models.shape import GIRTH_SCALING, PersonShape
 from bayestrack.random import as_generator, spawn
 from bayestrack.tracking.filter import RESAMPLERS, ParticleFilter, logsumexp, resample
 from bayestrack.tracking.management import Track, TrackState
@@ -113,7 +113,30 @@ from bayestrack.tracking.tracker import track_rows
 __all__ = ["ParticleFilterConfig", "TargetParticles", "FactoredParticleFilter",
            "ParticleTracker", "FactoredLikelihood", "GaussianLikelihood",
            "RenderedLikelihood", "pyramid_model", "auto_level", "ParticleTrackerConfig",
-           "RenderedLikelihoodConfig", "ParticleFilterAdapter", "METHOD"]
+           "RenderedLikelihoodConfig", "ParticleFilterAdapter", "PF_MODEL", "METHOD"]
+
+#: Where ``pf``'s model differs from :class:`~bayestrack.models.spec.ModelSpec`'s
+#: defaults.  The filter decides a birth, and keeps a person, by the sign of one
+#: person's Bayes factor of presence, and children lost it (realistic simulator,
+#: issue 13: 149 of the 197 misses of 8 enter-and-leave scenes were people under
+#: 1.3 m); measured on the factor at the child's true position and
+#: height, the model pf needs is
+#:
+#: - the robust loss, as the counting methods' (:data:`~bayestrack.models.spec.
+#:   COUNTING_MODEL`): with the Gaussian one short people were never born;
+#: - a girth that follows the height (:data:`~bayestrack.models.shape.GIRTH_SCALING`):
+#:   with the adults' 0.2 m body radius at every height a child's cylinder overhangs
+#:   the floor beside its narrow body on more pixels than the body explains (factor
+#:   -50 to -500 log units on every frame).  Only pf: rjmcmc, which may explain any
+#:   leftover pixels with a further person, then counts an arm or stereo noise as a
+#:   narrow second person on the real recordings; pf's births need a peak of
+#:   unexplained foreground ``min_separation`` from everyone tracked;
+#: - the common distance weight (0.01), not the counting methods' 1: with 1, a child
+#:   0.45 m from an adult pays 185 log units (188 x 120 images), more than its whole
+#:   image is worth, and is deleted.  The weight of 1 keeps rjmcmc from splitting one
+#:   broad person in two; pf proposes no splits (births only at peaks of foreground
+#:   no one explains, at least ``min_separation`` from everyone tracked).
+PF_MODEL = {"observation.loss": "robust", "shape.girth_scaling": GIRTH_SCALING}
 
 
 @dataclass(frozen=True)
@@ -570,7 +593,8 @@ class ParticleTracker:
     level : int, optional
         The pyramid level (default :func:`auto_level`).
     shape : bayestrack.models.PersonShape, optional
-        The person geometry.
+        The person geometry (default: the girth following the height, as
+        :data:`PF_MODEL`).
     observation : bayestrack.models.ObservationModel, optional
         The depth likelihood (default: the robust loss).
     prior : bayestrack.models.ScenePrior, optional
@@ -587,7 +611,8 @@ class ParticleTracker:
 
     def __init__(self, rig: Rig, backgrounds: Sequence[np.ndarray | None],
                  config: ParticleFilterConfig = ParticleFilterConfig(),
-                 level: int | None = None, shape: PersonShape = PersonShape(),
+                 level: int | None = None,
+                 shape: PersonShape = PersonShape(girth_scaling=GIRTH_SCALING),
                  observation: ObservationModel = ObservationModel(loss="robust"),
                  prior: ScenePrior = ScenePrior(), rng=None,
                  likelihood_options: dict | None = None, observers: Iterable = (),
@@ -688,7 +713,8 @@ class ParticleFilterAdapter:
     and tempering exponent per person, births, deaths).  The model's defaults are the
     counting methods' (:data:`~bayestrack.models.spec.COUNTING_MODEL`): the robust
     loss (see :class:`ParticleTracker`: with the Gaussian one short people were never
-    born), and so the same posterior as ``rjmcmc`` and ``ensemble``.
+    born), but a girth that follows the height and the common distance weight
+    (:data:`PF_MODEL`: children are born and kept).
 
     Parameters
     ----------
@@ -733,4 +759,4 @@ METHOD = register(Method(
                 "partitioned sampling, existence probabilities, births from unexplained "
                 "foreground)",
     engine=ParticleFilterAdapter, config=ParticleTrackerConfig,
-    model_defaults=COUNTING_MODEL, moving=True))
+    model_defaults=PF_MODEL, moving=True))
