@@ -49,13 +49,17 @@ Existence, births and deaths
 ----------------------------
 Each person has an existence probability ``r`` (the ``score`` column), a Bernoulli
 filter: predicted ``r <- p_s r`` (``p_survival`` inside the area,
-``p_survival_outside`` beyond it, where a person can walk out of every view) and
+``p_survival_outside`` beyond it, where a person can walk out of every view, and
+where no camera could see the person even with nobody else there, inside or behind
+furniture in every view) and
 updated with the Bayes factor of presence, ``logit r += log p(data | present) -
 log p(data | absent)``, the model's likelihood (without ``beta``) averaged over the
 predicted particles.  That factor is decisive (thousands of log units either way), so
 it is clipped to ``max_log_evidence`` per frame and ``r`` to ``max_existence``: one bad
 frame cannot decide, and a person who has left is deleted within a few frames.  A
-person hidden behind others has a factor of one and keeps its ``r``; one whose pixels
+person hidden behind others has a factor of one and keeps its ``r`` (one hidden by
+furniture from every camera is not kept: people do not stand inside cabinets, and such
+a track was a ghost for 70 frames on the realistic simulator); one whose pixels
 nobody shows, or someone else already explains, loses it.  Births are proposed at
 peaks of the ground occupancy of the foreground not covered by the current synthetic
 image (:meth:`RenderedLikelihood.birth_candidates`, issue 13, part 4: map's
@@ -153,7 +157,10 @@ class ParticleFilterConfig:
     only the near side of a body), velocity spread ``velocity_std`` (m/s) and
     existence ``birth_existence``; ``max_births`` per frame; ``max_targets`` caps the
     number of people (a known count).  Existence: ``p_survival`` per frame inside the
-    area (0.99: occlusions of seconds cost little), ``p_survival_outside`` beyond it,
+    area (0.99: occlusions of seconds cost little), ``p_survival_outside`` beyond it
+    and where no camera could see the person with nobody else there (inside or
+    behind furniture in every view: a track that drifts into a cabinet is hidden,
+    its factor one, and kept a second would keep a ghost for 70 frames),
     reported from ``report_existence``, deleted under ``delete_existence``, per-frame
     log Bayes factor clipped to ``max_log_evidence`` (3: a bad frame takes ``r`` from
     its cap ``max_existence`` = 0.999 to 0.98; four in a row delete the person).
@@ -161,7 +168,17 @@ class ParticleFilterConfig:
     those inside).  With ``heights`` (and a likelihood that knows them) each particle
     carries the person's height (issue 19): drawn at birth around the data's height
     with ``height_birth_std`` metres, then nearly static, a random walk of
-    ``height_walk`` metres per prediction.
+    ``height_walk`` metres per prediction.  With ``girth_range`` too (and a likelihood
+    that knows girths) each particle also carries the person's *girth*, its body
+    radius as a factor of the model's at its height: drawn at birth uniform on
+    ``girth_range``, then a random walk of ``girth_walk`` per prediction.  The model's
+    cylinder is one shape for everyone; real bodies (a child, a slim adult, arms at
+    the sides or swinging) are narrower or broader, and a cylinder that overhangs the
+    body prices the floor beside it as misfit.  With the girth a latent variable the
+    Bayes factor of presence averages over it (the particles are draws from its prior
+    at birth), so it no longer hinges on one radius: measured on the realistic
+    simulator, the radius that fits best is 0.6-0.8 of the model's for adults and
+    children alike, where the model's own gave children a negative factor.
 
     Parameters
     ----------
@@ -193,6 +210,10 @@ class ParticleFilterConfig:
         As above.
     height_walk, height_birth_std : float, optional
         Height random walk and births' height spread, metres.
+    girth_range : tuple of float or None, optional
+        Births' girth range (body radius factors); ``None``: the model's radius.
+    girth_walk : float, optional
+        Girth random walk per prediction.
     """
 
     n_particles: int = 64
@@ -215,6 +236,8 @@ class ParticleFilterConfig:
     heights: bool = True
     height_walk: float = 0.01
     height_birth_std: float = 0.05
+    girth_range: tuple[float, float] | None = (0.5, 1.2)
+    girth_walk: float = 0.02
 
     def __post_init__(self):
         if self.n_particles < 2:
@@ -232,6 +255,10 @@ class ParticleFilterConfig:
         if not 0.0 <= self.delete_existence < self.report_existence <= 1.0:
             raise UsageError("need 0 <= delete_existence < report_existence <= 1",
                              field="report_existence")
+        if self.girth_range is not None and not 0.0 < self.girth_range[0] <= \
+                self.girth_range[1]:
+            raise UsageError(f"girth_range must be positive and increasing, got "
+                             f"{self.girth_range}", field="girth_range")
         if self.max_targets is not None and self.max_targets < 0:
             raise UsageError(f"max_targets must not be negative, got {self.max_targets}",
                              field="max_targets")
@@ -256,11 +283,19 @@ class TargetParticles(ParticleFilter):
     ``heights`` (N,), when set, is each particle's height of the person: resampled
     with the particles and moved by a Gaussian walk of ``height_walk`` metres per
     prediction (a person's height barely changes; the walk keeps the particles
-    diverse), within ``height_range``."""
+    diverse), within ``height_range``.  ``girths`` (N,), when set (with heights), is
+    each particle's body radius factor, carried the same way with a walk of
+    ``girth_walk`` within ``girth_range``."""
 
     heights: np.ndarray | None = None
     height_walk: float = 0.01
     height_range: tuple[float, float] = HeightPrior().range
+    girths: np.ndarray | None = None
+    girth_walk: float = 0.02
+    girth_range: tuple[float, float] = (0.5, 1.2)
+    #: whether some camera could see the person at the last weighing, with nobody
+    #: else in the scene (most of the weight on such particles)
+    seeable: bool = True
 
     def predict(self, dt: float) -> None:
         # Weights are kept until the next prediction so that the reported mean and
@@ -271,6 +306,10 @@ class TargetParticles(ParticleFilter):
             self.heights = np.clip(self.heights + self.height_walk
                                    * self.rng.standard_normal(len(self.heights)),
                                    *self.height_range)
+        if self.girths is not None:
+            self.girths = np.clip(self.girths + self.girth_walk
+                                  * self.rng.standard_normal(len(self.girths)),
+                                  *self.girth_range)
 
     def resample_if_needed(self) -> bool:
         """The base class's resampling, with each particle's height carried along."""
@@ -281,6 +320,8 @@ class TargetParticles(ParticleFilter):
         idx = resample(self.weights, self.rng, self.resampler)
         self.particles = self.particles[idx]
         self.heights = self.heights[idx]
+        if self.girths is not None:
+            self.girths = self.girths[idx]
         self.log_weights = np.full(self.n_particles, -np.log(self.n_particles))
         self.n_resamples += 1
         return True
@@ -289,6 +330,11 @@ class TargetParticles(ParticleFilter):
     def height(self) -> float:
         """The weighted mean height."""
         return float(self.weights @ self.heights)
+
+    @property
+    def girth(self) -> float | None:
+        """The weighted mean girth (``None`` without girths)."""
+        return None if self.girths is None else float(self.weights @ self.girths)
 
     @property
     def height_sd(self) -> float:
@@ -358,13 +404,18 @@ class FactoredParticleFilter:
 
     # -- people ---------------------------------------------------------------
     def _new_track(self, particles: np.ndarray, existence: float, frame: int,
-                   heights: np.ndarray | None = None) -> Track:
+                   heights: np.ndarray | None = None,
+                   girths: np.ndarray | None = None) -> Track:
         c = self.config
         pf = TargetParticles(particles, motion=c.motion, rng=spawn(self.rng, 1)[0],
                              resampler=c.resampler, ess_threshold=c.ess_threshold)
         if heights is not None:
             pf.heights = np.asarray(heights, dtype=float)
             pf.height_walk = c.height_walk
+            if girths is not None:
+                pf.girths = np.asarray(girths, dtype=float)
+                pf.girth_walk = c.girth_walk
+                pf.girth_range = tuple(c.girth_range)
         self._next_key += 1
         track = Track(self._next_key, pf, frame, last_frame=frame, score=float(existence),
                       hits=0)
@@ -403,6 +454,14 @@ class FactoredParticleFilter:
         return np.clip(h + c.height_birth_std * self.rng.standard_normal(c.n_particles),
                        *TargetParticles.height_range)
 
+    def _birth_girths(self, heights: np.ndarray | None) -> np.ndarray | None:
+        """Particle girths of a new person: its prior, uniform on ``girth_range``
+        (``None`` without heights, a girth range or a likelihood that knows girths)."""
+        c = self.config
+        if heights is None or c.girth_range is None or not self.likelihood.knows_girth:
+            return None
+        return self.rng.uniform(*c.girth_range, size=c.n_particles)
+
     def _weigh(self, track: Track, slot: int, frame: int, stats: dict) -> float:
         """Weigh one person's particles; the clipped log-evidence of presence."""
         pf = track.filter
@@ -424,6 +483,9 @@ class FactoredParticleFilter:
             if out is None:
                 return 0.0
         beta, evidence = out
+        seeable = L.seeable()
+        if seeable is not None:
+            pf.seeable = bool(pf.weights @ seeable >= 0.5)
         stats["beta"].append(beta)
         stats["ess"].append(pf.ess)
         m = self.config.max_log_evidence
@@ -440,12 +502,17 @@ class FactoredParticleFilter:
         alive = [t for t in self.tracks if t.alive]
         if dt is not None and dt > 0:
             for t in alive:
-                ps = c.p_survival if self._inside(t.filter.position) else c.p_survival_outside
+                ps = c.p_survival if t.filter.seeable and self._inside(t.filter.position) \
+                    else c.p_survival_outside
                 t.score *= ps
                 t.filter.predict(dt)
         with_h = bool(alive) and all(t.filter.heights is not None for t in alive)
         positions = np.array([t.filter.position for t in alive]).reshape(-1, 2)
-        if with_h:
+        with_g = with_h and all(t.filter.girths is not None for t in alive)
+        if with_g:
+            L.begin(data, positions, np.array([t.filter.height for t in alive]),
+                    np.array([t.filter.girth for t in alive]))
+        elif with_h:
             L.begin(data, positions, np.array([t.filter.height for t in alive]))
         else:  # a likelihood without heights keeps the two-argument contract
             L.begin(data, positions)
@@ -500,8 +567,9 @@ class FactoredParticleFilter:
             slot = L.free_slot()
             if slot < 0:
                 break
+            heights = self._birth_heights(xy)
             track = self._new_track(self._birth_particles(xy), c.birth_existence, frame,
-                                    self._birth_heights(xy))
+                                    heights, self._birth_girths(heights))
             evidence = self._weigh(track, slot, frame, stats)
             track.score = self._existence(track.score, evidence)
             if track.score < c.delete_existence:
@@ -512,18 +580,23 @@ class FactoredParticleFilter:
 
 
 def _weigh_with(L, slot: int, pf: TargetParticles):
-    """``L.weigh`` of the particles, with their heights when they carry them."""
+    """``L.weigh`` of the particles, with their heights (and girths) when they carry
+    them."""
     if pf.heights is None:
         return L.weigh(slot, pf.particles[:, :2])
-    return L.weigh(slot, pf.particles[:, :2], pf.heights)
+    if pf.girths is None:
+        return L.weigh(slot, pf.particles[:, :2], pf.heights)
+    return L.weigh(slot, pf.particles[:, :2], pf.heights, pf.girths)
 
 
 def _commit(L, slot: int, track: Track) -> None:
     pf = track.filter
     if pf.heights is None:
         L.commit(slot, pf.position)
-    else:
+    elif pf.girths is None:
         L.commit(slot, pf.position, pf.height)
+    else:
+        L.commit(slot, pf.position, pf.height, pf.girth)
 
 
 # -- the depth-image tracker ------------------------------------------------------

@@ -26,15 +26,18 @@ __all__ = ["price_candidates", "tempering_exponent"]
 @njit(cache=True)
 def price_candidates(rays, basis, centers, proj, dims, positions, shapes, active, bboxes,
                      ids, depth, obs, empty, weight, loss, kappa, slot, cand_xy, cand_shapes,
-                     without, base_cost, out_cost, out_visible):
+                     without, base_cost, out_cost, out_visible, out_seeable):
     """Negative log-likelihood of the scene with person ``slot`` at each row of
     ``cand_xy`` (N, 2), with shape rows ``cand_shapes`` (N, 3) (each particle's
     height, issue 19), relative to the scene without that person, everyone else
     where the renderer has them (``positions``/``active``/``bboxes``, committed
     ``depth``/``ids``).
 
-    Fills ``out_cost`` (N,) and ``out_visible`` (N,) (the number of measured pixels
-    where the candidate is the nearest surface) and returns the cost of the current
+    Fills ``out_cost`` (N,), ``out_visible`` (N,) (the number of measured pixels
+    where the candidate is the nearest surface) and ``out_seeable`` (N,) (those where
+    it is nearer than the empty scene: zero for a candidate inside or behind
+    furniture in every view, whom no camera could see whoever else is there), and
+    returns the cost of the current
     configuration relative to the one without ``slot`` (0 when the slot is inactive).
     ``without`` and ``base_cost`` (P,) are scratch arrays: on return they hold, over
     the region visited, the depth and pixel cost of the scene without ``slot``.
@@ -45,6 +48,7 @@ def price_candidates(rays, basis, centers, proj, dims, positions, shapes, active
     for j in range(n):
         out_cost[j] = 0.0
         out_visible[j] = 0
+        out_seeable[j] = 0
     current = 0.0
     cb = np.empty((n, 4), dtype=np.int64)
     reg = np.empty(4, dtype=np.int64)
@@ -108,6 +112,7 @@ def price_candidates(rays, basis, centers, proj, dims, positions, shapes, active
             rr = max(r, rh)
             acc = 0.0
             vis = 0
+            seeable = 0
             for v in range(cb[j, 2], cb[j, 3] + 1):
                 row = off + v * width
                 lo, hi = row_span(basis, dims, ci, v, cx, cy, px, py, rr, cb[j, 0], cb[j, 1])
@@ -117,11 +122,14 @@ def price_candidates(rays, basis, centers, proj, dims, positions, shapes, active
                         continue
                     t = ray_hit(cx, cy, cz, rays[i, 0], rays[i, 1], rays[i, 2], px, py, r,
                                 hb, rh)
+                    if t < empty[i]:
+                        seeable += 1
                     if t < without[i]:
                         acc += pixel_cost(obs[i] - t, weight[i], loss, kappa) - base_cost[i]
                         vis += 1
             out_cost[j] += acc
             out_visible[j] += vis
+            out_seeable[j] += seeable
     return current
 
 

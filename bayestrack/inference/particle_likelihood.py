@@ -12,6 +12,8 @@ FactoredParticleFilter`.  People live in numbered *slots*; per frame the filter 
    same (arbitrary) reference; then ``commit(slot, xy)`` moves the person's estimate;
    with heights in the particles (issue 19) ``weigh`` and ``commit`` also take the
    candidates' heights, and ``birth_height(xy)`` starts a new person's from the data;
+   a likelihood that ``knows_girth`` also takes girths (body radius factors) after
+   the heights, in ``begin``, ``weigh`` and ``commit``;
 3. ``remove(slot)`` for people who died, ``free_slot()`` and ``birth_candidates()``
    for new ones, ``reinitialise(rng, n, near)`` when a person's weights all underflow.
 
@@ -40,6 +42,9 @@ __all__ = ["FactoredLikelihood", "GaussianLikelihood", "RenderedLikelihood"]
 
 class FactoredLikelihood(ABC):
     """Base contract of a likelihood the factored particle filter can weigh with."""
+
+    #: Whether ``begin``, ``weigh`` and ``commit`` take girths after the heights.
+    knows_girth = False
 
     @abstractmethod
     def begin(self, data, positions: np.ndarray, heights: np.ndarray | None = None) -> None:
@@ -80,6 +85,11 @@ class FactoredLikelihood(ABC):
         """Ground positions (M, 2) where a new person may have appeared, best first
         (none by default)."""
         return np.zeros((0, 2))
+
+    def seeable(self) -> np.ndarray | None:
+        """For each candidate of the last ``weigh``, whether some camera could see it
+        with nobody else in the scene (``None``: always)."""
+        return None
 
     def reinitialise(self, rng: np.random.Generator, n: int, near: np.ndarray) -> np.ndarray:
         """``n`` positions (n, 2) drawn from the data around ``near`` (2,), used when
@@ -196,6 +206,7 @@ class RenderedLikelihood(FactoredLikelihood):
         self.birth_evidence = birth_evidence
         self.obs = None
         self.renderer = None
+        self._seeable = None
 
     def _person_evidence(self) -> float:
         """Peak occupancy evidence of one person alone at the area centre."""
@@ -211,14 +222,27 @@ class RenderedLikelihood(FactoredLikelihood):
         occ = occupancy_map(model.pack, synth, fg, self.grid, self.cell, self.smoothing)
         return float(occ.evidence.max())
 
-    def begin(self, data, positions, heights=None):
+    knows_girth = True
+
+    def shapes(self, heights: np.ndarray, girths: np.ndarray | None = None) -> np.ndarray:
+        """Shape rows (n, 3) of people of ``heights`` (n,), their body radius scaled
+        by ``girths`` (n,) if given."""
+        shapes = self.renderer.shapes_for(np.asarray(heights, dtype=np.float64))
+        if girths is not None:
+            shapes[:, 0] *= np.asarray(girths, dtype=np.float64).reshape(len(shapes))
+        return shapes
+
+    def begin(self, data, positions, heights=None, girths=None):
         self.obs = data
         self.renderer = self.model.renderer(data, capacity=self.capacity)
         positions = np.asarray(positions, dtype=float).reshape(-1, 2)
         if heights is None:
             self.model.show(self.renderer, positions)
-        else:
+        elif girths is None:
             self.renderer.set_people(positions, heights)
+        else:  # positions alone keep the slots' shapes, set here
+            self.renderer.shapes[:len(positions)] = self.shapes(heights, girths)
+            self.renderer.set_people(positions)
 
     def order(self, n):
         """Best-seen first: slots by the number of measured pixels they own in the
@@ -243,28 +267,46 @@ class RenderedLikelihood(FactoredLikelihood):
                                  *self.model.prior_params(), out)
         return out
 
-    def weigh(self, slot, xy, heights=None):
+    def weigh(self, slot, xy, heights=None, girths=None):
         r, p = self.renderer, self.model.pack
         xy = np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
         cost = np.empty(len(xy))
         visible = np.empty(len(xy), dtype=np.int64)
+        seeable = np.empty(len(xy), dtype=np.int64)
         if heights is None:
             shapes = np.tile(r.shapes[slot], (len(xy), 1)) if r.active[slot] else \
                 r.base.as_array(len(xy))
         else:
             heights = np.asarray(heights, dtype=np.float64).reshape(len(xy))
-            shapes = r.shapes_for(heights)
+            shapes = self.shapes(heights, girths)
         price_candidates(p.rays, p.basis, p.centers, p.proj, p.dims, r.positions, r.shapes,
                          r.active, r.bboxes, r.ids, r.depth, r.obs, r.empty, r.weight, r.loss,
                          r.kappa, int(slot), xy, np.ascontiguousarray(shapes), self._without,
-                         self._base_cost, cost, visible)
+                         self._base_cost, cost, visible, seeable)
         self.visible = visible
+        self._seeable = seeable > 0
         return -(cost + self._prior_energy(slot, xy, heights)), 0.0
 
-    def commit(self, slot, xy, height=None):
-        self.renderer.propose([slot], np.asarray(xy, dtype=float).reshape(1, 2), [True],
-                              new_heights=None if height is None else [float(height)])
-        self.renderer.accept()
+    def seeable(self):
+        """Whether each candidate of the last :meth:`weigh` is nearer than the empty
+        scene on some measured pixel: ``False`` inside or behind furniture in every
+        view."""
+        return self._seeable
+
+    def commit(self, slot, xy, height=None, girth=None):
+        r = self.renderer
+        xy = np.asarray(xy, dtype=float).reshape(1, 2)
+        if girth is None:
+            r.propose([slot], xy, [True], new_heights=None if height is None else
+                      [float(height)])
+            r.accept()
+            return
+        # The renderer sets shapes from heights only: take the person out, give the
+        # slot its shape, and put it back.
+        self.remove(slot)
+        r.shapes[slot] = self.shapes([float(height)], [float(girth)])[0]
+        r.propose([slot], xy, [True])
+        r.accept()
 
     def birth_height(self, xy):
         return float(self.model.data_heights(self.obs, np.asarray(xy, float)[None])[0])
