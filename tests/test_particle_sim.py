@@ -154,11 +154,9 @@ def enter_leave_results(seeds, mismatch=False, ideal=False):
     return results
 
 
-#: The realistic simulator's people (articulated bodies, children) the cylinder
-#: model cannot explain: births of children die again (measured, issue 13).
-REALISTIC = pytest.param(False, marks=[pytest.mark.slow, pytest.mark.xfail(
-    strict=False, reason="issue 13: pf MOTA 0.82, IDF1 0.87 on realistic data "
-                         "(children the model's cylinder overhangs are not born)")])
+#: The realistic simulator's people (articulated bodies, children): found with pf's
+#: girth (issue 13; before it, children were born and deleted again, MOTA 0.82).
+REALISTIC = pytest.param(False, marks=pytest.mark.slow)
 
 
 @pytest.mark.parametrize("ideal", [True, REALISTIC])
@@ -180,9 +178,7 @@ def test_people_entering_and_leaving_under_model_mismatch():
     assert mota >= 0.9
 
 
-@pytest.mark.parametrize("ideal", [True, pytest.param(False, marks=[
-    pytest.mark.slow, pytest.mark.xfail(strict=False, reason="issue 13: pf MOTA 0.52 "
-                                        "(full), 0.49 (dropped) on realistic data")])])
+@pytest.mark.parametrize("ideal", [True, REALISTIC])
 def test_camera_stopping_halfway_costs_little(tmp_path, ideal):
     """Simulate recordings, delete one camera's depth files from the middle on, and
     run the registered method on both versions of each."""
@@ -229,13 +225,8 @@ def _band_bodies(lo, hi):
                          mismatch_min_offset=(0.0, 0.0))
 
 
-_CHILD_HEIGHTS_XFAIL = pytest.mark.xfail(
-    strict=False, reason="issue 13: median height error 0.093 m for children on the "
-                         "realistic room and noise")
-
-
 @pytest.mark.parametrize("band,seed,ideal", [
-    ((1.1, 1.4), 1, True), pytest.param((1.1, 1.4), 1, False, marks=_CHILD_HEIGHTS_XFAIL),
+    ((1.1, 1.4), 1, True), ((1.1, 1.4), 1, False),
     ((1.85, 2.0), 2, True), ((1.85, 2.0), 2, False)],
     ids=["child-ideal", "child-realistic", "tall-ideal", "tall-realistic"])
 def test_particles_carry_heights(band, seed, ideal):
