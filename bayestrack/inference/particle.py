@@ -171,7 +171,10 @@ class ParticleFilterConfig:
     ``height_walk`` metres per prediction.  With ``girth_range`` too (and a likelihood
     that knows girths) each particle also carries the person's *girth*, its body
     radius as a factor of the model's at its height: drawn at birth uniform on
-    ``girth_range``, then a random walk of ``girth_walk`` per prediction.  The model's
+    ``girth_range``, then static (a person's build does not change; ``girth_walk``, a
+    random walk per prediction, is 0: with 0.02 a track's girth and height drifted
+    together and lost their person, 14 false positives instead of 2 on 8 ideal
+    enter-and-leave scenes).  The model's
     cylinder is one shape for everyone; real bodies (a child, a slim adult, arms at
     the sides or swinging) are narrower or broader, and a cylinder that overhangs the
     body prices the floor beside it as misfit.  With the girth a latent variable the
@@ -237,7 +240,7 @@ class ParticleFilterConfig:
     height_walk: float = 0.01
     height_birth_std: float = 0.05
     girth_range: tuple[float, float] | None = (0.5, 1.2)
-    girth_walk: float = 0.02
+    girth_walk: float = 0.0
 
     def __post_init__(self):
         if self.n_particles < 2:
@@ -291,7 +294,7 @@ class TargetParticles(ParticleFilter):
     height_walk: float = 0.01
     height_range: tuple[float, float] = HeightPrior().range
     girths: np.ndarray | None = None
-    girth_walk: float = 0.02
+    girth_walk: float = 0.0
     girth_range: tuple[float, float] = (0.5, 1.2)
     #: whether some camera could see the person at the last weighing, with nobody
     #: else in the scene (most of the weight on such particles)
