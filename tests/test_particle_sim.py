@@ -248,3 +248,35 @@ def test_particles_carry_heights(band, seed, ideal):
     assert all(m[k] >= 0.95 for k in covered), {k: m[k] for k in covered}
     assert band_key in covered or m["num_height_1.3_1.6"] + m["num_height_1.6_1.9"] > 0
     assert m["height_error_median"] <= 0.05
+
+
+def _ghost_in_cabinet(**config):
+    """A person placed in the room's cabinet of an empty scene; its scores over 10
+    frames and its track."""
+    scene = build_scene(base_config(people=0, frames=10), rng=0)
+    cabinet = next(b for b in scene.room.furniture if b.name == "cabinet")
+    assert cabinet.hi[2] > 1.75  # taller than the model's person: hidden in every view
+    centre = (np.asarray(cabinet.lo[:2]) + np.asarray(cabinet.hi[:2])) / 2
+    bgs = [scene.background_measurement(i) for i in range(len(scene.rig))]
+    tracker = ParticleTracker(scene.rig, bgs, ParticleFilterConfig(max_births=0, **config),
+                              rng=0)
+    ghost = tracker.filter.add_target([*centre, 0.0, 0.0], np.diag([1e-4] * 4))
+    scores = []
+    for t in range(10):
+        tracker.step(t, list(scene.render(t).depth))
+        scores.append(ghost.score)
+    return scores, ghost
+
+
+def test_a_track_inside_furniture_is_not_kept():
+    """A person no camera could see even with nobody else in the scene (inside the
+    cabinet, hidden in every view) is not kept as one hidden by others is: it
+    survives as one outside the area and is deleted within a few frames; before,
+    its factor of one kept such a ghost for 56 frames of a realistic scene (issue
+    13)."""
+    scores, ghost = _ghost_in_cabinet()
+    assert not ghost.filter.seeable
+    assert ghost.state.name == "DELETED", scores
+    # negative control: surviving there as anywhere else in the area keeps the ghost
+    scores, ghost = _ghost_in_cabinet(p_survival_outside=ParticleFilterConfig().p_survival)
+    assert ghost.state.name != "DELETED" and scores[4] > 0.8, scores

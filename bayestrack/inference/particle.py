@@ -59,7 +59,7 @@ it is clipped to ``max_log_evidence`` per frame and ``r`` to ``max_existence``: 
 frame cannot decide, and a person who has left is deleted within a few frames.  A
 person hidden behind others has a factor of one and keeps its ``r`` (one hidden by
 furniture from every camera is not kept: people do not stand inside cabinets, and such
-a track was a ghost for 70 frames on the realistic simulator); one whose pixels
+a track was a ghost for 56 frames of a realistic scene); one whose pixels
 nobody shows, or someone else already explains, loses it.  Births are proposed at
 peaks of the ground occupancy of the foreground not covered by the current synthetic
 image (:meth:`RenderedLikelihood.birth_candidates`, issue 13, part 4: map's
@@ -160,7 +160,8 @@ class ParticleFilterConfig:
     area (0.99: occlusions of seconds cost little), ``p_survival_outside`` beyond it
     and where no camera could see the person with nobody else there (inside or
     behind furniture in every view: a track that drifts into a cabinet is hidden,
-    its factor one, and kept a second would keep a ghost for 70 frames),
+    its factor one, and with p_survival it stayed a ghost for 56 frames of a
+    realistic scene),
     reported from ``report_existence``, deleted under ``delete_existence``, per-frame
     log Bayes factor clipped to ``max_log_evidence`` (3: a bad frame takes ``r`` from
     its cap ``max_existence`` = 0.999 to 0.98; four in a row delete the person).
