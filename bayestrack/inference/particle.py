@@ -49,20 +49,25 @@ Existence, births and deaths
 ----------------------------
 Each person has an existence probability ``r`` (the ``score`` column), a Bernoulli
 filter: predicted ``r <- p_s r`` (``p_survival`` inside the area,
-``p_survival_outside`` beyond it, where a person can walk out of every view) and
+``p_survival_outside`` beyond it, where a person can walk out of every view, and
+where no camera could see the person even with nobody else there, inside or behind
+furniture in every view) and
 updated with the Bayes factor of presence, ``logit r += log p(data | present) -
 log p(data | absent)``, the model's likelihood (without ``beta``) averaged over the
 predicted particles.  That factor is decisive (thousands of log units either way), so
 it is clipped to ``max_log_evidence`` per frame and ``r`` to ``max_existence``: one bad
 frame cannot decide, and a person who has left is deleted within a few frames.  A
-person hidden behind others has a factor of one and keeps its ``r``; one whose pixels
+person hidden behind others has a factor of one and keeps its ``r`` (one hidden by
+furniture from every camera is not kept: people do not stand inside cabinets, and such
+a track was a ghost for 56 frames of a realistic scene); one whose pixels
 nobody shows, or someone else already explains, loses it.  Births are proposed at
 peaks of the ground occupancy of the foreground not covered by the current synthetic
 image (:meth:`RenderedLikelihood.birth_candidates`, issue 13, part 4: map's
 add/remove scheme finds its candidates the same way), weighed like everyone else,
-and kept when their updated ``r`` exceeds ``delete_existence``.  (Known limit on the
-realistic simulator, issue 13: a child the model's cylinder of its measured height
-overhangs has a negative factor at every height and is born and deleted again.)
+and kept when their updated ``r`` exceeds ``delete_existence``.  A birth's factor has
+the right sign only if the shape fits: a child under the adults' 0.2 m cylinder had a
+negative one at every height, so pf's bodies are as broad as their height makes them
+(:data:`PF_MODEL`).
 A track is reported (and
 gets its public id, which it keeps) while ``r >= report_existence`` and its mean is
 inside the area; it is deleted when ``r`` drops below ``delete_existence``.
@@ -102,8 +107,7 @@ from bayestrack.background import recording_backgrounds
 from bayestrack.models.observation import ObservationModel
 from bayestrack.models.priors import HeightPrior, ScenePrior
 from bayestrack.models.scene import SceneModel, auto_level, subsample
-from bayestrack.models.shape import PersonShape
-from bayestrack.models.spec import COUNTING_MODEL
+from bayestrack.models.shape import GIRTH_SCALING, PersonShape
 from bayestrack.random import as_generator, spawn
 from bayestrack.tracking.filter import RESAMPLERS, ParticleFilter, logsumexp, resample
 from bayestrack.tracking.management import Track, TrackState
@@ -113,7 +117,30 @@ from bayestrack.tracking.tracker import track_rows
 __all__ = ["ParticleFilterConfig", "TargetParticles", "FactoredParticleFilter",
            "ParticleTracker", "FactoredLikelihood", "GaussianLikelihood",
            "RenderedLikelihood", "pyramid_model", "auto_level", "ParticleTrackerConfig",
-           "RenderedLikelihoodConfig", "ParticleFilterAdapter", "METHOD"]
+           "RenderedLikelihoodConfig", "ParticleFilterAdapter", "PF_MODEL", "METHOD"]
+
+#: Where ``pf``'s model differs from :class:`~bayestrack.models.spec.ModelSpec`'s
+#: defaults.  The filter decides a birth, and keeps a person, by the sign of one
+#: person's Bayes factor of presence, and children lost it (realistic simulator,
+#: issue 13: 149 of the 197 misses of 8 enter-and-leave scenes were people under
+#: 1.3 m); measured on the factor at the child's true position and
+#: height, the model pf needs is
+#:
+#: - the robust loss, as the counting methods' (:data:`~bayestrack.models.spec.
+#:   COUNTING_MODEL`): with the Gaussian one short people were never born;
+#: - a girth that follows the height (:data:`~bayestrack.models.shape.GIRTH_SCALING`):
+#:   with the adults' 0.2 m body radius at every height a child's cylinder overhangs
+#:   the floor beside its narrow body on more pixels than the body explains (factor
+#:   -50 to -500 log units on every frame).  Only pf: rjmcmc, which may explain any
+#:   leftover pixels with a further person, then counts an arm or stereo noise as a
+#:   narrow second person on the real recordings; pf's births need a peak of
+#:   unexplained foreground ``min_separation`` from everyone tracked;
+#: - the common distance weight (0.01), not the counting methods' 1: with 1, a child
+#:   0.45 m from an adult pays 185 log units (188 x 120 images), more than its whole
+#:   image is worth, and is deleted.  The weight of 1 keeps rjmcmc from splitting one
+#:   broad person in two; pf proposes no splits (births only at peaks of foreground
+#:   no one explains, at least ``min_separation`` from everyone tracked).
+PF_MODEL = {"observation.loss": "robust", "shape.girth_scaling": GIRTH_SCALING}
 
 
 @dataclass(frozen=True)
@@ -130,7 +157,11 @@ class ParticleFilterConfig:
     only the near side of a body), velocity spread ``velocity_std`` (m/s) and
     existence ``birth_existence``; ``max_births`` per frame; ``max_targets`` caps the
     number of people (a known count).  Existence: ``p_survival`` per frame inside the
-    area (0.99: occlusions of seconds cost little), ``p_survival_outside`` beyond it,
+    area (0.99: occlusions of seconds cost little), ``p_survival_outside`` beyond it
+    and where no camera could see the person with nobody else there (inside or
+    behind furniture in every view: a track that drifts into a cabinet is hidden,
+    its factor one, and with p_survival it stayed a ghost for 56 frames of a
+    realistic scene),
     reported from ``report_existence``, deleted under ``delete_existence``, per-frame
     log Bayes factor clipped to ``max_log_evidence`` (3: a bad frame takes ``r`` from
     its cap ``max_existence`` = 0.999 to 0.98; four in a row delete the person).
@@ -138,7 +169,20 @@ class ParticleFilterConfig:
     those inside).  With ``heights`` (and a likelihood that knows them) each particle
     carries the person's height (issue 19): drawn at birth around the data's height
     with ``height_birth_std`` metres, then nearly static, a random walk of
-    ``height_walk`` metres per prediction.
+    ``height_walk`` metres per prediction.  With ``girth_range`` too (and a likelihood
+    that knows girths) each particle also carries the person's *girth*, its body
+    radius as a factor of the model's at its height: drawn at birth uniform on
+    ``girth_range``, then static (a person's build does not change; ``girth_walk``, a
+    random walk per prediction, is 0: with 0.02 a track's girth and height drifted
+    together and lost their person, 14 false positives instead of 2 on 8 ideal
+    enter-and-leave scenes).  The model's
+    cylinder is one shape for everyone; real bodies (a child, a slim adult, arms at
+    the sides or swinging) are narrower or broader, and a cylinder that overhangs the
+    body prices the floor beside it as misfit.  With the girth a latent variable the
+    Bayes factor of presence averages over it (the particles are draws from its prior
+    at birth), so it no longer hinges on one radius: measured on the realistic
+    simulator, the radius that fits best is 0.6-0.8 of the model's for adults and
+    children alike, where the model's own gave children a negative factor.
 
     Parameters
     ----------
@@ -170,6 +214,10 @@ class ParticleFilterConfig:
         As above.
     height_walk, height_birth_std : float, optional
         Height random walk and births' height spread, metres.
+    girth_range : tuple of float or None, optional
+        Births' girth range (body radius factors); ``None``: the model's radius.
+    girth_walk : float, optional
+        Girth random walk per prediction.
     """
 
     n_particles: int = 64
@@ -192,6 +240,8 @@ class ParticleFilterConfig:
     heights: bool = True
     height_walk: float = 0.01
     height_birth_std: float = 0.05
+    girth_range: tuple[float, float] | None = (0.5, 1.2)
+    girth_walk: float = 0.0
 
     def __post_init__(self):
         if self.n_particles < 2:
@@ -209,6 +259,10 @@ class ParticleFilterConfig:
         if not 0.0 <= self.delete_existence < self.report_existence <= 1.0:
             raise UsageError("need 0 <= delete_existence < report_existence <= 1",
                              field="report_existence")
+        if self.girth_range is not None and not 0.0 < self.girth_range[0] <= \
+                self.girth_range[1]:
+            raise UsageError(f"girth_range must be positive and increasing, got "
+                             f"{self.girth_range}", field="girth_range")
         if self.max_targets is not None and self.max_targets < 0:
             raise UsageError(f"max_targets must not be negative, got {self.max_targets}",
                              field="max_targets")
@@ -233,11 +287,19 @@ class TargetParticles(ParticleFilter):
     ``heights`` (N,), when set, is each particle's height of the person: resampled
     with the particles and moved by a Gaussian walk of ``height_walk`` metres per
     prediction (a person's height barely changes; the walk keeps the particles
-    diverse), within ``height_range``."""
+    diverse), within ``height_range``.  ``girths`` (N,), when set (with heights), is
+    each particle's body radius factor, carried the same way with a walk of
+    ``girth_walk`` within ``girth_range``."""
 
     heights: np.ndarray | None = None
     height_walk: float = 0.01
     height_range: tuple[float, float] = HeightPrior().range
+    girths: np.ndarray | None = None
+    girth_walk: float = 0.0
+    girth_range: tuple[float, float] = (0.5, 1.2)
+    #: whether some camera could see the person at the last weighing, with nobody
+    #: else in the scene (most of the weight on such particles)
+    seeable: bool = True
 
     def predict(self, dt: float) -> None:
         # Weights are kept until the next prediction so that the reported mean and
@@ -248,6 +310,10 @@ class TargetParticles(ParticleFilter):
             self.heights = np.clip(self.heights + self.height_walk
                                    * self.rng.standard_normal(len(self.heights)),
                                    *self.height_range)
+        if self.girths is not None:
+            self.girths = np.clip(self.girths + self.girth_walk
+                                  * self.rng.standard_normal(len(self.girths)),
+                                  *self.girth_range)
 
     def resample_if_needed(self) -> bool:
         """The base class's resampling, with each particle's height carried along."""
@@ -258,6 +324,8 @@ class TargetParticles(ParticleFilter):
         idx = resample(self.weights, self.rng, self.resampler)
         self.particles = self.particles[idx]
         self.heights = self.heights[idx]
+        if self.girths is not None:
+            self.girths = self.girths[idx]
         self.log_weights = np.full(self.n_particles, -np.log(self.n_particles))
         self.n_resamples += 1
         return True
@@ -266,6 +334,11 @@ class TargetParticles(ParticleFilter):
     def height(self) -> float:
         """The weighted mean height."""
         return float(self.weights @ self.heights)
+
+    @property
+    def girth(self) -> float | None:
+        """The weighted mean girth (``None`` without girths)."""
+        return None if self.girths is None else float(self.weights @ self.girths)
 
     @property
     def height_sd(self) -> float:
@@ -335,13 +408,18 @@ class FactoredParticleFilter:
 
     # -- people ---------------------------------------------------------------
     def _new_track(self, particles: np.ndarray, existence: float, frame: int,
-                   heights: np.ndarray | None = None) -> Track:
+                   heights: np.ndarray | None = None,
+                   girths: np.ndarray | None = None) -> Track:
         c = self.config
         pf = TargetParticles(particles, motion=c.motion, rng=spawn(self.rng, 1)[0],
                              resampler=c.resampler, ess_threshold=c.ess_threshold)
         if heights is not None:
             pf.heights = np.asarray(heights, dtype=float)
             pf.height_walk = c.height_walk
+            if girths is not None:
+                pf.girths = np.asarray(girths, dtype=float)
+                pf.girth_walk = c.girth_walk
+                pf.girth_range = tuple(c.girth_range)
         self._next_key += 1
         track = Track(self._next_key, pf, frame, last_frame=frame, score=float(existence),
                       hits=0)
@@ -380,6 +458,14 @@ class FactoredParticleFilter:
         return np.clip(h + c.height_birth_std * self.rng.standard_normal(c.n_particles),
                        *TargetParticles.height_range)
 
+    def _birth_girths(self, heights: np.ndarray | None) -> np.ndarray | None:
+        """Particle girths of a new person: its prior, uniform on ``girth_range``
+        (``None`` without heights, a girth range or a likelihood that knows girths)."""
+        c = self.config
+        if heights is None or c.girth_range is None or not self.likelihood.knows_girth:
+            return None
+        return self.rng.uniform(*c.girth_range, size=c.n_particles)
+
     def _weigh(self, track: Track, slot: int, frame: int, stats: dict) -> float:
         """Weigh one person's particles; the clipped log-evidence of presence."""
         pf = track.filter
@@ -401,6 +487,9 @@ class FactoredParticleFilter:
             if out is None:
                 return 0.0
         beta, evidence = out
+        seeable = L.seeable()
+        if seeable is not None:
+            pf.seeable = bool(pf.weights @ seeable >= 0.5)
         stats["beta"].append(beta)
         stats["ess"].append(pf.ess)
         m = self.config.max_log_evidence
@@ -417,12 +506,17 @@ class FactoredParticleFilter:
         alive = [t for t in self.tracks if t.alive]
         if dt is not None and dt > 0:
             for t in alive:
-                ps = c.p_survival if self._inside(t.filter.position) else c.p_survival_outside
+                ps = c.p_survival if t.filter.seeable and self._inside(t.filter.position) \
+                    else c.p_survival_outside
                 t.score *= ps
                 t.filter.predict(dt)
         with_h = bool(alive) and all(t.filter.heights is not None for t in alive)
         positions = np.array([t.filter.position for t in alive]).reshape(-1, 2)
-        if with_h:
+        with_g = with_h and all(t.filter.girths is not None for t in alive)
+        if with_g:
+            L.begin(data, positions, np.array([t.filter.height for t in alive]),
+                    np.array([t.filter.girth for t in alive]))
+        elif with_h:
             L.begin(data, positions, np.array([t.filter.height for t in alive]))
         else:  # a likelihood without heights keeps the two-argument contract
             L.begin(data, positions)
@@ -484,8 +578,9 @@ class FactoredParticleFilter:
             slot = L.free_slot()
             if slot < 0:
                 break
+            heights = self._birth_heights(xy)
             track = self._new_track(self._birth_particles(xy), c.birth_existence, frame,
-                                    self._birth_heights(xy))
+                                    heights, self._birth_girths(heights))
             evidence = self._weigh(track, slot, frame, stats)
             track.score = self._existence(track.score, evidence)
             if track.score < c.delete_existence:
@@ -496,18 +591,23 @@ class FactoredParticleFilter:
 
 
 def _weigh_with(L, slot: int, pf: TargetParticles):
-    """``L.weigh`` of the particles, with their heights when they carry them."""
+    """``L.weigh`` of the particles, with their heights (and girths) when they carry
+    them."""
     if pf.heights is None:
         return L.weigh(slot, pf.particles[:, :2])
-    return L.weigh(slot, pf.particles[:, :2], pf.heights)
+    if pf.girths is None:
+        return L.weigh(slot, pf.particles[:, :2], pf.heights)
+    return L.weigh(slot, pf.particles[:, :2], pf.heights, pf.girths)
 
 
 def _commit(L, slot: int, track: Track) -> None:
     pf = track.filter
     if pf.heights is None:
         L.commit(slot, pf.position)
-    else:
+    elif pf.girths is None:
         L.commit(slot, pf.position, pf.height)
+    else:
+        L.commit(slot, pf.position, pf.height, pf.girth)
 
 
 # -- the depth-image tracker ------------------------------------------------------
@@ -577,7 +677,8 @@ class ParticleTracker:
     level : int, optional
         The pyramid level (default :func:`auto_level`).
     shape : bayestrack.models.PersonShape, optional
-        The person geometry.
+        The person geometry (default: the girth following the height, as
+        :data:`PF_MODEL`).
     observation : bayestrack.models.ObservationModel, optional
         The depth likelihood (default: the robust loss).
     prior : bayestrack.models.ScenePrior, optional
@@ -594,7 +695,8 @@ class ParticleTracker:
 
     def __init__(self, rig: Rig, backgrounds: Sequence[np.ndarray | None],
                  config: ParticleFilterConfig = ParticleFilterConfig(),
-                 level: int | None = None, shape: PersonShape = PersonShape(),
+                 level: int | None = None,
+                 shape: PersonShape = PersonShape(girth_scaling=GIRTH_SCALING),
                  observation: ObservationModel = ObservationModel(loss="robust"),
                  prior: ScenePrior = ScenePrior(), rng=None,
                  likelihood_options: dict | None = None, observers: Iterable = (),
@@ -695,7 +797,8 @@ class ParticleFilterAdapter:
     and tempering exponent per person, births, deaths).  The model's defaults are the
     counting methods' (:data:`~bayestrack.models.spec.COUNTING_MODEL`): the robust
     loss (see :class:`ParticleTracker`: with the Gaussian one short people were never
-    born), and so the same posterior as ``rjmcmc`` and ``ensemble``.
+    born), but a girth that follows the height and the common distance weight
+    (:data:`PF_MODEL`: children are born and kept).
 
     Parameters
     ----------
@@ -740,4 +843,4 @@ METHOD = register(Method(
                 "partitioned sampling, existence probabilities, births from unexplained "
                 "foreground)",
     engine=ParticleFilterAdapter, config=ParticleTrackerConfig,
-    model_defaults=COUNTING_MODEL, moving=True))
+    model_defaults=PF_MODEL, moving=True))
