@@ -27,7 +27,9 @@ def _moments(samples, reference):
 
 
 def _ensemble(model, frames, seed):
-    cfg = EnsembleTrackConfig(sampler=EnsembleConfig(burn_in=200, n_steps=200))
+    # the model's own posterior (no shape-bias tempering), the one rjmcmc samples
+    cfg = EnsembleTrackConfig(sampler=EnsembleConfig(burn_in=200, n_steps=200),
+                              effective_pixels=None)
     return next(iter(EnsembleAdapter(model, cfg, rng=seed).run(frames, people=2)))
 
 
@@ -92,7 +94,8 @@ def test_map_agrees_with_the_ensemble_mean(seed, spec, tmp_path):
     rec = _recording(tmp_path, seed, 1 if spec is MAP_SPEC else 2, 1)
     people = len(rec.ground_truth().query(f"frame == {rec.frames[0]}"))
     model = SceneModel.from_spec(rec, spec)
-    cfg = EnsembleTrackConfig(sampler=EnsembleConfig(burn_in=100, n_steps=100))
+    cfg = EnsembleTrackConfig(sampler=EnsembleConfig(burn_in=100, n_steps=100),
+                              effective_pixels=None)  # the posterior map maximises
     ens = next(iter(EnsembleAdapter(model, cfg, rng=seed).run(rec.frames, people=people)))
     est = next(iter(MapAdapter(model).detect(rec.frames, people=people)))
     e_mean, e_sd = _moments(ens.posterior.samples, est.state)

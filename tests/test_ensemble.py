@@ -178,3 +178,72 @@ def test_adapter_warm_start_keeps_walkers_near_the_people(tmp_path):
         d = np.hypot(*(truth[:, None] - e.positions[None]).transpose(2, 0, 1)).min(axis=1)
         assert d.max() < 0.15
     assert [e.posterior.diagnostics["warm"] for e in ests] == [False, True]
+
+
+# -- the blocked sampler ---------------------------------------------------------------
+def _tempered_scene(seed):
+    rig, truth, img = _small_scene(seed)
+    model = SceneModel(rig, observation=ObservationModel(sigma=0.05))
+    obs = model.observe([img])
+    X = np.column_stack([truth + 0.01, [1.7, 1.6]])
+    return model, obs, X
+
+
+def test_walker_scenes_costs_stay_those_of_a_full_render():
+    """After blocked sweeps each walker's running cost is a fresh render's."""
+    from bayestrack.inference.ensemble_kernels import WalkerScenes
+
+    model, obs, X = _tempered_scene(0)
+    rng = np.random.default_rng(0)
+    scenes = WalkerScenes(model, obs, X + rng.normal(0, [0.03, 0.03, 0.05], (6, 2, 3)))
+    lo, hi = X - 0.3, X + 0.3
+    for _ in range(20):
+        q = scenes.states[rng.permutation(6)[:3]] + rng.normal(0, 0.02, (3, 2, 3))
+        scenes.sweep(np.arange(3), q, np.zeros((3, 2)), np.log(rng.random((3, 2))), lo, hi)
+    assert scenes.accepted.sum() > 0
+    r = model.renderer(obs, capacity=2)
+    for w in range(6):
+        assert scenes.cost[w] == pytest.approx(r.set_people(scenes.states[w]), abs=1e-6)
+
+
+@pytest.mark.parametrize("seed, move", [(0, "de"), (1, "stretch"), (2, "stretch-de")])
+def test_blocked_sampler_against_the_joint_one(seed, move):
+    """Person by person (Metropolis within Gibbs) and emcee on the whole configuration
+    sample one posterior (a likelihood tempered 200 times, so that it is centimetres
+    wide and smooth): means within 4 Monte-Carlo errors, sds within 25 %.  Negative
+    control: untempered, the blocked sampler's sds are far narrower."""
+    from bayestrack.inference.ensemble import sample_blocked, tempered
+
+    model, obs, X = _tempered_scene(seed)
+    f = 200.0
+    joint = sample_positions(model, tempered(obs, 1 / f), X,
+                             EnsembleConfig(min_ess=400, n_steps=3000, move="de"), rng=seed)
+    # centred where the mass is, as map's estimate would be: the truncation at 5 sd
+    # is then in the tails
+    cov = np.stack([np.diag(np.diag(c)) for c in joint.cov])
+    cfg = EnsembleConfig(min_ess=400, n_steps=3000, block_move=move)
+    X = joint.mean
+    res = sample_blocked(model, obs, X, cov, np.full(2, f), cfg, rng=seed)
+    assert res.converged and joint.converged
+    sd_j, sd_b = (np.sqrt(np.einsum("nii->ni", r.cov)) for r in (joint, res))
+    mc = np.hypot(sd_j / np.sqrt(joint.ess), sd_b / np.sqrt(res.ess))
+    assert np.all(np.abs(res.mean - joint.mean) < 4 * mc), (res.mean - joint.mean, mc)
+    assert np.all(np.abs(sd_b / sd_j - 1) < 0.25), sd_b / sd_j
+    assert 0.15 < res.acceptance < 0.9
+    cold = sample_blocked(model, obs, X, cov, None, EnsembleConfig(min_ess=100), rng=seed)
+    assert np.all(np.sqrt(np.einsum("nii->ni", cold.cov))[:, :2] < 0.5 * sd_j[:, :2])
+
+
+def test_person_tempering_divides_the_reachable_pixels():
+    from bayestrack.inference.ensemble import person_tempering
+
+    model, obs, X = _tempered_scene(0)
+    out = person_tempering(model, obs, X, np.array([0.1, 0.1]), np.array([10.0, 40.0]))
+    ratio = out.weight[obs.weight > 0] / obs.weight[obs.weight > 0]
+    assert set(np.round(np.unique(ratio), 12)) <= {1.0, 0.1, 0.025}
+    assert (ratio == 0.025).any() and (ratio == 1.0).any()
+    # every pixel a person covers anywhere in its reach is tempered
+    r = model.renderer(obs, capacity=2)
+    for dx in (-0.099, 0.099):
+        r.set_people(X + [dx, -dx, 0.0])
+        assert np.all(out.weight[r.ids >= 0] < obs.weight[r.ids >= 0])

@@ -32,14 +32,16 @@ from bayestrack.models.observation import Observation
 from bayestrack.models.priors import box_residuals
 from bayestrack.models.scene import auto_level
 from bayestrack.models.spec import COUNTING_MODEL
+from bayestrack.models.tempering import SHAPE_BIAS_PIXELS, shape_bias_factor
 from bayestrack.random import as_generator
 from bayestrack.tracking.motion import ConstantVelocityModel
 
 __all__ = ["EnsembleConfig", "EnsembleResult", "sample_ensemble", "sample_positions",
+           "sample_blocked", "person_tempering",
            "batch_log_posterior", "batch_log_prior", "initial_walkers", "laplace_covariance",
            "tempered",
            "align_samples", "credible_ellipse", "EnsembleTrackConfig", "EnsembleAdapter",
-           "MOVES", "emcee_moves", "METHOD"]
+           "MOVES", "BLOCK_MOVES", "emcee_moves", "METHOD"]
 
 
 #: emcee's proposals by the name ``EnsembleConfig.move`` takes (their measured
@@ -49,6 +51,13 @@ __all__ = ["EnsembleConfig", "EnsembleResult", "sample_ensemble", "sample_positi
 #: alone, its autocorrelation estimate at 10 tau was too short to meet the closed-form
 #: test), and a stretch/DE mixture.
 MOVES = ("stretch", "de", "de-snooker", "stretch-de")
+
+#: The proposals of the blocked sampler (:func:`sample_blocked`) by the name
+#: ``EnsembleConfig.block_move`` takes, each on one person's coordinates: Goodman &
+#: Weare's stretch, differential evolution (ter Braak 2006) and a half-and-half mix
+#: (drawn per half-sweep).  Their measured effective samples per second: the user
+#: guide's ensemble page.
+BLOCK_MOVES = {"de": ("de",), "stretch": ("stretch",), "stretch-de": ("stretch", "de")}
 
 
 def emcee_moves(name: str):
@@ -125,7 +134,9 @@ class EnsembleConfig:
     check_every : int, optional
         Steps between convergence checks.
     move : str, optional
-        emcee's proposal, one of ``MOVES``.
+        emcee's proposal, one of ``MOVES`` (the joint sampler).
+    block_move : str, optional
+        The blocked sampler's proposal, a key of ``BLOCK_MOVES``.
     """
 
     n_walkers: int | None = None
@@ -139,9 +150,13 @@ class EnsembleConfig:
     burn_tau: float = 2.0
     check_every: int = 25
     move: str = "de-snooker"
+    block_move: str = "de"
 
     def __post_init__(self):
         emcee_moves(self.move)
+        if self.block_move not in BLOCK_MOVES:
+            raise ValueError(f"EnsembleConfig.block_move must be one of "
+                             f"{', '.join(BLOCK_MOVES)}, got {self.block_move!r}")
 
     def walkers(self, dim: int) -> int:
         n = self.n_walkers if self.n_walkers is not None else max(16, 2 * dim + 2)
@@ -261,6 +276,23 @@ def _autocorr(chain: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(tau), tau, len(chain))
 
 
+def _convergence(chain: np.ndarray, burn: int, config: EnsembleConfig):
+    """``(burn, tau, converged)`` of a (steps, walkers, dim) chain under the stopping
+    rule of :class:`EnsembleConfig`, ``burn`` the previous check's burn-in."""
+    steps, walkers = chain.shape[:2]
+    # the burn-in is re-judged at every check: the first estimate of tau may be short,
+    # and the chain's start must be forgotten by several tau
+    tau = _autocorr(chain[min(burn, steps // 2):])
+    burn = int(max(config.burn_in, np.ceil(config.burn_tau * np.nanmax(tau))))
+    kept = steps - burn
+    if kept >= 2:
+        tau = _autocorr(chain[burn:])
+        ess = walkers * kept / tau
+        if np.all(kept >= config.min_tau_multiple * tau) and np.all(ess >= config.min_ess):
+            return burn, tau, True
+    return burn, tau, False
+
+
 def initial_walkers(init: np.ndarray, walkers: int, rng, cov: np.ndarray | None = None,
                     scale: float = 0.5, metres: float = 0.05) -> np.ndarray:
     """(W, n, d) walkers in a ball around ``init`` (n, d).
@@ -366,17 +398,9 @@ def sample_ensemble(log_prob: Callable[[np.ndarray], float], init: np.ndarray,
                                  progress=False)
         while True:
             steps = sampler.iteration
-            # the burn-in is re-judged at every check: the first estimate of tau may
-            # be short, and the chain's start must be forgotten by several tau
-            tau = _autocorr(sampler.get_chain(discard=min(burn, steps // 2)))
-            burn = int(max(config.burn_in, np.ceil(config.burn_tau * np.nanmax(tau))))
-            kept = steps - burn
-            if kept >= 2:
-                tau = _autocorr(sampler.get_chain(discard=burn))
-                ess = walkers * kept / tau
-                if np.all(kept >= config.min_tau_multiple * tau) and np.all(ess >= target):
-                    converged = True
-                    break
+            burn, tau, converged = _convergence(sampler.get_chain(), burn, config)
+            if converged:
+                break
             if steps - config.burn_in >= config.n_steps:
                 break
             state = sampler.run_mcmc(state, min(config.check_every,
@@ -436,6 +460,187 @@ def sample_positions(model, frame, init: np.ndarray, config: EnsembleConfig = En
     init = _rows(init)
     return sample_ensemble(batch_log_posterior(model, obs, len(init)), init, config, rng,
                            cov=cov, start=start, vectorize=True)
+
+
+def person_tempering(model, obs, centres: np.ndarray, reach: np.ndarray,
+                     factors: np.ndarray):
+    """``obs`` with each person's likelihood tempered by its own factor: every pixel
+    that person ``k`` can cover while within ``reach[k]`` metres of ``centres[k]`` (in
+    x and in y; the tallest height it may take in the third column) has its weight
+    divided by ``factors[k]``, by the largest factor where several people can cover it.
+
+    One weight per pixel, whoever covers it, so the tempered likelihood is one density
+    of the whole configuration, and blocked updates of its people are exact.  With
+    the people's images apart it is the product of each person's likelihood to the
+    power ``1 / factors[k]``.
+
+    Parameters
+    ----------
+    model : bayestrack.models.SceneModel
+        The model ``obs`` is prepared for (its cameras and person shape).
+    obs : bayestrack.models.observation.Observation
+        The observation.
+    centres : np.ndarray
+        (n, 3) rows ``x, y, h``: the centre of each person's reach and its tallest
+        height.
+    reach : np.ndarray
+        (n,) half-widths of the squares, metres.
+    factors : np.ndarray
+        (n,) tempering factors, each at least 1.
+
+    Returns
+    -------
+    bayestrack.models.observation.Observation
+        A copy with the weights divided.
+    """
+    from bayestrack.inference.ensemble_kernels import reach_boxes
+    from bayestrack.models.shape import shapes_for_heights
+
+    centres = np.asarray(centres, float).reshape(-1, 3)
+    pack = model.pack
+    boxes = np.zeros((len(pack), len(centres), 4), dtype=np.int64)
+    reach_boxes(pack.proj, pack.dims, np.ascontiguousarray(centres[:, :2]),
+                np.asarray(reach, float), shapes_for_heights(model.shape, centres[:, 2]),
+                boxes)
+    divisor = np.ones(pack.n_pixels)
+    for c, image in enumerate(pack.split(divisor)):
+        for k, (u0, u1, v0, v1) in enumerate(boxes[c]):
+            if u0 <= u1 and v0 <= v1:
+                view = image[v0:v1 + 1, u0:u1 + 1]
+                np.maximum(view, factors[k], out=view)
+    return replace(obs, weight=obs.weight / divisor)
+
+
+def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
+                   factors: np.ndarray | None = None, config: EnsembleConfig = EnsembleConfig(),
+                   rng=None, start: np.ndarray | None = None, reach: float = 5.0,
+                   min_reach: float = 0.05) -> EnsembleResult:
+    """The posterior of ``len(init)`` people sampled person by person (Metropolis within
+    Gibbs): W walkers, each a whole configuration; a sweep updates every person in
+    turn, in every walker, by one of emcee's moves (``config.move``) on that person's
+    coordinates alone, its partners the other walkers' same person, priced against
+    the walker's own other people (:class:`~bayestrack.inference.ensemble_kernels.WalkerScenes`:
+    only the pixels the person covers are re-rendered).  Each person's likelihood is
+    tempered by ``factors`` (:func:`person_tempering`).
+
+    Each person stays within ``reach`` of its standard deviations (``cov``) of
+    ``init`` (a prior truncated far in the tails: it bounds the pixels a person can
+    cover, so the tempering is per pixel, and keeps each slot on its person, so the
+    draws need no alignment).  The run stops by the rule of :class:`EnsembleConfig`,
+    a sweep counting as a step.
+
+    Parameters
+    ----------
+    model : bayestrack.models.SceneModel
+        The posterior (at the level ``obs`` is of).
+    obs : bayestrack.models.observation.Observation
+        The observation, prepared for ``model``.
+    init : np.ndarray
+        (n, 2) positions or (n, 3) states with heights: the centre (e.g. the MAP).
+    cov : np.ndarray
+        (n, d, d) per-person covariances (e.g. map's): the initial walkers' shape and
+        the reach's unit.
+    factors : np.ndarray, optional
+        (n,) likelihood tempering of each person (default: none).
+    config : EnsembleConfig, optional
+        Walkers, move and stopping rule (``n_walkers`` default ``max(16, 2 d + 2)``).
+    rng : numpy.random.Generator, int or None, optional
+        The sampler's generator.
+    start : np.ndarray, optional
+        (W, n, d) walkers to start from (a warm start), moved into the reach.
+    reach : float, optional
+        The truncation, in standard deviations of ``cov``.
+    min_reach : float, optional
+        The truncation's least half-width, metres (and metres of height): an
+        untempered posterior is wider than its Laplace approximation (the likelihood is
+        rough at the pixel scale).
+
+    Returns
+    -------
+    EnsembleResult
+    """
+    from bayestrack.inference.ensemble_kernels import WalkerScenes
+
+    rng = as_generator(rng)
+    init = _rows(init)
+    n, d = init.shape
+    if n == 0:
+        return EnsembleResult(init, np.zeros((0, 0, d)), init, np.zeros((0, d, d)),
+                              float("nan"), np.zeros(0), np.zeros((0, d)), np.zeros((0, d)))
+    cov = np.asarray(cov, float).reshape(n, d, d)
+    factors = np.ones(n) if factors is None else np.asarray(factors, float).reshape(n)
+    half = np.maximum(reach * np.sqrt(np.maximum(np.einsum("nii->ni", cov), 0.0)), min_reach)
+    lo, hi = init - half, init + half
+    height = init[:, 2] + half[:, 2] if d == 3 else np.full(n, model.shape.height)
+    obs = person_tempering(model, obs, np.column_stack([init[:, :2], height]),
+                           half[:, :2].max(axis=1), factors)
+    if start is None:
+        W = config.walkers(d)
+        z = rng.standard_normal((W, n, d))
+        chol = np.linalg.cholesky(cov + 1e-12 * np.eye(d))
+        X = init + config.laplace_scale * np.einsum("nij,wnj->wni", chol, z)
+    else:
+        X = np.array(start, float).reshape(-1, n, d)
+        W = len(X)
+    # strictly inside the truncation, where the chain can start
+    X = np.clip(X, lo + 1e-3 * half, hi - 1e-3 * half)
+
+    scenes = WalkerScenes(model, obs, X)
+    kinds = BLOCK_MOVES[config.block_move]
+    g0 = 2.38 / np.sqrt(2 * d)  # ter Braak's DE scale for the block's d coordinates
+    chain, log_prob = [], []
+    rows, blocks = np.arange(W), np.arange(n)[None]
+
+    def sweep():
+        halves = rng.permutation(W) % 2
+        for split in (0, 1):
+            sel, comp = rows[halves == split], rows[halves != split]
+            X, h = scenes.states, len(sel)
+            own, log_factor = X[sel], np.zeros((h, n))
+            kind = kinds[int(rng.integers(len(kinds)))]
+            j = rng.integers(len(comp), size=(h, n))
+            partner = X[comp[j], blocks]
+            if kind == "stretch":  # Goodman & Weare, a = 2
+                z = (rng.random((h, n)) + 1.0) ** 2 / 2.0
+                q = partner + z[..., None] * (own - partner)
+                log_factor = (d - 1) * np.log(z)
+            else:  # differential evolution, the pair drawn from the other half
+                other = X[comp[(j + rng.integers(1, len(comp), size=(h, n))) % len(comp)],
+                          blocks]
+                gamma = g0 * (1.0 + 1e-5 * rng.standard_normal((h, n, 1)))
+                q = own + gamma * (partner - other)
+            scenes.sweep(sel, q, log_factor, np.log(rng.random((h, n))), lo, hi)
+        chain.append(scenes.states.reshape(W, -1).copy())
+        log_prob.append(batch_log_prior(model, scenes.states) - scenes.empty_cost -
+                        scenes.cost)
+
+    def run(sweeps):
+        for _ in range(sweeps):
+            sweep()
+
+    burn, tau, converged = config.burn_in, np.full(n * d, np.nan), False
+    total = config.burn_in + config.n_steps
+    if config.min_ess is None:
+        run(total)
+    else:
+        run(max(config.burn_in, config.check_every))
+        while True:
+            burn, tau, converged = _convergence(np.asarray(chain), burn, config)
+            if converged or len(chain) - config.burn_in >= config.n_steps:
+                break
+            run(min(config.check_every, total - len(chain)))
+    full = np.asarray(chain)
+    if config.min_ess is None or len(full) - burn < 2:
+        burn = config.burn_in
+    kept = len(full) - burn
+    if config.min_ess is None or not np.all(np.isfinite(tau)):
+        tau = _autocorr(full[burn:]) if kept > 1 else np.full(n * d, np.nan)
+    samples = full[burn::config.thin].reshape(-1, n, d)
+    lp = np.asarray(log_prob)[burn::config.thin].ravel()
+    return EnsembleResult(init, samples, samples.mean(axis=0), aligned_covariances(samples),
+                          float(scenes.accepted.mean() / len(full)), lp, tau.reshape(n, d),
+                          (W * kept / tau).reshape(n, d), len(full), burn, converged,
+                          scenes.states.copy(), int(len(full) * n * W))
 
 
 def batch_log_prior(model, states: np.ndarray) -> np.ndarray:
@@ -558,6 +763,16 @@ class EnsembleTrackConfig:
         The motion model of the warm start.
     warm : bool, optional
         Start each frame from the previous frame's walkers.
+    scheme : {"blocked", "joint"}, optional
+        Person by person (:func:`sample_blocked`) or emcee on the whole configuration
+        (:func:`sample_positions`, the engine before).
+    effective_pixels : float or None, optional
+        The blocked scheme's shape-bias tempering: each person's likelihood divided by
+        :func:`~bayestrack.models.tempering.shape_bias_factor` of its pixels with this
+        ``n_eff`` (default map's, so that the sampled posterior is the one whose
+        Laplace approximation map reports; None: untempered).
+    reach : float, optional
+        The blocked scheme's truncation, in standard deviations of map's covariance.
     """
 
     sampler: EnsembleConfig = field(default_factory=EnsembleConfig)
@@ -569,10 +784,17 @@ class EnsembleTrackConfig:
     tempering: float | None = None
     motion: ConstantVelocityModel = field(default_factory=ConstantVelocityModel)
     warm: bool = True
+    scheme: str = "blocked"
+    effective_pixels: float | None = SHAPE_BIAS_PIXELS
+    reach: float = 5.0
 
     def __post_init__(self):
         if self.tempering is not None and not 0 < self.tempering <= 1:
             raise ValueError("EnsembleTrackConfig.tempering must be in (0, 1]")
+        if self.scheme not in ("blocked", "joint"):
+            raise ValueError("EnsembleTrackConfig.scheme must be 'blocked' or 'joint'")
+        if self.effective_pixels is not None and not self.effective_pixels > 0:
+            raise ValueError("EnsembleTrackConfig.effective_pixels must be positive or None")
 
 
 def tempered(obs, factor: float):
@@ -673,6 +895,24 @@ class EnsembleAdapter:
         return (self.pyramid.level_model(self.level),
                 tempered(self.pyramid.reduce(obs, self.level), self._factor))
 
+    def _blocked_tempering(self, mapper: MapEngine, frame, X: np.ndarray, est):
+        """``(cov, factors)`` of the blocked scheme at map's estimate ``est`` (state
+        ``X``): each person's :func:`~bayestrack.models.tempering.shape_bias_factor`
+        with ``effective_pixels``, and map's covariance (positions, height) re-widened
+        from map's factor to it (the Laplace approximation of the tempered posterior)."""
+        n, d = X.shape
+        if not n:
+            return np.zeros((0, d, d)), np.zeros(0)
+        tau = self.model.observation_model.tempering
+        pixels = mapper.person_pixels(self.model.frame(frame), X)
+        factors = shape_bias_factor(pixels, self.config.effective_pixels, tau)
+        widen = factors / shape_bias_factor(pixels, mapper.config.effective_pixels, tau)
+        cov = np.zeros((n, d, d))
+        cov[:, :2, :2] = est.covariances
+        if d == 3:
+            cov[:, 2, 2] = est.height_sd ** 2
+        return cov * widen[:, None, None], factors
+
     def _warm_start(self, previous, X: np.ndarray, dt: float, rng) -> np.ndarray | None:
         """The previous frame's walkers (aligned, W x n x d) moved to ``X``: each
         person's walkers keep their offsets from the old mean, plus the motion
@@ -720,8 +960,14 @@ class EnsembleAdapter:
             start = None
             if cfg.warm and last is not None:
                 start = self._warm_start(previous, X, dt, ens_rng)
-            cov = laplace_covariance(lm, lo, X) if start is None and len(X) else None
-            res = sample_positions(lm, lo, X, cfg.sampler, ens_rng, cov=cov, start=start)
+            if cfg.scheme == "blocked":
+                cov, factors = self._blocked_tempering(mapper, f, X, est)
+                res = sample_blocked(lm, lo, X, cov, factors, cfg.sampler, ens_rng,
+                                     start=start, reach=cfg.reach)
+            else:
+                cov = laplace_covariance(lm, lo, X) if start is None and len(X) else None
+                res = sample_positions(lm, lo, X, cfg.sampler, ens_rng, cov=cov,
+                                       start=start)
             velocity = None
             if mean is not None and len(mean) == len(res.mean) and len(mean):
                 cols, rows = link(res.mean[:, :2], mean[:, :2], np.inf)

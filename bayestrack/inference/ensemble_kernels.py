@@ -17,10 +17,11 @@ from __future__ import annotations
 import numpy as np
 from numba import get_num_threads, njit, prange
 
+from bayestrack.models.priors import person_prior_energy
 from bayestrack.models.shape import shapes_for_heights
 from bayestrack.render import kernels
 
-__all__ = ["batch_costs", "BatchLikelihood"]
+__all__ = ["batch_costs", "BatchLikelihood", "block_sweep", "reach_boxes", "WalkerScenes"]
 
 
 @njit(cache=True, parallel=True)
@@ -118,3 +119,191 @@ class BatchLikelihood:
     def log_likelihoods(self, states: np.ndarray) -> np.ndarray:
         """(W,) :meth:`~bayestrack.models.SceneModel.log_likelihood` of each configuration."""
         return -(self.empty_cost + self.costs(states))
+
+
+@njit(cache=True)
+def block_sweep(ray_xyz, basis, row_planes, centers, proj, dims, walkers, proposals,
+                new_shapes, log_factor, log_u, lo, hi, prior_params, height_params, obs, empty,
+                weight, loss, kappa, states, positions, shapes, active, bboxes, depth, ids,
+                pcost, drawn_rows, new_bboxes, regions, row_ranges, scratch_depth, scratch_ids,
+                scratch_pcost, cost, accepted):
+    """One Metropolis-within-Gibbs pass over the people of each walker in ``walkers``
+    (indices into the per-walker states ``states`` (W, n, d) and renderer buffers
+    ``positions`` (W, m, 2) ... ``drawn_rows`` (W, C, H, 2)).
+
+    Person ``k`` of walker ``walkers[i]`` proposes ``proposals[i, k]`` (shape row
+    ``new_shapes[i, k]``), refused outside ``[lo[k], hi[k]]``; the change of its prior
+    terms (:func:`~bayestrack.models.priors.person_prior_energy`, with the walker's
+    other people as they are now) and the move's ``log_factor[i, k]`` with the uniform
+    draw ``log_u[i, k]`` give the largest change of cost accepted, so
+    :func:`~bayestrack.render.kernels.propose` re-renders only what the person covered
+    or covers, against the walker's own other people, and stops early past it; an
+    accepted move is committed (``cost`` (W,) and ``accepted`` (W, n) updated).  The
+    scratch arrays are one renderer's.  Random numbers come in; none are drawn."""
+    n = states.shape[1]
+    d = states.shape[2]
+    changed = np.zeros(1, dtype=np.int64)
+    new_active = np.ones(1, dtype=np.bool_)
+    xy = np.zeros((1, 2))
+    others = np.zeros((max(n - 1, 1), d))
+    for i in range(walkers.shape[0]):
+        w = walkers[i]
+        for k in range(n):
+            q = proposals[i, k]
+            inside = True
+            for c in range(d):
+                if not (lo[k, c] < q[c] < hi[k, c]):
+                    inside = False
+            if not inside:
+                continue
+            m = 0
+            for j in range(n):
+                if j != k:
+                    for c in range(d):
+                        others[m, c] = states[w, j, c]
+                    m += 1
+            e_new = person_prior_energy(q, others[:n - 1], prior_params, height_params)
+            if not np.isfinite(e_new):
+                continue
+            e_old = person_prior_energy(states[w, k], others[:n - 1], prior_params,
+                                        height_params)
+            limit = e_old - e_new + log_factor[i, k] - log_u[i, k]
+            changed[0] = k
+            xy[0, 0] = q[0]
+            xy[0, 1] = q[1]
+            sh = new_shapes[i, k:k + 1]
+            delta = kernels.propose(ray_xyz, basis, row_planes, centers, proj, dims,
+                                    positions[w], shapes[w], active[w], bboxes[w], changed, xy,
+                                    new_active, sh, obs, empty, weight, loss, kappa, depth[w],
+                                    ids[w], pcost[w], new_bboxes, regions, row_ranges,
+                                    scratch_depth, scratch_ids, scratch_pcost, limit)
+            if delta < limit:
+                kernels.commit(dims, positions[w], shapes[w], active[w], bboxes[w], changed,
+                               xy, new_active, sh, new_bboxes, regions, row_ranges, loss,
+                               depth[w], ids[w], pcost[w], scratch_depth, scratch_ids,
+                               scratch_pcost, drawn_rows[w])
+                for c in range(d):
+                    states[w, k, c] = q[c]
+                cost[w] += delta
+                accepted[w, k] += 1
+
+
+@njit(cache=True)
+def reach_boxes(proj, dims, centers_xy, reach, shapes, out):
+    """(C, n, 4) inclusive pixel boxes each person can cover while it stays within
+    ``reach[k]`` metres (in x and in y) of ``centers_xy[k]`` with shape row
+    ``shapes[k]`` (the tallest it may take): the person's box with its radius grown by
+    the reach (:func:`~bayestrack.render.kernels.person_bbox` boxes the body's corners,
+    so this boxes every position of the square)."""
+    for ci in range(dims.shape[0]):
+        for k in range(centers_xy.shape[0]):
+            rr = max(shapes[k, 0], shapes[k, 2]) + reach[k]
+            kernels.person_bbox(proj, dims, ci, centers_xy[k, 0], centers_xy[k, 1], rr,
+                                shapes[k, 1], shapes[k, 2], out[ci, k])
+
+
+class WalkerScenes:
+    """One renderer state (z-buffer, ids, boxes) per walker, each walker a whole
+    configuration of ``n`` people, for person-by-person (blocked) updates priced
+    incrementally: a walker's move of one person re-renders only the pixels that
+    person covered or covers (:func:`move_slot`).
+
+    Parameters
+    ----------
+    model : SceneModel
+        Its camera pack and person shape are used.
+    obs : Observation
+        The frame, prepared for ``model`` (its weights as the walkers should see them).
+    states : np.ndarray
+        (W, n, d) initial walkers, rows ``x, y`` and, with d = 3, ``h`` (else the
+        shape's height).
+    """
+
+    def __init__(self, model, obs, states: np.ndarray):
+        S = np.array(states, dtype=np.float64)
+        W, n, d = S.shape
+        #: (W, n, d) the walkers as they are
+        self.states = S
+        #: (W, n) accepted moves of each walker's people
+        self.accepted = np.zeros((W, n), dtype=np.int64)
+        self.prior_params = model.prior_params()
+        self.model = model
+        self.pack = pack = model.pack
+        om = model.observation_model
+        self.loss, self.kappa = om.loss_code, float(om.kappa())
+        self.obs = np.ascontiguousarray(obs.obs, dtype=np.float64)
+        self.empty = np.ascontiguousarray(obs.empty, dtype=np.float64)
+        self.weight = np.ascontiguousarray(obs.weight, dtype=np.float64)
+        P, C = pack.n_pixels, len(pack)
+        H = max(c.height for c in pack.cameras)
+        m = max(n, 1)
+        self.ecost = np.zeros(P)
+        self.empty_cost = kernels.empty_costs(self.obs, self.empty, self.weight, self.loss,
+                                              self.kappa, self.ecost)
+        self.positions = np.zeros((W, m, 2))
+        self.positions[:, :n] = S[:, :, :2]
+        self.shapes = np.zeros((W, m, 3))
+        self.shapes[:] = model.shape.as_array(m)[None]
+        if d == 3:
+            self.shapes[:, :n] = self.shapes_for(S[:, :, 2].ravel()).reshape(W, n, 3)
+        self.active = np.zeros((W, m), dtype=np.bool_)
+        self.active[:, :n] = True
+        self.bboxes = np.zeros((W, C, m, 4), dtype=np.int64)
+        self.depth = np.zeros((W, P))
+        self.ids = np.full((W, P), -1, dtype=np.int32)
+        self.pcost = np.zeros((W, P))
+        self.drawn_rows = np.zeros((W, C, H, 2), dtype=np.int64)
+        self._new_bboxes = np.zeros((C, m, 4), dtype=np.int64)
+        self._regions = np.zeros((C, 4), dtype=np.int64)
+        self._row_ranges = np.zeros((C, H, 2), dtype=np.int64)
+        self._scratch = (np.zeros(P), np.full(P, -1, dtype=np.int32), np.zeros(P))
+        #: (W,) each walker's negative log-likelihood relative to the empty scene
+        self.cost = np.empty(W)
+        p = pack
+        for w in range(W):
+            kernels.clear(self.empty, self.ecost, self.depth[w], self.ids[w], self.pcost[w],
+                          self.drawn_rows[w])
+            self.cost[w] = kernels.render_cost(
+                p.ray_xyz, p.basis, p.row_planes, p.centers, p.proj, p.dims,
+                self.positions[w], self.shapes[w], self.active[w], self.bboxes[w], self.obs,
+                self.empty, self.weight, self.loss, self.kappa, self.ecost, self.depth[w],
+                self.ids[w], self.pcost[w], self.drawn_rows[w])
+
+    def shapes_for(self, heights) -> np.ndarray:
+        """Shape rows (k, 3) of people of ``heights`` (k,)."""
+        return shapes_for_heights(self.model.shape, np.asarray(heights, dtype=np.float64))
+
+    def sweep(self, walkers: np.ndarray, proposals: np.ndarray, log_factor: np.ndarray,
+              log_u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        """:func:`block_sweep` of ``walkers`` (k,): every person of each proposes its row
+        of ``proposals`` (k, n, d) in turn; ``states``, ``cost`` and ``accepted`` follow.
+
+        Parameters
+        ----------
+        walkers : np.ndarray
+            (k,) walker indices.
+        proposals : np.ndarray
+            (k, n, d) proposed rows (``x, y`` and, with d = 3, ``h``).
+        log_factor : np.ndarray
+            (k, n) the moves' log proposal ratios.
+        log_u : np.ndarray
+            (k, n) logs of the uniform draws.
+        lo, hi : np.ndarray
+            (n, d) the bounds of each person's rows.
+        """
+        q = np.ascontiguousarray(proposals, dtype=np.float64)
+        k, n, d = q.shape
+        if d == 3:
+            new_shapes = self.shapes_for(q[:, :, 2].ravel()).reshape(k, n, 3)
+        else:
+            new_shapes = np.broadcast_to(self.shapes[0, :n], (k, n, 3))
+        p = self.pack
+        block_sweep(p.ray_xyz, p.basis, p.row_planes, p.centers, p.proj, p.dims,
+                    np.ascontiguousarray(walkers, dtype=np.int64), q,
+                    np.ascontiguousarray(new_shapes), np.ascontiguousarray(log_factor),
+                    np.ascontiguousarray(log_u), np.ascontiguousarray(lo, dtype=np.float64),
+                    np.ascontiguousarray(hi, dtype=np.float64), *self.prior_params, self.obs,
+                    self.empty, self.weight, self.loss, self.kappa, self.states,
+                    self.positions, self.shapes, self.active, self.bboxes, self.depth,
+                    self.ids, self.pcost, self.drawn_rows, self._new_bboxes, self._regions,
+                    self._row_ranges, *self._scratch, self.cost, self.accepted)
