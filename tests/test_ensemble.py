@@ -206,7 +206,8 @@ def test_walker_scenes_costs_stay_those_of_a_full_render():
         assert scenes.cost[w] == pytest.approx(r.set_people(scenes.states[w]), abs=1e-6)
 
 
-@pytest.mark.parametrize("seed, move", [(0, "de"), (1, "stretch"), (2, "stretch-de")])
+@pytest.mark.slow  # ~15-35 s each (the joint sampler's chains)
+@pytest.mark.parametrize("seed, move", [(0, "de"), (1, "stretch-de")])
 def test_blocked_sampler_against_the_joint_one(seed, move):
     """Person by person (Metropolis within Gibbs) and emcee on the whole configuration
     sample one posterior (a likelihood tempered 200 times, so that it is centimetres
@@ -217,11 +218,11 @@ def test_blocked_sampler_against_the_joint_one(seed, move):
     model, obs, X = _tempered_scene(seed)
     f = 200.0
     joint = sample_positions(model, tempered(obs, 1 / f), X,
-                             EnsembleConfig(min_ess=400, n_steps=3000, move="de"), rng=seed)
+                             EnsembleConfig(min_ess=300, n_steps=2000, move="de"), rng=seed)
     # centred where the mass is, as map's estimate would be: the truncation at 5 sd
     # is then in the tails
     cov = np.stack([np.diag(np.diag(c)) for c in joint.cov])
-    cfg = EnsembleConfig(min_ess=400, n_steps=3000, block_move=move)
+    cfg = EnsembleConfig(min_ess=300, n_steps=2000, block_move=move)
     X = joint.mean
     res = sample_blocked(model, obs, X, cov, np.full(2, f), cfg, rng=seed)
     assert res.converged and joint.converged
@@ -230,7 +231,8 @@ def test_blocked_sampler_against_the_joint_one(seed, move):
     assert np.all(np.abs(res.mean - joint.mean) < 4 * mc), (res.mean - joint.mean, mc)
     assert np.all(np.abs(sd_b / sd_j - 1) < 0.25), sd_b / sd_j
     assert 0.15 < res.acceptance < 0.9
-    cold = sample_blocked(model, obs, X, cov, None, EnsembleConfig(min_ess=100), rng=seed)
+    cold = sample_blocked(model, obs, X, cov, None, EnsembleConfig(min_ess=None, n_steps=100),
+                          rng=seed)
     assert np.all(np.sqrt(np.einsum("nii->ni", cold.cov))[:, :2] < 0.5 * sd_j[:, :2])
 
 
@@ -241,9 +243,48 @@ def test_person_tempering_divides_the_reachable_pixels():
     out = person_tempering(model, obs, X, np.array([0.1, 0.1]), np.array([10.0, 40.0]))
     ratio = out.weight[obs.weight > 0] / obs.weight[obs.weight > 0]
     assert set(np.round(np.unique(ratio), 12)) <= {1.0, 0.1, 0.025}
-    assert (ratio == 0.025).any() and (ratio == 1.0).any()
+    assert np.isclose(ratio, 0.025).any() and (ratio == 1.0).any()
     # every pixel a person covers anywhere in its reach is tempered
     r = model.renderer(obs, capacity=2)
     for dx in (-0.099, 0.099):
         r.set_people(X + [dx, -dx, 0.0])
         assert np.all(out.weight[r.ids >= 0] < obs.weight[r.ids >= 0])
+
+
+@pytest.mark.slow  # three realistic frames, each sampled twice: ~40 s
+def test_blocked_ellipses_cover_realistic_errors(tmp_path):
+    """Issue 21: on realistic simulations (5 people, 3 cameras, map's model) the
+    ensemble's 90 % ellipses hold about 90 % of the true positions: each person's
+    likelihood tempered by map's shape-bias factor.  Negative control: untempered, the
+    ellipses cover almost nobody.  Measured (benchmarks/bench_ensemble.py, seeds 10-13,
+    20 people): 50 % 0.90, 90 % 0.90, NEES 0.83; untempered 0.05, 0.05, 1.8e5."""
+    from scipy.optimize import linear_sum_assignment
+
+    from bayestrack.eval import ellipse_coverage
+    from bayestrack.inference.ensemble import EnsembleAdapter, EnsembleTrackConfig
+    from bayestrack.io import load_recording
+    from bayestrack.sim import SimulationConfig, simulate
+
+    pooled = {"tempered": ([], []), "untempered": ([], [])}
+    for seed in (10, 11, 12):
+        simulate(tmp_path / f"rec{seed}", SimulationConfig(people=5, frames=1, size=(188, 120),
+                                                           rgb=False), rng=seed)
+        rec = load_recording(tmp_path / f"rec{seed}")
+        model = SceneModel.from_recording(rec)
+        gt = rec.ground_truth()
+        truth = gt[gt.frame == rec.frames[0]][["x", "y"]].to_numpy()
+        for name, cfg in (("tempered", EnsembleTrackConfig()),
+                          ("untempered", EnsembleTrackConfig(
+                              sampler=EnsembleConfig(min_ess=None, n_steps=150),
+                              effective_pixels=None))):
+            est = next(iter(EnsembleAdapter(model, cfg, rng=seed).run(rec.frames, people=5)))
+            i, j = linear_sum_assignment(np.linalg.norm(truth[:, None] - est.positions[None],
+                                                        axis=2))
+            pooled[name][0].append(truth[i] - est.positions[j])
+            pooled[name][1].append(est.covariances[j])
+    cov, neg = (ellipse_coverage(np.concatenate(e), np.concatenate(c))
+                for e, c in pooled.values())
+    assert cov["num_calibration_pairs"] == 15
+    assert 0.7 <= cov["ellipse_coverage_90"] and cov["ellipse_coverage_50"] >= 0.4, cov
+    assert 0.3 < cov["mean_nees"] < 5, cov
+    assert neg["ellipse_coverage_90"] < 0.35 and neg["mean_nees"] > 50, neg

@@ -588,7 +588,7 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
     scenes = WalkerScenes(model, obs, X)
     kinds = BLOCK_MOVES[config.block_move]
     g0 = 2.38 / np.sqrt(2 * d)  # ter Braak's DE scale for the block's d coordinates
-    chain, log_prob = [], []
+    chain, costs = [], []
     rows, blocks = np.arange(W), np.arange(n)[None]
 
     def sweep():
@@ -611,8 +611,7 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
                 q = own + gamma * (partner - other)
             scenes.sweep(sel, q, log_factor, np.log(rng.random((h, n))), lo, hi)
         chain.append(scenes.states.reshape(W, -1).copy())
-        log_prob.append(batch_log_prior(model, scenes.states) - scenes.empty_cost -
-                        scenes.cost)
+        costs.append(scenes.cost.copy())
 
     def run(sweeps):
         for _ in range(sweeps):
@@ -636,7 +635,9 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
     if config.min_ess is None or not np.all(np.isfinite(tau)):
         tau = _autocorr(full[burn:]) if kept > 1 else np.full(n * d, np.nan)
     samples = full[burn::config.thin].reshape(-1, n, d)
-    lp = np.asarray(log_prob)[burn::config.thin].ravel()
+    # the priors of the kept draws in one call (not one per sweep)
+    lp = batch_log_prior(model, samples) - scenes.empty_cost - \
+        np.asarray(costs)[burn::config.thin].ravel()
     return EnsembleResult(init, samples, samples.mean(axis=0), aligned_covariances(samples),
                           float(scenes.accepted.mean() / len(full)), lp, tau.reshape(n, d),
                           (W * kept / tau).reshape(n, d), len(full), burn, converged,
