@@ -32,6 +32,7 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -70,9 +71,9 @@ def joint(model, frame, X, seed):
 
 
 def blocked(model, mapper, frame, est, seed, move, effective_pixels="default"):
-    cfg = EnsembleTrackConfig(sampler=EnsembleConfig(block_move=move))
+    cfg = EnsembleTrackConfig(sampler=EnsembleConfig(block_move=move), scheme="blocked")
     if effective_pixels != "default":
-        cfg = EnsembleTrackConfig(sampler=cfg.sampler, effective_pixels=effective_pixels)
+        cfg = replace(cfg, effective_pixels=effective_pixels)
     adapter = EnsembleAdapter(model, cfg, rng=seed)
     lm, lo = adapter.level_problem(frame)
     t = time.perf_counter()

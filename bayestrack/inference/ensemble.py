@@ -764,9 +764,9 @@ class EnsembleTrackConfig:
         The motion model of the warm start.
     warm : bool, optional
         Start each frame from the previous frame's walkers.
-    scheme : {"blocked", "joint"}, optional
+    scheme : {"auto", "blocked", "joint"}, optional
         Person by person (:func:`sample_blocked`) or emcee on the whole configuration
-        (:func:`sample_positions`, the engine before).
+        (:func:`sample_positions`, the engine before); ``"auto"``: :meth:`scheme_for`.
     effective_pixels : float or None, optional
         The blocked scheme's shape-bias tempering: each person's likelihood divided by
         :func:`~bayestrack.models.tempering.shape_bias_factor` of its pixels with this
@@ -785,15 +785,35 @@ class EnsembleTrackConfig:
     tempering: float | None = None
     motion: ConstantVelocityModel = field(default_factory=ConstantVelocityModel)
     warm: bool = True
-    scheme: str = "blocked"
+    scheme: str = "auto"
     effective_pixels: float | None = SHAPE_BIAS_PIXELS
     reach: float = 5.0
 
     def __post_init__(self):
         if self.tempering is not None and not 0 < self.tempering <= 1:
             raise ValueError("EnsembleTrackConfig.tempering must be in (0, 1]")
-        if self.scheme not in ("blocked", "joint"):
-            raise ValueError("EnsembleTrackConfig.scheme must be 'blocked' or 'joint'")
+        if self.scheme not in ("auto", "blocked", "joint"):
+            raise ValueError("EnsembleTrackConfig.scheme must be 'auto', 'blocked' or 'joint'")
+
+    def scheme_for(self, model) -> str:
+        """The scheme run on ``model``: ``scheme``, or with ``"auto"`` the blocked one
+        where the shape-bias factor is calibrated (the Gaussian loss) and the joint one
+        elsewhere (on the robust loss the tempered posterior is nearly the truncated
+        prior: measured in the user guide's ensemble page).
+
+        Parameters
+        ----------
+        model : bayestrack.models.SceneModel
+            The posterior.
+
+        Returns
+        -------
+        str
+            ``"blocked"`` or ``"joint"``.
+        """
+        if self.scheme != "auto":
+            return self.scheme
+        return "blocked" if model.observation_model.loss == "gaussian" else "joint"
         if self.effective_pixels is not None and not self.effective_pixels > 0:
             raise ValueError("EnsembleTrackConfig.effective_pixels must be positive or None")
 
@@ -937,6 +957,7 @@ class EnsembleAdapter:
         sampler = RJMCMC(model, cfg.count, rj_rng) if people is None else None
         heights = cfg.map.heights
         mapper = MapEngine(model, cfg.map)
+        scheme = cfg.scheme_for(model)
         previous = (None, None, None)  # walkers, mean, frame
         velocity = None
         fps = model.rig.fps or 10.0
@@ -961,7 +982,7 @@ class EnsembleAdapter:
             start = None
             if cfg.warm and last is not None:
                 start = self._warm_start(previous, X, dt, ens_rng)
-            if cfg.scheme == "blocked":
+            if scheme == "blocked":
                 cov, factors = self._blocked_tempering(mapper, f, X, est)
                 res = sample_blocked(lm, lo, X, cov, factors, cfg.sampler, ens_rng,
                                      start=start, reach=cfg.reach)
@@ -981,7 +1002,7 @@ class EnsembleAdapter:
                                                "converged": res.converged,
                                                "tempering": self.tempering,
                                                "warm": start is not None,
-                                               "level": self.level},
+                                               "level": self.level, "scheme": scheme},
                                   result=res)
             mean = res.mean.reshape(len(res.mean), -1)
             cov = res.cov.reshape(len(mean), mean.shape[1], mean.shape[1])
