@@ -99,6 +99,10 @@ def main(seeds, size=(188, 120), joint_seeds=None, spec="counting"):
             frame = rec.frames[0]
             mapper = MapEngine(model)
             est = mapper.fit(frame, people=5)
+            if seed == seeds[0]:  # numba's compilation (or cache load) is not timed
+                lm, lo = EnsembleAdapter(model).level_problem(frame)
+                sample_blocked(lm, lo, est.state, np.tile(np.eye(3) * 1e-3, (5, 1, 1)), None,
+                               EnsembleConfig(min_ess=None, burn_in=1, n_steps=1), seed)
             runs = {}
             if seed in joint_seeds:
                 runs["joint"] = joint(model, frame, est.state, seed)

@@ -1,5 +1,12 @@
-"""The posterior of positions (and heights) at a fixed count, with emcee's ensemble
-sampler (method ``ensemble``).
+"""The posterior of positions (and heights) at a fixed count, with ensemble samplers
+(method ``ensemble``).
+
+Two schemes (:attr:`EnsembleTrackConfig.scheme`).  The blocked one
+(:func:`sample_blocked`) updates one person at a time in every walker (Metropolis
+within Gibbs with emcee-style ensemble moves on that person's coordinates), each
+person's likelihood tempered by map's shape-bias factor (:func:`person_tempering`), so
+that the sampled posterior is the one whose Laplace approximation map reports.  The
+joint one, described below, is emcee on the whole configuration.
 
 Walkers start in a ball around the MAP shaped by its Laplace covariance
 (:func:`initial_walkers`, :func:`laplace_covariance`), or from the previous frame's

@@ -11,6 +11,12 @@ kernel resets only what the previous configuration drew, as the single-configura
 :class:`~bayestrack.render.pack.SceneRenderer` does, and the costs are bit for bit
 those of :meth:`~bayestrack.render.pack.SceneRenderer.set_people` (tested).
 Deterministic, no random numbers.
+
+The blocked sampler's walkers (:class:`WalkerScenes`) keep one renderer state each
+instead: a walker's move of one person is priced by the renderer's incremental
+:func:`~bayestrack.render.kernels.propose` against that walker's other people, with
+its exact early rejection, and committed in place (:func:`block_sweep`, a half-sweep
+of every person of several walkers in one call).
 """
 from __future__ import annotations
 
