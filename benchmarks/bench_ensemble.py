@@ -128,7 +128,7 @@ def main(seeds, size=(188, 120), joint_seeds=None, spec="counting"):
         print(f"{name:>20}: {np.median([r[2] for r in sel]):6.2f} s/frame  "
               f"min ESS {np.median([r[3] for r in sel]):7.1f}  "
               f"ESS/s {np.median([r[4] for r in sel]):8.2f}  "
-              f"ratio x{np.nanmedian([r[5] for r in sel]):.1f}  "
+              f"ratio x{np.median([r[5] for r in sel if np.isfinite(r[5])] or [np.nan]):.1f}  "
               f"|mean - map| median {100 * np.median([r[6] for r in sel]):.1f} cm  "
               f"coverage 50 % {cov['ellipse_coverage_50']:.2f} 90 % "
               f"{cov['ellipse_coverage_90']:.2f} ({cov['num_calibration_pairs']} people)"
