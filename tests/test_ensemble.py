@@ -288,3 +288,23 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
     assert 0.7 <= cov["ellipse_coverage_90"] and cov["ellipse_coverage_50"] >= 0.4, cov
     assert 0.3 < cov["mean_nees"] < 5, cov
     assert neg["ellipse_coverage_90"] < 0.35 and neg["mean_nees"] > 50, neg
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_blocked_moves_agree(seed):
+    """DE mixed with independence proposals (``de-laplace``) samples what DE alone does
+    (DE checked against the joint sampler above): means within 4 Monte-Carlo errors,
+    sds within 20 %."""
+    from bayestrack.inference.ensemble import sample_blocked
+
+    model, obs, X = _tempered_scene(seed)
+    X = X + [0.0, 0.0, 0.02]
+    cov = np.tile(np.diag([0.007, 0.01, 0.025]) ** 2, (2, 1, 1))
+    runs = [sample_blocked(model, obs, X, cov, np.full(2, 200.0),
+                           EnsembleConfig(min_ess=300, n_steps=2000, block_move=m), rng=seed)
+            for m in ("de", "de-laplace")]
+    assert all(r.converged for r in runs)
+    sd = [np.sqrt(np.einsum("nii->ni", r.cov)) for r in runs]
+    mc = np.hypot(*(s / np.sqrt(r.ess) for s, r in zip(sd, runs)))
+    assert np.all(np.abs(runs[0].mean - runs[1].mean) < 4 * mc)
+    assert np.all(np.abs(sd[1] / sd[0] - 1) < 0.2), sd[1] / sd[0]

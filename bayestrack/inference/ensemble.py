@@ -61,10 +61,18 @@ MOVES = ("stretch", "de", "de-snooker", "stretch-de")
 
 #: The proposals of the blocked sampler (:func:`sample_blocked`) by the name
 #: ``EnsembleConfig.block_move`` takes, each on one person's coordinates: Goodman &
-#: Weare's stretch, differential evolution (ter Braak 2006) and a half-and-half mix
-#: (drawn per half-sweep).  Their measured effective samples per second: the user
+#: Weare's stretch, differential evolution (ter Braak 2006), a half-and-half mix
+#: (drawn per half-sweep), and DE half and half with independence proposals from a
+#: Student t around the reference (``laplace``: the covariance given, map's, is close
+#: to the posterior's, so its draws are often accepted and forget the chain's state).  Their measured effective samples per second: the user
 #: guide's ensemble page.
-BLOCK_MOVES = {"de": ("de",), "stretch": ("stretch",), "stretch-de": ("stretch", "de")}
+BLOCK_MOVES = {"de": ("de",), "stretch": ("stretch",), "stretch-de": ("stretch", "de"),
+               "de-laplace": ("de", "laplace")}
+
+#: The ``laplace`` proposal of ``BLOCK_MOVES``: independence proposals from a Student t
+#: around the reference with these degrees of freedom and this multiple of the
+#: covariance's standard deviations.
+T_DOF, T_SCALE = 4.0, 2.0
 
 
 def emcee_moves(name: str):
@@ -595,6 +603,15 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
     scenes = WalkerScenes(model, obs, X)
     kinds = BLOCK_MOVES[config.block_move]
     g0 = 2.38 / np.sqrt(2 * d)  # ter Braak's DE scale for the block's d coordinates
+    # the independence proposal: a t around init, T_SCALE times cov's sd (the sampled
+    # sd is about 1.7 times map's Laplace one; the t's tails are the heavier)
+    t_cov = T_SCALE ** 2 * cov + 1e-12 * np.eye(d)
+    t_chol, t_prec = np.linalg.cholesky(t_cov), np.linalg.inv(t_cov)
+
+    def log_t(Y):  # (h, n) log density of the proposal, up to a constant
+        e = Y - init
+        return -0.5 * (T_DOF + d) * np.log1p(np.einsum("hni,nij,hnj->hn", e, t_prec, e) /
+                                              T_DOF)
     chain, costs = [], []
     rows, blocks = np.arange(W), np.arange(n)[None]
 
@@ -611,6 +628,10 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
                 z = (rng.random((h, n)) + 1.0) ** 2 / 2.0
                 q = partner + z[..., None] * (own - partner)
                 log_factor = (d - 1) * np.log(z)
+            elif kind == "laplace":  # independence proposals from a Student t
+                z = np.einsum("nij,hnj->hni", t_chol, rng.standard_normal((h, n, d)))
+                q = init + z / np.sqrt(rng.chisquare(T_DOF, (h, n, 1)) / T_DOF)
+                log_factor = log_t(own) - log_t(q)
             else:  # differential evolution, the pair drawn from the other half
                 other = X[comp[(j + rng.integers(1, len(comp), size=(h, n))) % len(comp)],
                           blocks]
