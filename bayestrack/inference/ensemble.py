@@ -605,8 +605,9 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
     g0 = 2.38 / np.sqrt(2 * d)  # ter Braak's DE scale for the block's d coordinates
     # the independence proposal: a t around init, T_SCALE times cov's sd (the sampled
     # sd is about 1.7 times map's Laplace one; the t's tails are the heavier)
-    t_cov = T_SCALE ** 2 * cov + 1e-12 * np.eye(d)
-    t_chol, t_prec = np.linalg.cholesky(t_cov), np.linalg.inv(t_cov)
+    if "laplace" in kinds:
+        t_cov = T_SCALE ** 2 * cov + 1e-12 * np.eye(d)
+        t_chol, t_prec = np.linalg.cholesky(t_cov), np.linalg.inv(t_cov)
 
     def log_t(Y):  # (h, n) log density of the proposal, up to a constant
         e = Y - init
