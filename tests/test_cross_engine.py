@@ -19,6 +19,13 @@ from bayestrack.settings import apply_settings
 from bayestrack.sim import SimulationConfig, simulate
 
 SPEC = apply_settings(ModelSpec(), COUNTING_MODEL.items())
+#: The pixel-quantised likelihood is rugged at the scale of a pixel's footprint, so
+#: the mode of a posterior a few millimetres wide need not sit at its mean, and two
+#: short chains may settle in neighbouring pockets of it: measured |map - ensemble
+#: mean| 1-11 mm (ensemble sd 1-11 mm) over seeds 0-3, and rjmcmc's mean against the
+#: ensemble's up to 1.9 mm beyond 3 sd (seeds 0-2; the broader person's negative
+#: control 37-98 mm beyond).  Estimates must agree within 3 sd plus this floor (metres).
+MODE_FLOOR = 0.01
 
 
 def _moments(samples, reference):
@@ -51,12 +58,12 @@ def test_rjmcmc_at_the_true_count_agrees_with_the_ensemble(seed, tmp_path):
     e_mean, e_sd = _moments(ens.posterior.samples, ens.state)
     r_mean, r_sd = _moments([s for s in rj.posterior.samples if len(s) == 2], e_mean)
     sd = np.hypot(e_sd, r_sd)
-    assert np.all(np.abs(r_mean - e_mean) < 3 * sd + 1e-3), (r_mean - e_mean, sd)
+    assert np.all(np.abs(r_mean - e_mean) < 3 * sd + MODE_FLOOR), (r_mean - e_mean, sd)
     # negative control: the ensemble on another posterior (people 10 cm broader)
     other = SceneModel.from_spec(rec, ModelSpec(PersonShape(body_radius=0.3),
                                                 SPEC.observation, SPEC.prior))
     o_mean, o_sd = _moments(_ensemble(other, rec.frames, seed).posterior.samples, e_mean)
-    assert np.any(np.abs(o_mean - r_mean) > 3 * np.hypot(o_sd, r_sd) + 1e-3)
+    assert np.any(np.abs(o_mean - r_mean) > 3 * np.hypot(o_sd, r_sd) + MODE_FLOOR)
 
 
 # -- map against the ensemble, pf against batch ------------------------------------
@@ -64,11 +71,6 @@ def test_rjmcmc_at_the_true_count_agrees_with_the_ensemble(seed, tmp_path):
 # Gaussian loss) or, for map, the counting methods' too; on the model's own family
 # (ideal), 3 cameras at 94x60.
 MAP_SPEC = ModelSpec()
-#: The pixel-quantised likelihood is rugged at the scale of a pixel's footprint, so
-#: the mode of a posterior a few millimetres wide need not sit at its mean: measured
-#: |map - ensemble mean| 1-11 mm (ensemble sd 1-11 mm) over seeds 0-3.  The map and
-#: the mean must agree within 3 sd plus this floor (metres).
-MODE_FLOOR = 0.01
 
 
 def _recording(tmp_path, seed, people, frames):

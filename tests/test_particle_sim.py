@@ -184,7 +184,8 @@ def test_camera_stopping_halfway_costs_little(tmp_path, ideal):
     run the registered method on both versions of each."""
     method = get_method("pf")
     full, dropped = [], []
-    for seed in (0, 1, 2):
+    # seed 1's realistic recording has nobody inside the area, so it scored nothing
+    for seed in (0, 2, 3):
         out = tmp_path / f"rec{seed}"
         cfg = base_config(people=5, frames=40, enter_leave=True, ideal=ideal)
         simulate(out, cfg, rng=seed)

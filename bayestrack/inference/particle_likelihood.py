@@ -37,6 +37,10 @@ from bayestrack.models.scene import SceneModel
 from bayestrack.tracking.motion import PositionMeasurementModel
 from bayestrack.inference.particle_kernels import price_candidates
 
+#: Which highest foreground point over a birth gives its height (see
+#: :func:`~bayestrack.models.occupancy.point_heights`).
+BIRTH_RANK = 12
+
 __all__ = ["FactoredLikelihood", "GaussianLikelihood", "RenderedLikelihood"]
 
 
@@ -316,7 +320,12 @@ class RenderedLikelihood(FactoredLikelihood):
         r.accept()
 
     def birth_height(self, xy):
-        return float(self.model.data_heights(self.obs, np.asarray(xy, float)[None])[0])
+        # a point a little below the crown, not the stature itself: the particles
+        # carry the model shape's height, which sits below the stature on real bodies
+        # (realistic enter/leave, seeds 0-15: pooled MOTA 0.955 born at the stature's
+        # rank 3, 0.972 at rank 12)
+        return float(self.model.data_heights(self.obs, np.asarray(xy, float)[None],
+                                             rank=BIRTH_RANK)[0])
 
     def statures(self, xy):
         if self.model.observation_model.stature_sd is None:
