@@ -205,8 +205,6 @@ def in_view_estimate(rec, est):
     the others in memory.  In view as the point-cloud method's results are
     (:func:`~bayestrack.pointcloud.method.in_view`, the detector's depth range, the
     top of the head at the person's estimated height)."""
-    from dataclasses import replace
-
     from bayestrack.pointcloud.detection import DetectorConfig
     from bayestrack.pointcloud.method import in_view
 
@@ -218,10 +216,7 @@ def in_view_estimate(rec, est):
                    head_height=heads)
     if keep.all():
         return est
-    pick = (lambda a: None if a is None else np.asarray(a)[keep])
-    return replace(est, positions=est.positions[keep], ids=np.asarray(est.ids)[keep],
-                   covariances=est.covariances[keep], scores=np.asarray(est.scores)[keep],
-                   heights=pick(est.heights), height_sd=pick(est.height_sd))
+    return est.select(keep)
 
 
 _REGISTRY: dict[str, Method] = {}

@@ -98,3 +98,27 @@ def test_report_statures_keeps_the_fit_in_the_state():
     assert report_statures(no_heights, model, obs).heights is None
     with pytest.raises(ValueError):
         ObservationModel(stature_sd=0.0)
+
+
+def test_selecting_people_keeps_every_per_person_field_aligned():
+    """A moving rig reports the people in view (``FrameEstimate.select``): every
+    per-person field, the fitted heights included, is subset alike, so a person's
+    row keeps its own height (the world-frame map run failed on it once)."""
+    n = 4
+    est = FrameEstimate(3, np.arange(2 * n, dtype=float).reshape(n, 2), np.arange(10, 10 + n),
+                        np.stack([np.eye(2) * (k + 1) for k in range(n)]),
+                        np.linspace(0.2, 0.8, n), heights=1.5 + 0.1 * np.arange(n),
+                        height_sd=0.01 * np.arange(1, n + 1),
+                        model_heights=1.4 + 0.1 * np.arange(n))
+    for keep in (np.array([True, False, True, False]), np.array([3, 1])):
+        sub = est.select(keep)
+        idx = np.arange(n)[keep]
+        assert sub.n == len(idx) and sub.frame == 3
+        assert np.array_equal(sub.ids, 10 + idx)
+        assert np.array_equal(sub.positions, est.positions[idx])
+        assert np.array_equal(sub.covariances[:, 0, 0], idx + 1.0)
+        assert np.allclose(sub.heights - sub.model_heights, 0.1)
+        assert np.array_equal(sub.height_sd, est.height_sd[idx])
+        assert np.array_equal(sub.state[:, 2], est.model_heights[idx])
+    bare = FrameEstimate(0, np.zeros((2, 2)), [0, 1], np.zeros((2, 2, 2)), [1.0, 1.0])
+    assert bare.select(np.array([False, True])).heights is None

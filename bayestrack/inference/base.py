@@ -16,7 +16,7 @@ integers stable over a run.
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -158,6 +158,26 @@ class FrameEstimate:
     @property
     def n(self) -> int:
         return len(self.positions)
+
+    def select(self, keep: np.ndarray) -> "FrameEstimate":
+        """The estimate of the people ``keep`` picks (a boolean mask or indices): every
+        per-person field subset alike, the rest kept.
+
+        Parameters
+        ----------
+        keep : numpy.ndarray
+            Boolean mask (n,) or indices of the people kept.
+
+        Returns
+        -------
+        FrameEstimate
+            The estimate of those people.
+        """
+        pick = (lambda a: None if a is None else np.asarray(a)[keep])
+        return replace(self, positions=self.positions[keep], ids=self.ids[keep],
+                       covariances=self.covariances[keep], scores=self.scores[keep],
+                       heights=pick(self.heights), height_sd=pick(self.height_sd),
+                       model_heights=pick(self.model_heights))
 
     @property
     def state(self) -> np.ndarray:
