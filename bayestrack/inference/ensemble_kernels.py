@@ -54,6 +54,22 @@ def batch_costs(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
                                          t_depth[t], t_ids[t], t_pcost[t], t_drawn_rows[t])
 
 
+def _bind_frame(target, model, obs) -> None:
+    """Give ``target`` the frame's arrays as the render kernels take them (contiguous
+    float64 observation, empty scene, weights; loss code and kappa) and the empty
+    scene's per-pixel costs and total (``ecost``, ``empty_cost``)."""
+    target.model = model
+    target.pack = model.pack
+    om = model.observation_model
+    target.loss, target.kappa = om.loss_code, float(om.kappa())
+    target.obs = np.ascontiguousarray(obs.obs, dtype=np.float64)
+    target.empty = np.ascontiguousarray(obs.empty, dtype=np.float64)
+    target.weight = np.ascontiguousarray(obs.weight, dtype=np.float64)
+    target.ecost = np.zeros(model.pack.n_pixels)
+    target.empty_cost = kernels.empty_costs(target.obs, target.empty, target.weight,
+                                            target.loss, target.kappa, target.ecost)
+
+
 class BatchLikelihood:
     """Log-likelihoods of many configurations of ``n`` people on one observation.
 
@@ -70,21 +86,13 @@ class BatchLikelihood:
     """
 
     def __init__(self, model, obs, n: int, threads: int | None = None):
-        self.model = model
-        self.pack = pack = model.pack
+        _bind_frame(self, model, obs)
+        pack = self.pack
         self.n = n
-        om = model.observation_model
-        self.loss, self.kappa = om.loss_code, float(om.kappa())
-        self.obs = np.ascontiguousarray(obs.obs, dtype=np.float64)
-        self.empty = np.ascontiguousarray(obs.empty, dtype=np.float64)
-        self.weight = np.ascontiguousarray(obs.weight, dtype=np.float64)
         T = max(1, min(threads or get_num_threads(), get_num_threads()))
         P, C = pack.n_pixels, len(pack)
         H = max(c.height for c in pack.cameras)
         m = max(n, 1)
-        self.ecost = np.zeros(P)
-        self.empty_cost = kernels.empty_costs(self.obs, self.empty, self.weight, self.loss,
-                                              self.kappa, self.ecost)
         self._positions = np.zeros((T, m, 2))
         self._shapes = np.zeros((T, m, 3))
         self._active = np.zeros((T, m), dtype=np.bool_)
@@ -233,19 +241,11 @@ class WalkerScenes:
         #: (W, n) accepted moves of each walker's people
         self.accepted = np.zeros((W, n), dtype=np.int64)
         self.prior_params = model.prior_params()
-        self.model = model
-        self.pack = pack = model.pack
-        om = model.observation_model
-        self.loss, self.kappa = om.loss_code, float(om.kappa())
-        self.obs = np.ascontiguousarray(obs.obs, dtype=np.float64)
-        self.empty = np.ascontiguousarray(obs.empty, dtype=np.float64)
-        self.weight = np.ascontiguousarray(obs.weight, dtype=np.float64)
+        _bind_frame(self, model, obs)
+        pack = self.pack
         P, C = pack.n_pixels, len(pack)
         H = max(c.height for c in pack.cameras)
         m = max(n, 1)
-        self.ecost = np.zeros(P)
-        self.empty_cost = kernels.empty_costs(self.obs, self.empty, self.weight, self.loss,
-                                              self.kappa, self.ecost)
         self.positions = np.zeros((W, m, 2))
         self.positions[:, :n] = S[:, :, :2]
         self.shapes = np.zeros((W, m, 3))
