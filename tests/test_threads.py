@@ -121,3 +121,66 @@ def check_threads_used():
 
     numba.set_num_threads(max(THREADS))
     assert len(set(ids(64).tolist())) > 1
+
+
+def _kernels_calling_parallel(modules) -> list[str]:
+    """The numba kernels of ``modules`` that call a ``parallel=True`` kernel, directly
+    or through other kernels, as ``module.kernel -> callee``.  Calls are found by
+    name: a global of the kernel's module, or an attribute of a module it imports."""
+    from numba.core.registry import CPUDispatcher
+
+    def callees(d):
+        g = d.py_func.__globals__
+        found = []
+        for name in d.py_func.__code__.co_names:
+            candidates = [g.get(name)] + [getattr(v, name, None) for v in g.values()
+                                          if isinstance(v, type(sys)) and
+                                          v.__name__.startswith(modules[0].__name__.split(".")[0])]
+            found += [c for c in candidates if isinstance(c, CPUDispatcher) and c is not d]
+        return found
+
+    kernels_ = {id(v): v for m in modules for v in vars(m).values()
+                if isinstance(v, CPUDispatcher)}
+    bad = []
+    for d in kernels_.values():
+        seen, stack = set(), callees(d)
+        while stack:
+            c = stack.pop()
+            if id(c) in seen:
+                continue
+            seen.add(id(c))
+            if c.targetoptions.get("parallel"):
+                bad.append(f"{d.py_func.__module__}.{d.__name__} -> {c.__name__}")
+                break
+            stack += callees(c)
+    return sorted(bad)
+
+
+def test_no_kernel_calls_a_parallel_kernel():
+    """numba cannot cache a kernel that calls a parallel one: loaded from the cache it
+    crashes the process (numba issues 4807 and 8578; a moving-rig pf run died in
+    ``kernels.render_cost`` so).  Parallel kernels are called from Python only.
+    Negative control: a module whose cached kernel calls a parallel one is caught."""
+    import importlib
+    import pkgutil
+    import types
+
+    import bayestrack
+
+    modules = [importlib.import_module(m.name) for m in
+               pkgutil.walk_packages(bayestrack.__path__, "bayestrack.")
+               if not m.name.startswith(("bayestrack.cli", "bayestrack.__main__"))]
+    assert any(d.targetoptions.get("parallel") for m in modules for d in vars(m).values()
+               if hasattr(d, "targetoptions"))
+    assert _kernels_calling_parallel(modules) == []
+
+    control = types.ModuleType("bayestrack._control")
+    exec("from numba import njit, prange\n"
+         "@njit(parallel=True)\n"
+         "def inner(x):\n"
+         "    for i in prange(x.size):\n"
+         "        x[i] = 0\n"
+         "@njit\n"
+         "def outer(x):\n"
+         "    inner(x)\n", vars(control))
+    assert _kernels_calling_parallel([control]) == ["bayestrack._control.outer -> inner"]

@@ -598,6 +598,28 @@ def _render_block(first, last, ray_xyz, basis, row_planes, centers, dims, positi
         base += dims[ci, 2]
 
 
+@njit(cache=True)
+def _segment_buffers(dims, positions):
+    """Per-row segment costs and counts of a full render, and its number of blocks
+    (see :func:`render`)."""
+    n_rows = 0
+    for ci in range(dims.shape[0]):
+        n_rows += dims[ci, 2]
+    seg_cost = np.empty((n_rows, max(positions.shape[0], 1)))
+    seg_n = np.empty(n_rows, dtype=np.int64)
+    return seg_cost, seg_n, min(ROW_BLOCKS, n_rows)
+
+
+@njit(cache=True)
+def _segments_total(seg_cost, seg_n):
+    """The segments' costs summed in camera, row, segment order (a serial loop's)."""
+    total = 0.0
+    for g in range(seg_n.shape[0]):
+        for q in range(seg_n[g]):
+            total += seg_cost[g, q]
+    return total
+
+
 @njit(cache=True, error_model="numpy", parallel=True, nogil=True)
 def render(ray_xyz, basis, row_planes, centers, dims, positions, shapes, active, bboxes, obs,
            empty, weight, loss, kappa, ecost, depth, ids, pcost, drawn_rows):
@@ -622,25 +644,39 @@ def render(ray_xyz, basis, row_planes, centers, dims, positions, shapes, active,
     rows to :data:`ROW_BLOCKS` blocks that run on numba's threads
     (:func:`_render_block`).  Each segment's cost is kept apart and the costs are
     summed afterwards in camera, row, segment order, the order of a serial loop: the
-    result is the same bit for bit whatever the number of threads."""
+    result is the same bit for bit whatever the number of threads.
+
+    Call it from Python only; a kernel calls :func:`render_serial`.  Numba cannot
+    cache a kernel that calls a parallel one: loaded from the cache, the caller
+    crashes the process (numba issues 4807 and 8578; a moving-rig pf run died so).
+    ``tests/test_threads.py`` checks that no cached kernel of the package does."""
     keep = loss != LOSS_GAUSSIAN
     log_kappa = math.log(kappa) if keep else 0.0
-    n_rows = 0
-    for ci in range(dims.shape[0]):
-        n_rows += dims[ci, 2]
-    seg_cost = np.empty((n_rows, max(positions.shape[0], 1)))
-    seg_n = np.empty(n_rows, dtype=np.int64)
-    nblocks = min(ROW_BLOCKS, n_rows)
+    seg_cost, seg_n, nblocks = _segment_buffers(dims, positions)
+    n_rows = seg_n.shape[0]
     for block in prange(nblocks):
         _render_block(block * n_rows // nblocks, (block + 1) * n_rows // nblocks, ray_xyz,
                       basis, row_planes, centers, dims, positions, shapes, active, bboxes, obs,
                       empty, weight, keep, log_kappa, ecost, depth, ids, pcost, drawn_rows,
                       seg_cost, seg_n)
-    total = 0.0
-    for g in range(n_rows):
-        for q in range(seg_n[g]):
-            total += seg_cost[g, q]
-    return total
+    return _segments_total(seg_cost, seg_n)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def render_serial(ray_xyz, basis, row_planes, centers, dims, positions, shapes, active, bboxes,
+                  obs, empty, weight, loss, kappa, ecost, depth, ids, pcost, drawn_rows):
+    """:func:`render` on the calling thread, the same blocks in the same order (so the
+    same result to the bit), for calls from other kernels (see :func:`render`)."""
+    keep = loss != LOSS_GAUSSIAN
+    log_kappa = math.log(kappa) if keep else 0.0
+    seg_cost, seg_n, nblocks = _segment_buffers(dims, positions)
+    n_rows = seg_n.shape[0]
+    for block in range(nblocks):
+        _render_block(block * n_rows // nblocks, (block + 1) * n_rows // nblocks, ray_xyz,
+                      basis, row_planes, centers, dims, positions, shapes, active, bboxes, obs,
+                      empty, weight, keep, log_kappa, ecost, depth, ids, pcost, drawn_rows,
+                      seg_cost, seg_n)
+    return _segments_total(seg_cost, seg_n)
 
 
 @njit(cache=True)
@@ -732,10 +768,14 @@ def clear(empty, ecost, depth, ids, pcost, drawn_rows):
 @njit(cache=True, error_model="numpy")
 def render_cost(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, active,
                 bboxes, obs, empty, weight, loss, kappa, ecost, depth, ids, pcost, drawn_rows):
-    """One full likelihood evaluation: boxes, z-buffer and cost (see :func:`render`)."""
+    """One full likelihood evaluation: boxes, z-buffer and cost, on the calling thread
+    (:func:`render_serial`, so that kernels can call it; from Python,
+    :meth:`~bayestrack.render.pack.SceneRenderer.set_people` runs the rows on every
+    core)."""
     compute_bboxes(proj, dims, positions, shapes, active, bboxes)
-    return render(ray_xyz, basis, row_planes, centers, dims, positions, shapes, active, bboxes,
-                  obs, empty, weight, loss, kappa, ecost, depth, ids, pcost, drawn_rows)
+    return render_serial(ray_xyz, basis, row_planes, centers, dims, positions, shapes, active,
+                         bboxes, obs, empty, weight, loss, kappa, ecost, depth, ids, pcost,
+                         drawn_rows)
 
 
 @njit(cache=True, error_model="numpy", **_NO_REFCOUNT)

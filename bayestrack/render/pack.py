@@ -185,11 +185,15 @@ class SceneRenderer:
         self.active[:] = False
         self.active[:n] = True
         p = self.pack
-        self.cost = kernels.render_cost(p.ray_xyz, p.basis, p.row_planes, p.centers, p.proj,
-                                        p.dims, self.positions, self.shapes, self.active,
-                                        self.bboxes, self.obs, self.empty, self.weight,
-                                        self.loss, self.kappa, self._ecost, self.depth,
-                                        self.ids, self._pcost, self._drawn_rows)
+        # two calls, not kernels.render_cost: the rows run on every core only when the
+        # parallel kernel is called from Python (see kernels.render)
+        kernels.compute_bboxes(p.proj, p.dims, self.positions, self.shapes, self.active,
+                               self.bboxes)
+        self.cost = kernels.render(p.ray_xyz, p.basis, p.row_planes, p.centers, p.dims,
+                                   self.positions, self.shapes, self.active, self.bboxes,
+                                   self.obs, self.empty, self.weight, self.loss, self.kappa,
+                                   self._ecost, self.depth, self.ids, self._pcost,
+                                   self._drawn_rows)
         self._pending = None
         return self.cost
 
