@@ -137,3 +137,22 @@ def test_empty_scene_has_no_foreground():
     obs = model.observe(depths)
     assert obs.n_foreground == 0
     assert len(model.occupancy(obs).peaks()) == 0
+
+
+def test_girth_shorter_only_narrows_short_people_and_keeps_tall_ones():
+    """``girth_shorter_only``: below the base height the radius follows the height as
+    with ``girth_scaling`` alone; above it, it stays the base radius (the negative
+    control: without the flag a tall person is wider)."""
+    from bayestrack.models.shape import height_slopes
+
+    both = PersonShape(girth_scaling=1.0)
+    short = PersonShape(girth_scaling=1.0, girth_shorter_only=True)
+    h = np.array([1.1, 1.5, short.height, 2.0])
+    a, b = both.for_heights(h), short.for_heights(h)
+    np.testing.assert_array_equal(a[:3], b[:3])
+    assert b[0, 0] < b[1, 0] < b[2, 0] == short.body_radius
+    assert b[3, 0] == short.body_radius < a[3, 0]
+    np.testing.assert_array_equal(a[:, 1:], b[:, 1:])  # only the radius differs
+    with pytest.raises(ValueError):
+        height_slopes(short)
+    assert height_slopes(PersonShape(girth_shorter_only=True))[2] == 0.0

@@ -44,12 +44,17 @@ class PersonShape:
     girth_scaling : float, optional
         The share of a relative height change the body radius follows, in [0, 1]
         (:data:`GIRTH_SCALING` is the anthropometric one; 0 keeps every body's radius).
+    girth_shorter_only : bool, optional
+        Whether the body radius follows only heights below :attr:`height` (people
+        taller than the base keep ``body_radius``): narrower children without making
+        tall people wider than the radius the adult model was measured with.
     """
 
     body_radius: float = 0.2
     body_height: float = 1.5
     head_radius: float = 0.12
     girth_scaling: float = 0.0
+    girth_shorter_only: bool = False
 
     def __post_init__(self):
         for name in ("body_radius", "body_height", "head_radius"):
@@ -133,11 +138,12 @@ def shapes_for_heights(base: PersonShape, heights) -> np.ndarray:
     # where numpy's per-call cost would dominate
     r0, hb, rh0, H = base.body_radius, base.body_height, base.head_radius, base.height
     girth = base.girth_scaling
+    shorter_only = base.girth_shorter_only
     for k in range(len(h)):
         hk = float(h[k])
         rel = hk / H - 1.0
         rh = rh0 * (1.0 + HEAD_SCALING * rel)
-        out[k, 0] = r0 * (1.0 + girth * rel)
+        out[k, 0] = r0 * (1.0 + girth * (min(rel, 0.0) if shorter_only else rel))
         # the base height gives the base body exactly, not up to rounding, so callers
         # that pass no heights render as they did with one fixed shape
         out[k, 1] = hb if hk == H else hk - 2.0 * rh
@@ -158,6 +164,15 @@ def height_slopes(base: PersonShape) -> tuple[float, float, float]:
     -------
     tuple of float
         The three derivatives.
+
+    Raises
+    ------
+    ValueError
+        For a ``girth_shorter_only`` shape with girth scaling, whose body radius is
+        not linear in the height (no constant slope).
     """
+    if base.girth_shorter_only and base.girth_scaling:
+        raise ValueError("height_slopes: a girth_shorter_only shape has no constant "
+                         "body-radius slope")
     drh = base.head_radius * HEAD_SCALING / base.height
     return 1.0 - 2.0 * drh, drh, base.body_radius * base.girth_scaling / base.height
