@@ -39,16 +39,36 @@ from bayestrack.inference.moves import (BirthDeath, ChainState, DiscSplit, Gauss
 from bayestrack.methods import Method, register
 from bayestrack.models import ObservationModel, PersonShape, SceneModel, ScenePrior
 from bayestrack.models.observation import Observation
+from bayestrack.models.shape import GIRTH_SCALING
 from bayestrack.models.spec import COUNTING_MODEL
 from bayestrack.inference.samples import align_samples, aligned_covariances
 from bayestrack.models.priors import scene_prior_energy
 from bayestrack.random import as_generator, frame_generator, spawn
 
-__all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMCConfig", "RJMCMC", "FrameResult",
+__all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "RJMCMC", "FrameResult",
            "Observer", "TraceObserver", "FastLogPrior", "DataDrivenProposal", "UnexplainedBirth",
            "scene_model",
            "RJMCMCAdapter", "METHOD"]
 
+
+#: ``rjmcmc``'s model: the counting methods' (:data:`~bayestrack.models.spec.
+#: COUNTING_MODEL`) with a body radius that follows the height below the base
+#: shape's (``shape.girth_shorter_only``, :data:`~bayestrack.models.shape.
+#: GIRTH_SCALING`).  With the adults' 0.2 m radius at every height, a child's
+#: cylinder overhangs the floor beside its narrow body on more pixels than the body
+#: explains: at the true positions and statures of the realistic simulator's
+#: children (1.1-1.4 m, seed 1, 3 frames) each child's log Bayes factor of presence
+#: was -470 to -2470 (+230 to +2400 with the narrower body), and 1.5-1.65 m people
+#: -920 to +2310 (+310 to +3330), so the posterior had no one there (recall 0).
+#: Only below the base: girth scaling at every height made rjmcmc count arms or
+#: stereo noise as further people on the real recordings (oak-topview 12/13 ->
+#: 10/13).  Narrower people let two of them stand in one real person (oak-topview
+#: frame 235: two cylinders 0.21 m apart, 1.57 and 1.6 m tall), hence the hard core
+#: ``prior.hard_core`` = 0.3 m (no two people's axes closer: two torsos' depth),
+#: which also removes the second cylinder 0.25 m from the person of frame 243 that
+#: the default model counted.
+RJMCMC_MODEL = {**COUNTING_MODEL, "shape.girth_scaling": GIRTH_SCALING,
+                "shape.girth_shorter_only": True, "prior.hard_core": 0.3}
 
 #: The scene prior of the counting methods (see
 #: :data:`~bayestrack.models.spec.COUNTING_MODEL` for why beta = 1).
@@ -866,6 +886,7 @@ class RJMCMC:
             draws.append(chain)
             new_states.append(self._state(r))
         self.states = new_states
+        best_x, best_lp = self._without_idle(obs, best_x, best_lp)
         traces = _summaries(draws, log_post, n_seen, self.model.area)
         counts = np.bincount(traces["n_seen"].astype(int).ravel(),
                              minlength=self.model.prior.max_people + 1)
@@ -887,6 +908,26 @@ class RJMCMC:
             o.on_frame(result)
         return result
 
+    def _without_idle(self, obs: Observation, X: np.ndarray, lp: float
+                      ) -> tuple[np.ndarray, float]:
+        """The best configuration ``X`` (log posterior ``lp``) less, one at a time,
+        each person whose removal raises the log posterior.  The chains' best visited
+        state can hold a person who explains nothing (measured on the PCL frame: a
+        sixth cylinder against the back wall, likelihood gain 0, prior -3) when its
+        other people sit a little better than in any state visited without it; the
+        MAP is then one death away."""
+        r = self.model.renderer(obs, capacity=self.capacity)
+        while len(X):
+            lps = []
+            for k in range(len(X)):
+                Y = np.delete(X, k, axis=0)
+                lps.append(self.log_prior(Y) - self.model.show(r, Y) - r.empty_cost)
+            k = int(np.argmax(lps))
+            if not lps[k] > lp:
+                break
+            X, lp = np.delete(X, k, axis=0), float(lps[k])
+        return X, lp
+
     def run(self, frames: Iterable[int | Observation]) -> Iterator[FrameResult]:
         """Sample a sequence frame by frame, each frame warm-started from the last."""
         for f in frames:
@@ -897,8 +938,8 @@ class RJMCMC:
 def scene_model(rec, observation: ObservationModel | None = None,
                 prior: ScenePrior | None = None, shape: PersonShape | None = None
                 ) -> SceneModel:
-    """The scene model of a recording for the counting methods (defaults:
-    :data:`COUNTING_MODEL`); backgrounds as :meth:`SceneModel.from_recording` finds
+    """The scene model of a recording for ``rjmcmc`` (defaults:
+    :data:`RJMCMC_MODEL`); backgrounds as :meth:`SceneModel.from_recording` finds
     or estimates them.
 
     Parameters
@@ -935,7 +976,7 @@ class RJMCMCAdapter:
     the MAP by assignment; the posterior part holds the draws, the count posterior and
     R-hat, ESS and acceptance rates.  With ``people`` the count is fixed (no
     trans-dimensional moves; chains start at the strongest occupancy peaks).  The
-    model's defaults are :data:`COUNTING_MODEL`.
+    model's defaults are :data:`RJMCMC_MODEL`.
 
     Parameters
     ----------
@@ -1014,4 +1055,4 @@ class RJMCMCAdapter:
 
 METHOD = register(Method("rjmcmc", "reversible-jump MCMC over the number and positions of "
                                    "people", engine=RJMCMCAdapter, config=RJMCMCConfig,
-                         roles=("track", "count"), model_defaults=COUNTING_MODEL))
+                         roles=("track", "count"), model_defaults=RJMCMC_MODEL))

@@ -58,20 +58,24 @@ def person_prior_energy(state, others, params, height_params):
 
     The one implementation of the scene prior's energy: every engine, and the numpy
     functions below, go through it.  ``params`` is :meth:`ScenePrior.params`
-    (``xmin, xmax, ymin, ymax, alpha, beta, delta, scale``): the box and distance
-    energies are the paper's (m^2 of depth residual) divided by ``scale`` (the
-    observation model's ``2 sigma^2``, so that the result is in log-probability
-    units); ``height_params`` is :meth:`HeightPrior.params`."""
+    (``xmin, xmax, ymin, ymax, alpha, beta, delta, scale, hard_core``): the box and
+    distance energies are the paper's (m^2 of depth residual) divided by ``scale``
+    (the observation model's ``2 sigma^2``, so that the result is in log-probability
+    units); a pair closer than ``hard_core`` metres has infinite energy;
+    ``height_params`` is :meth:`HeightPrior.params`."""
     xmin, xmax, ymin, ymax = params[0], params[1], params[2], params[3]
     alpha, beta, delta, scale = params[4], params[5], params[6], params[7]
+    hard_core = params[8]
     x, y = state[0], state[1]
     ox = max(xmin - x, 0.0) + max(x - xmax, 0.0)
     oy = max(ymin - y, 0.0) + max(y - ymax, 0.0)
     e = alpha * (ox * ox + oy * oy)
-    if beta != 0.0:
+    if beta != 0.0 or hard_core > 0.0:
         for j in range(others.shape[0]):
             d = max(math.hypot(x - others[j, 0], y - others[j, 1]), 1e-3)
-            if d < delta:
+            if d < hard_core:
+                return np.inf
+            if beta != 0.0 and d < delta:
                 r = 1.0 / d - 1.0 / delta
                 e += beta * (r * r)
     e /= scale
@@ -100,8 +104,9 @@ def candidate_prior_energies(candidates, others, params, height_params, out):
 
 
 def _energy_params(xmin=-np.inf, xmax=np.inf, ymin=-np.inf, ymax=np.inf, alpha=0.0,
-                   beta=0.0, delta=1.0, scale=1.0) -> np.ndarray:
-    return np.array([xmin, xmax, ymin, ymax, alpha, beta, delta, scale], dtype=np.float64)
+                   beta=0.0, delta=1.0, scale=1.0, hard_core=0.0) -> np.ndarray:
+    return np.array([xmin, xmax, ymin, ymax, alpha, beta, delta, scale, hard_core],
+                    dtype=np.float64)
 
 
 #: a height prior's parameters for the calls that pass positions only (never read)
@@ -343,12 +348,18 @@ class ScenePrior:
     ``max_people`` have zero prior probability either way.  ``height`` is the prior of
     each person's height (:class:`HeightPrior`), independent of position and count.
 
+    ``hard_core`` (metres, 0: none) is the least distance of two people: a pair
+    closer has zero prior density (a hard-core point process: two bodies cannot
+    stand in one place).
+
     Parameters
     ----------
     alpha, beta, gamma : float, optional
         Weights of the box, distance and temporal priors.
     delta : float, optional
         Distance cut-off, metres.
+    hard_core : float, optional
+        Least distance of two people, metres.
     count_prior : {"poisson", "uniform"}, optional
         The prior on the count.
     count_rate : float, optional
@@ -363,6 +374,7 @@ class ScenePrior:
     beta: float = 0.01
     gamma: float = 0.01
     delta: float = 1.0
+    hard_core: float = 0.0
     count_prior: str = "poisson"
     count_rate: float = 3.0
     max_people: int = 16
@@ -374,6 +386,8 @@ class ScenePrior:
                 raise ValueError(f"ScenePrior.{name} must be non-negative")
         if not self.delta > 0:
             raise ValueError("ScenePrior.delta must be positive")
+        if not 0 <= self.hard_core < self.delta:
+            raise ValueError("ScenePrior.hard_core must be in [0, delta)")
         if self.count_prior not in ("poisson", "uniform"):
             raise ValueError("ScenePrior.count_prior must be 'poisson' or 'uniform'")
         if self.alpha <= 0:
@@ -389,7 +403,7 @@ class ScenePrior:
         weights, the distance cut-off and ``energy_scale`` (the observation model's
         ``2 sigma^2``, to give log-probability units; 1: the paper's units)."""
         return _energy_params(area.xmin, area.xmax, area.ymin, area.ymax, self.alpha,
-                              self.beta, self.delta, energy_scale)
+                              self.beta, self.delta, energy_scale, self.hard_core)
 
     def log_count_prior(self, n: int) -> float:
         if n < 0 or n > self.max_people:
