@@ -161,3 +161,20 @@ def test_temporal_gamma_is_a_step_sd(scene):
     assert walking.gamma == pytest.approx(temporal_gamma(1.4 / rig.fps, scale))
     with pytest.raises(ValueError):
         temporal_gamma(0.0, scale)
+
+
+def test_hard_core_forbids_closer_pairs_only():
+    """A pair closer than ``hard_core`` has zero prior density, in the model's and in
+    rjmcmc's hot-loop prior; farther pairs keep the soft distance prior exactly (the
+    negative control: without a hard core the close pair is allowed)."""
+    rig = overhead_rig()
+    soft = SceneModel(rig, prior=ScenePrior(beta=1.0))
+    hard = SceneModel(rig, prior=ScenePrior(beta=1.0, hard_core=0.3))
+    close = np.array([[0.0, 0.0, 1.6], [0.25, 0.0, 1.6]])
+    apart = np.array([[0.0, 0.0, 1.6], [0.35, 0.0, 1.6]])
+    assert np.isfinite(soft.log_prior(close)) and np.isfinite(FastLogPrior(soft)(close))
+    assert hard.log_prior(close) == -np.inf and FastLogPrior(hard)(close) == -np.inf
+    assert hard.log_prior(apart) == soft.log_prior(apart)
+    assert FastLogPrior(hard)(apart[:, :2]) == pytest.approx(FastLogPrior(soft)(apart[:, :2]))
+    with pytest.raises(ValueError):
+        ScenePrior(hard_core=1.0)

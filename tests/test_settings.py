@@ -150,21 +150,26 @@ def test_config_output_round_trips_through_config(name, tmp_path, capsys):
 
 
 def test_model_defaults_are_declared_and_shown(capsys):
-    """One posterior per run: map and batch share the common model; rjmcmc and
-    ensemble share the declared counting one, pf its own (``PF_MODEL``); the table's
-    ``model`` column shows each method's differences."""
+    """One posterior per run: map and batch share the common model; ensemble the
+    declared counting one, rjmcmc that with its own shape and hard core
+    (``RJMCMC_MODEL``), pf its own (``PF_MODEL``); the table's ``model`` column shows
+    each method's differences."""
     from bayestrack.inference.particle import PF_MODEL
+    from bayestrack.inference.rjmcmc import RJMCMC_MODEL
 
     common = ModelSpec()
     assert get_method("map").default_settings().model == common
     assert get_method("batch").default_settings().model == common
-    counting = get_method("rjmcmc").default_settings()
-    assert counting.model == get_method("ensemble").default_settings().model == \
-        apply_settings(common, COUNTING_MODEL.items())
+    counting = get_method("ensemble").default_settings()
+    assert counting.model == apply_settings(common, COUNTING_MODEL.items())
+    assert get_method("rjmcmc").default_settings().model == \
+        apply_settings(counting.model, RJMCMC_MODEL.items())
     assert get_method("pf").default_settings().model == apply_settings(common, PF_MODEL.items())
     assert counting.model.observation.loss == "robust" and counting.model.prior.beta == 1.0
-    cols = settings_columns(get_method("rjmcmc"), counting)
+    cols = settings_columns(get_method("ensemble"), counting)
     assert cols["model"] == "observation.loss=robust prior.beta=1.0"
+    rj = settings_columns(get_method("rjmcmc"), get_method("rjmcmc").default_settings())
+    assert "prior.hard_core=0.3" in rj["model"] and "shape.girth_shorter_only=True" in rj["model"]
     assert settings_columns(get_method("map"), get_method("map").default_settings())["model"] == ""
     text = (main(["config", "--method", "rjmcmc"]), capsys.readouterr().out)[1]
     assert "model.observation.loss=robust" in text.splitlines()[1]

@@ -45,7 +45,8 @@ from bayestrack.inference.samples import align_samples, aligned_covariances
 from bayestrack.models.priors import scene_prior_energy
 from bayestrack.random import as_generator, frame_generator, spawn
 
-__all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "RJMCMC", "FrameResult",
+__all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "RJMCMC",
+           "FrameResult",
            "Observer", "TraceObserver", "FastLogPrior", "DataDrivenProposal", "UnexplainedBirth",
            "scene_model",
            "RJMCMCAdapter", "METHOD"]
