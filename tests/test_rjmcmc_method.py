@@ -189,7 +189,11 @@ def test_people_hidden_from_every_camera_are_not_counted():
     res = sampler.run_frame(obs, init=[np.array([front, behind, aside])])
     assert np.all(res.traces["n_inside"] == 3)
     assert res.mode == 2 and res.count_probs[2] == 1.0
-    assert res.map_seen.tolist() == [True, False, True]
+    assert sampler.in_view(obs, np.array([front, behind, aside])).tolist() == \
+        [True, False, True]
+    # the hidden person costs prior and explains nothing: the MAP is without them
+    np.testing.assert_allclose(res.map_positions[:, :2], [front, aside], atol=1e-4)
+    assert res.map_seen.tolist() == [True, True]
 
 
 @pytest.mark.parametrize("bad", [{"n_chains": 0}, {"burn_in": -1}, {"walk": -0.1},
