@@ -12,9 +12,30 @@ and the fitted height of the model's shape (``FrameEstimate.model_heights``, wha
 every engine reported before), plus the RMS of the reported height's error over its
 reported sd (about 1 if the sd is right).
 
-Measured (seeds 1-2).  rjmcmc's recall of 0 is its count's, not the heights': it
-loses short people over the warm-started frames (seed 1, three children: 2, 1, 0
-people found), the same with either height reported::
+Measured (seeds 1-2).  rjmcmc's recall of 0 was its count's, not the heights': it
+lost short people over the warm-started frames (seed 1, three children: 2, 1, 0
+people found), the same with either height reported.  Diagnosis (issue 19): not the
+proposals -- births drew people at the children (birth acceptance 0.1-0.5 %) and the
+posterior sent them away again -- but the model: at each child's true position and
+stature, the log Bayes factor of presence (the log posterior with the child alone
+less the empty scene's) was negative with the adults' 0.2 m body radius at every
+height, because the cylinder overhangs the narrow body and the floor pixels beside
+it cost more than the body gains:
+
+    band       seed   0.2 m radius: min  median   radius following height: min  median
+    1.10-1.40     1               -2468   -2223                             +233    +480
+    1.10-1.40     2               -3258    -994                             -147   +1017
+    1.50-1.65     1                -915      +6                             +310   +1221
+    1.50-1.65     2               -2033    +702                             -534   +1438
+
+(the sampler then moves the person where the cylinder fits better; the best state it
+found for seed 1's first frame was 4950 log units above the truth's).  Since then
+``rjmcmc``'s model (:data:`~bayestrack.inference.rjmcmc.RJMCMC_MODEL`) has the radius
+follow the height below the base shape only (``shape.girth_shorter_only``), a 0.3 m
+hard core in the prior (``prior.hard_core``: two narrower people could otherwise stand
+in one real person on the real recordings) and drops from the MAP anyone whose removal
+raises the posterior: rjmcmc's recall 1.00 in every band, seeds 1-2, median reported
+height error 0.2-0.6 cm (the rows below are before)::
 
     engine    band       seeds  recall  reported: median    bias  z rms    fitted: median    bias
     map       1.10-1.40       2   1.00             0.004  +0.002   0.33             0.200  -0.208
