@@ -15,8 +15,8 @@ reported sd (about 1 if the sd is right).
 Measured (seeds 1-2).  rjmcmc's recall of 0 was its count's, not the heights': it
 lost short people over the warm-started frames (seed 1, three children: 2, 1, 0
 people found), the same with either height reported.  Diagnosis (issue 19): not the
-proposals -- births drew people at the children (birth acceptance 0.1-0.5 %) and the
-posterior sent them away again -- but the model: at each child's true position and
+proposals (births draw position and height from the data) but the target: at each
+child's true position and
 stature, the log Bayes factor of presence (the log posterior with the child alone
 less the empty scene's) was negative with the adults' 0.2 m body radius at every
 height, because the cylinder overhangs the narrow body and the floor pixels beside
