@@ -67,7 +67,8 @@ __all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "
 #: frame 235: two cylinders 0.21 m apart, 1.57 and 1.6 m tall), hence the hard core
 #: ``prior.hard_core`` = 0.3 m (no two people's axes closer: two torsos' depth),
 #: which also removes the second cylinder 0.25 m from the person of frame 243 that
-#: the default model counted.
+#: the default model counted (P(2) 0.92 -> 0.5; the exact count stays 12/13, frame
+#: 278's person at the edge of view now counted, P(1) 0.5 -> 1).
 RJMCMC_MODEL = {**COUNTING_MODEL, "shape.girth_scaling": GIRTH_SCALING,
                 "shape.girth_shorter_only": True, "prior.hard_core": 0.3}
 
