@@ -34,8 +34,9 @@ found for seed 1's first frame was 4950 log units above the truth's).  Since the
 follow the height below the base shape only (``shape.girth_shorter_only``), a 0.3 m
 hard core in the prior (``prior.hard_core``: two narrower people could otherwise stand
 in one real person on the real recordings) and drops from the MAP anyone whose removal
-raises the posterior: rjmcmc's recall 1.00 in every band, seeds 1-2, median reported
-height error 0.2-0.6 cm (the rows below are before)::
+raises the posterior: rjmcmc's recall 1.00 in every band, seeds 1-2 (and seed 3 in
+the two short bands, where it had found nobody), median reported height error
+0.2-0.6 cm (the rows below are before)::
 
     engine    band       seeds  recall  reported: median    bias  z rms    fitted: median    bias
     map       1.10-1.40       2   1.00             0.004  +0.002   0.33             0.200  -0.208
