@@ -20,8 +20,9 @@ OAK_OBSERVATION = ObservationModel(loss="robust", noise_z2=0.03, fg_threshold=0.
 
 
 # None: the CLI defaults (the noise fitted from the recording): 12 of 13 frames
-# right (seed 0), one frame of one person counted as two; issue 13's target is 0.95.
-# The wrong frame is 243 (P(2) = 0.925): a second cylinder 0.47 m from the person,
+# right (seed 0); issue 13's target is 0.95.  The wrong frame is 278 (P(1) = 1: a
+# person at the edge of view the ground truth does not count).  It was 243
+# (P(2) = 0.925) before rjmcmc's hard core (RJMCMC_MODEL), now P(2) = 0.5: a second cylinder 0.47 m from the person,
 # where the foreground rises to 1.6 m (an arm, or stereo noise of sd 0.15 m at 3 m),
 # gains 570 nats of likelihood against 256 of distance prior.  Tempering the
 # likelihood does not remove it: tau = 0.1 counts 2 on 4 of the 4 one-person frames
