@@ -82,8 +82,7 @@ def realistic_xfail(figure):
         strict=False, reason=f"issue 13: {figure} on realistic data"))]
 
 
-@pytest.mark.parametrize("ideal", realistic_xfail(
-    "a person 0.113 m off (> 0.1; seed 7; 0.054 m with a 0.15 m body radius)"))
+@pytest.mark.parametrize("ideal", [True, False])
 def test_cold_start_detects_from_data_and_estimate_contents(ideal):
     scene, model, obs = sim_scene(7, 5, 1, ideal=ideal)
     est = MapEngine(model).fit(obs[0])
@@ -100,6 +99,26 @@ def test_cold_start_detects_from_data_and_estimate_contents(ideal):
                                      + est.terms["distance"])
 
 
+@pytest.mark.parametrize("seed", [0, 3])
+def test_girth_fit_tells_the_model_cylinder_from_articulated_bodies(seed):
+    """Issue 13: a cold start fits one body-radius factor for everyone
+    (``MapConfig.girths``): the model's own radius on its own cylinders (``ideal``),
+    a narrower body on articulated people (a negative control for each other), whose cylinder is wider than a torso; the
+    estimate reports the girth it drew with."""
+    picked = {}
+    for ideal in (True, False):
+        scene, model, obs = sim_scene(seed, 4, 1, ideal=ideal)
+        engine = MapEngine(model)
+        est = engine.fit(obs[0], 4)
+        assert np.all(est.girths == engine.girth)
+        picked[ideal] = engine.girth
+    # measured (seeds 0-3): 1.0 on every ideal frame, 0.9, 0.7, 0.7, 0.7 realistic
+    assert picked[True] == 1.0 and picked[False] < 1.0, picked
+    # without girths to try the engine draws the model's shape
+    plain = MapEngine(model, MapConfig(girths=None))
+    assert np.all(plain.fit(obs[0], 4).girths == 1.0) and plain.shape == model.shape
+
+
 def test_empty_scene():
     scene, model, obs = sim_scene(8, 0, 1)
     assert MapEngine(model).fit(obs[0]).n == 0
@@ -107,8 +126,8 @@ def test_empty_scene():
 
 
 @pytest.mark.parametrize("ideal", realistic_xfail(
-    "a person 0.172 m off with camera 1 dropped (> 0.15; seed 9; 0.154 m with a 0.15 m "
-    "body radius)"))
+    "a person 0.269 m off with camera 1 dropped (> 0.15; seed 9; 0.172 m before map "
+    "fitted the girth, which picks the model's radius here)"))
 def test_camera_dropout(ideal):
     scene, model, _ = sim_scene(9, 4, 1, ideal=ideal)
     depths = [d.astype(float) for d in scene.render(0).depth]

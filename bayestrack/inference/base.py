@@ -98,7 +98,9 @@ class FrameEstimate:
     otherwise).  ``model_heights`` (n,), where set, are the state's heights: the
     heights of the model's shape the engine fitted, which :func:`report_statures`
     replaced by the measured statures in ``heights`` (:attr:`state` keeps them, so
-    a warm start goes on from the fit).
+    a warm start goes on from the fit).  ``girths`` (n,), where set, are the factors
+    of the model's body radius the engine drew each person with (map and batch fit
+    one for everyone, :meth:`~bayestrack.inference.map_engine.MapEngine.fit_girth`).
 
     Parameters
     ----------
@@ -126,6 +128,8 @@ class FrameEstimate:
         The sampled part, for sampling engines.
     model_heights : numpy.ndarray, shape (n,), optional
         The fitted shape heights, where ``heights`` are measured statures.
+    girths : numpy.ndarray, shape (n,), optional
+        The body-radius factors each person was drawn with.
     """
 
     frame: int
@@ -141,6 +145,7 @@ class FrameEstimate:
     height_sd: np.ndarray | None = None
     posterior: Posterior | None = None
     model_heights: np.ndarray | None = None
+    girths: np.ndarray | None = None
 
     def __post_init__(self):
         self.positions = np.asarray(self.positions, dtype=np.float64).reshape(-1, 2)
@@ -154,6 +159,8 @@ class FrameEstimate:
             self.height_sd = np.asarray(self.height_sd, dtype=np.float64).reshape(n)
         if self.model_heights is not None:
             self.model_heights = np.asarray(self.model_heights, dtype=np.float64).reshape(n)
+        if self.girths is not None:
+            self.girths = np.asarray(self.girths, dtype=np.float64).reshape(n)
 
     @property
     def n(self) -> int:
@@ -177,7 +184,7 @@ class FrameEstimate:
         return replace(self, positions=self.positions[keep], ids=self.ids[keep],
                        covariances=self.covariances[keep], scores=self.scores[keep],
                        heights=pick(self.heights), height_sd=pick(self.height_sd),
-                       model_heights=pick(self.model_heights))
+                       model_heights=pick(self.model_heights), girths=pick(self.girths))
 
     @property
     def state(self) -> np.ndarray:

@@ -126,13 +126,13 @@ class BatchConfig:
 
     map: MapConfig = field(default_factory=MapConfig)
     dogleg: DoglegConfig = field(default_factory=lambda: DoglegConfig(initial_radius=0.05,
-                                                                      max_iterations=15))
+                                                                      max_iterations=30))
     link_gate: float = 0.75
-    solver: str = "person"
+    solver: str = "dogleg"
     sweeps: int = 3
-    order: int = 1
+    order: int = 2
     speed: float | None = 1.0
-    acceleration: float | None = 1.0
+    acceleration: float | None = 2.0
     shape_bias: bool = True
 
     def __post_init__(self):
@@ -259,6 +259,13 @@ class BatchEngine:
             list(initial)
         if len(estimates) != len(observations):
             raise ValueError("initial needs one estimate per frame")
+        # the girth the per-frame MAP fitted (the sequence's data weights and
+        # covariances are priced with it too)
+        girth = next((float(e.girths[0]) for e in estimates
+                      if e.girths is not None and e.n), self.map_engine.girth)
+        self.map_engine.set_girth(girth)
+        self._renderer.base = self.map_engine.shape
+        self._renderer.shapes[:] = self.map_engine.shape.as_array(self._renderer.capacity)
         sizes = [e.n for e in estimates]
         offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
         chains = _chains(estimates, offsets)

@@ -21,7 +21,7 @@ gate, new ids for the unmatched).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -86,6 +86,13 @@ class MapConfig:
     height reported is the measured stature
     (:func:`~bayestrack.inference.base.report_statures`), the fitted one the
     estimate's ``model_heights``.
+    ``girths``: the body-radius factors of the model's shape tried at every cold
+    start (:meth:`MapEngine.fit_girth`); the engine keeps the one of the highest
+    posterior for the frames that follow (None: the model's own radius).  The
+    cylinder is wider than an articulated torso: on realistic simulations the best
+    factor is 0.6-0.8 for adults and children alike, and the model's radius cost map
+    MOTP 0.038 against 0.023 m with a 0.15 m one (seeds 0-3, 4 people, 20 frames),
+    while on ``--ideal`` data (the model's own cylinders) the fit picks 1.
     Reported covariances are the Laplace ones widened for the person model's shape
     bias, each person's image worth ``effective_pixels`` independent pixels
     (:func:`~bayestrack.models.tempering.shape_bias_covariance`; None: the plain
@@ -123,6 +130,8 @@ class MapConfig:
         Joint dogleg iterations after the person solver.
     polish_radius : float, optional
         Their trust radius, metres.
+    girths : tuple of float or None, optional
+        Body-radius factors tried at a cold start.
     effective_pixels : float or None, optional
         Independent pixels a person's image is worth for the reported covariance.
     warm_start : bool, optional
@@ -149,6 +158,7 @@ class MapConfig:
     polish: int = 0
     polish_radius: float = 0.02
     heights: bool = True
+    girths: tuple[float, ...] | None = (0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
     effective_pixels: float | None = SHAPE_BIAS_PIXELS
     warm_start: bool = True
 
@@ -157,6 +167,9 @@ class MapConfig:
             raise ValueError("MapConfig.solver must be 'person' or 'dogleg'")
         if self.effective_pixels is not None and not self.effective_pixels > 0:
             raise ValueError("MapConfig.effective_pixels must be positive or None")
+        if self.girths is not None and (not len(self.girths) or
+                                        not all(g > 0 for g in self.girths)):
+            raise ValueError("MapConfig.girths must be positive factors or None")
 
     def n_levels(self, width: int) -> int:
         if self.levels is not None:
@@ -644,6 +657,10 @@ class MapEngine:
         self._observed: dict[int, Observation] = {}
         self._reference: float | None = None
         self._hessian = None  # (observation, positions, H) of the last full round
+        #: the fitted body-radius factor of the model's shape (:meth:`fit_girth`) and
+        #: the shape every renderer of the engine draws
+        self.girth = 1.0
+        self.shape = model.shape
         # occupancy weights points by depth^2, so evidence scales with focal length^2
         f2 = np.mean([c.K[0, 0] * c.K[1, 1] for c in model.rig.cameras])
         self._min_evidence = config.min_evidence * f2
@@ -654,12 +671,68 @@ class MapEngine:
         cap = m.prior.max_people + 1
         r = self._renderers.get(level)
         if r is None:
-            r = self._renderers[level] = SceneRenderer(m.pack, m.shape, cap)
+            r = self._renderers[level] = SceneRenderer(m.pack, self.shape, cap)
         if self._observed.get(level) is not obs:
             r.active[:] = False
             m.set_observation(r, obs)
             self._observed[level] = obs
         return r
+
+    def set_girth(self, factor: float) -> None:
+        """Draw everyone with the model's shape, its body radius times ``factor``.
+
+        Parameters
+        ----------
+        factor : float
+            The body-radius factor (1: the model's shape).
+        """
+        factor = float(factor)
+        if factor == self.girth:
+            return
+        self.girth = factor
+        base = self.model.shape
+        self.shape = base if factor == 1.0 else \
+            replace(base, body_radius=base.body_radius * factor)
+        for r in self._renderers.values():
+            r.base = self.shape
+            r.shapes[:] = self.shape.as_array(r.capacity)
+        self._observed.clear()  # re-render with the new shape at the next question
+        self._hessian = None
+
+    def fit_girth(self, X: np.ndarray, obs: Observation) -> np.ndarray:
+        """The girth of the highest posterior among ``MapConfig.girths``, from ``X``
+        refined at full resolution with each; the engine keeps it (:attr:`girth`).
+
+        One factor for everyone: the body's misfit is mostly the cylinder's
+        (articulated adults and children both fit best at 0.6-0.8 of the model's
+        radius), and one parameter fitted on everyone's pixels is stable from the
+        first frame on, where a person seen at an edge could not fix their own.
+
+        Parameters
+        ----------
+        X : numpy.ndarray
+            The people, (n, 2) or (n, 3) with heights, fitted with the current girth.
+        obs : Observation
+            The frame at full resolution.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``X`` refined with the girth chosen.
+        """
+        cfg = self.config
+        X = np.asarray(X, float)
+        if not cfg.girths or not len(X):
+            return X
+        best = (-np.inf, self.girth, X)
+        for factor in cfg.girths:
+            self.set_girth(factor)
+            Y = self.refine(X, obs, 0, cfg.warm_radius).x.reshape(X.shape)
+            lp = self.log_posterior(Y, obs)
+            if lp > best[0]:
+                best = (lp, factor, Y)
+        self.set_girth(best[1])
+        return best[2]
 
     def refine(self, X: np.ndarray, obs: Observation, level: int = 0,
                radius: float | None = None):
@@ -794,6 +867,9 @@ class MapEngine:
                 X = X[:, :2] if d == 2 else self._with_heights(X, obs)
             n_levels, radius = cfg.warm_levels, cfg.warm_radius
         else:
+            # every cold start fits the girth afresh from the model's shape, so a
+            # frame's estimate does not depend on the frames before it
+            self.set_girth(1.0)
             n_levels, radius = cfg.n_levels(self.model.rig.cameras[0].width), None
             X = occ.peaks(cfg.min_separation)
             if people is not None:
@@ -810,6 +886,8 @@ class MapEngine:
         if len(X):
             X, res = self._coarse_to_fine(X, levels, radius)
             iterations += res.iterations
+            if not warm:
+                X = self.fit_girth(X, obs)
         X, extra_it = self._adjust(X, obs, people, reference)
         return self.estimate(index, obs, X, iterations + extra_it, True)
 
@@ -944,7 +1022,7 @@ class MapEngine:
         est = FrameEstimate(index, X[:, :2], np.arange(len(X)), cov[:, :2, :2], scores,
                             cost=float(lik + m.prior_energy(X)), terms=terms,
                             iterations=iterations, converged=converged, heights=heights,
-                            height_sd=height_sd)
+                            height_sd=height_sd, girths=np.full(len(X), self.girth))
         return report_statures(est, m, obs)
 
     def track(self, frames, people: int | None = None):
