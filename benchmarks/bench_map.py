@@ -6,7 +6,9 @@ frame's time is the minimum over repeats.
 
 A walking crowd: each frame's people are the previous frame's moved by ~0.12 m
 (1.2 m/s at 10 fps) in a smoothly turning direction; the warm start is the previous
-frame's MAP moved on at its last velocity (what tracking does).
+frame's MAP moved on at its last velocity (what tracking does).  A cold start also
+fits the girth (``MapConfig.girths``), a warm one keeps it; the cold start without
+that fit is timed too.
 """
 from __future__ import annotations
 
@@ -100,7 +102,8 @@ def main(repeats: int = 3, seeds=(0, 1, 2)):
     }
     cold = MapEngine(model, MapConfig(levels=0))
     cold_pyr = MapEngine(model)
-    for e in (*engines.values(), cold, cold_pyr):  # compile
+    cold_plain = MapEngine(model, MapConfig(girths=None))
+    for e in (*engines.values(), cold, cold_pyr, cold_plain):  # compile
         e.fit(seqs[0][0][1], 10)
     load = os.getloadavg()[0]
     print("per-frame MAP, 10 people, 3 cameras at 376x240, one thread "
@@ -119,7 +122,8 @@ def main(repeats: int = 3, seeds=(0, 1, 2)):
               f"{np.median(it):.0f}; worst error per frame median {100 * np.median(e):.2f} cm, "
               f"frames with an error > 3 cm {100 * np.mean(e > 0.03):.1f}%")
     for name, engine in (("cold start, no pyramid", cold),
-                         ("cold start, pyramid", cold_pyr)):
+                         ("cold start, pyramid", cold_pyr),
+                         ("cold start, pyramid, no girth fit (girths=None)", cold_plain)):
         runs = [cold_run(engine, seq, repeats) for seq in seqs]
         t = np.concatenate([r[0] for r in runs])
         e = np.concatenate([r[1] for r in runs])
@@ -128,10 +132,13 @@ def main(repeats: int = 3, seeds=(0, 1, 2)):
               f"frame median {100 * np.median(e):.2f} cm, frames with an error > 3 cm "
               f"{100 * np.mean(e > 0.03):.1f}%")
     default = warm_med["warm, person steps, 1 level (default)"]
+    plain = "cold start, pyramid, no girth fit (girths=None)"
     print(f"  ratio cold (no pyramid) / warm default: "
           f"{warm_med['cold start, no pyramid'] / default:.1f}x; previous default / default: "
           f"{warm_med['warm, joint dogleg, no pyramid (previous default)'] / default:.1f}x "
-          f"(target warm <= 30 ms); load average {os.getloadavg()[0]:.1f} at end")
+          f"(target warm <= 30 ms); cold with / without the girth fit: "
+          f"{warm_med['cold start, pyramid'] / warm_med[plain]:.2f}x; load average "
+          f"{os.getloadavg()[0]:.1f} at end")
 
 
 if __name__ == "__main__":

@@ -92,6 +92,7 @@ MAP_CASES = [pytest.param(0, MAP_SPEC, id="0-map-model"),
 @pytest.mark.parametrize("seed, spec", MAP_CASES)
 def test_map_agrees_with_the_ensemble_mean(seed, spec, tmp_path):
     from bayestrack.inference import MapAdapter
+    from bayestrack.inference.map_engine import MapConfig
 
     rec = _recording(tmp_path, seed, 1 if spec is MAP_SPEC else 2, 1)
     people = len(rec.ground_truth().query(f"frame == {rec.frames[0]}"))
@@ -102,10 +103,12 @@ def test_map_agrees_with_the_ensemble_mean(seed, spec, tmp_path):
     est = next(iter(MapAdapter(model).detect(rec.frames, people=people)))
     e_mean, e_sd = _moments(ens.posterior.samples, est.state)
     assert np.all(np.abs(est.state - e_mean) < 3 * e_sd + MODE_FLOOR), (est.state - e_mean, e_sd)
-    # negative control: the map of another posterior (people 10 cm broader)
+    # negative control: the map of another posterior (people 10 cm broader; map's
+    # girth fit would find the people's own radius again, 0.7 of it)
     other = SceneModel.from_spec(rec, ModelSpec(PersonShape(body_radius=0.3),
                                                 spec.observation, spec.prior))
-    wrong = next(iter(MapAdapter(other).detect(rec.frames, people=people)))
+    wrong = next(iter(MapAdapter(other, MapConfig(girths=None)).detect(rec.frames,
+                                                                       people=people)))
     e_mean, e_sd = _moments(ens.posterior.samples, wrong.state)
     assert np.any(np.abs(wrong.state - e_mean) > 3 * e_sd + MODE_FLOOR)
 

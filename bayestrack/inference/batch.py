@@ -3,23 +3,24 @@
 The objective is the sum over frames of each frame's negative log-posterior (depth
 likelihood, box, distance and height priors), weighed by the frame's data weight
 ``w_t`` (below), plus the temporal prior ``gamma / (2 sigma^2) sum |D X|^2`` on each
-track's positions, ``D`` the first difference (velocity, the paper's; ``order`` 2:
-the second, acceleration).  Its Gauss-Newton normal equations are banded: a dense
+track's positions, ``D`` the second difference (acceleration, the default) or with
+``order`` 1 the first (velocity, the paper's).  Its Gauss-Newton normal equations are banded: a dense
 block per frame (the people of that frame interact through occlusion and the
 distance prior) coupled to the neighbouring frames only through the temporal term.
 
 Two solvers (``BatchConfig.solver``):
 
-- ``"person"`` (default): block coordinate descent.  Sweeping over the frames, each
+- ``"person"``: block coordinate descent.  Sweeping over the frames, each
   frame's people take one-person Gauss-Newton steps (:meth:`FrameProblem.descend`)
   with the temporal terms to their positions in the other frames held fixed; those
   terms add up to one quadratic per person (a tether), and each step is accepted on
   its own when it lowers the whole sequence objective.
-- ``"dogleg"``: the banded normal equations assembled as a ``scipy.sparse`` matrix,
-  solved by sparse LU, one dogleg on the whole sequence.  A joint step over all
-  people of all frames is accepted or rejected as a whole; with the paper's
-  unweighted likelihood some person's part of it almost always fails on
-  pixel-quantised depth and it returns its starting point.
+- ``"dogleg"`` (default): the banded normal equations assembled as a
+  ``scipy.sparse`` matrix, solved by sparse LU, one dogleg on the whole sequence.
+  A joint step over all people of all frames is accepted or rejected as a whole;
+  with the paper's unweighted likelihood some person's part of it almost always
+  fails on pixel-quantised depth and it returns its starting point, while with the
+  data weights (below) it converges (``test_default_joint_dogleg_converges``).
 
 The data weight.  The likelihood counts every pixel as an independent measurement, a
 curvature of 1e7-1e8 per square metre for one person at 188x120 (a posterior sd of
@@ -41,22 +42,28 @@ covariance, widened per person) plus the temporal prior's curvature.
 
 The temporal prior's scale: ``gamma / (2 sigma^2) |D X|^2`` is a random walk of the
 difference, whose sd per axis and frame is :attr:`BatchEngine.step_sd`
-``= sigma / sqrt(gamma)``; by default it comes from ``BatchConfig.speed`` (1 m/s,
-indoor walking: ``speed / fps`` metres per frame) or, with ``order`` 2,
-``BatchConfig.acceleration`` (``acceleration / fps^2``), through
+``= sigma / sqrt(gamma)``; by default the difference is the acceleration (``order``
+2) with ``BatchConfig.acceleration`` (2 m/s^2: ``acceleration / fps^2`` metres per
+frame squared), or with ``order`` 1 the velocity with ``BatchConfig.speed`` (1 m/s,
+indoor walking: ``speed / fps``), through
 :func:`~bayestrack.models.priors.temporal_gamma`; ``None`` takes the prior's
 ``gamma`` (the paper's 0.01: a step sd of 0.5 m).
 
 Measured (realistic simulation: articulated walkers, furniture, sensor noise; 4
-people, 20 frames, 188x120; seeds 0-3; ``tests/test_batch_engine.py``): MOTP
-0.0257, 0.0667, 0.0223, 0.0314 m per-frame map, 0.0254, 0.0538, 0.0201, 0.0311 m
-batch (pooled 0.89 of map's), no identity switches either way.  Stronger priors do
-worse (step sd 0.05 m: 1.08, 0.86, 1.00, 0.98 of map's; 0.03 m: 1.16 to 0.85): the
-per-frame errors are correlated over frames (lag-one correlation 0.4-0.8, the gait
-and heading), so there is little high-frequency jitter to average out, and a
-stronger pull drags a track at its ends and turns.  ``order`` 2 with the dogleg
-solver (1 m/s^2): 0.92, 0.92, 0.70, 0.98 (pooled 0.90); the person solver stalls on
-it.  ``benchmarks/bench_batch.py``: the time per frame does not grow with the
+people, 20 frames, 188x120; seeds 0-3; ``tests/test_batch_engine.py``), batch
+started from map's per-frame estimates, both with the fitted girth
+(:meth:`~bayestrack.inference.map_engine.MapEngine.fit_girth`): MOTP 0.0205,
+0.0330, 0.0099, 0.0162 m per-frame map; the default (acceleration, joint dogleg)
+0.90, 0.67, 0.72, 0.86 of map's (pooled 0.77), no identity switches either way; on
+seeds 4-7 with 5 people, not used to choose it, 0.96, 0.76, 0.86, 0.89 (pooled
+0.91).  A walker's velocity is smooth while its per-frame errors are correlated
+over frames (lag-one correlation 0.4 after the girth fit, the gait and heading), so
+a velocity random walk has little to average: ``order`` 1 at 1 m/s gave pooled
+0.97 (seeds 0-3), at 0.5 and 0.3 m/s 1.07 and 1.18 (a stronger pull drags a track
+at its ends and turns); ``order`` 2 at 1 m/s^2 0.80, at 0.5 m/s^2 1.12.  The person
+solver stalled on the acceleration prior (measured before the girth fit), hence the
+dogleg on the whole sequence.
+``benchmarks/bench_batch.py``: the time per frame does not grow with the
 sequence's length.
 
 Identities: the sequence is initialised by per-frame MAP (:class:`MapEngine`, warm
@@ -94,10 +101,11 @@ class BatchConfig:
     ``link_gate`` metres for linking frames into tracks, and the joint refinement:
     ``solver`` ``"person"`` (block coordinate descent: ``sweeps`` passes over the
     frames, each person's step in a frame taken with its temporal terms to the
-    neighbouring frames, see :meth:`BatchEngine.fit`) or ``"dogleg"`` (one dogleg on
-    the whole sequence with ``dogleg``, a small initial radius: it starts next to the
-    per-frame optima).  The temporal prior is on velocity (``order`` 1, the paper's)
-    or acceleration (2), with the step sd of a ``speed`` (m/s) or an ``acceleration``
+    neighbouring frames, see :meth:`BatchEngine.fit`) or ``"dogleg"`` (the default:
+    one dogleg on the whole sequence with ``dogleg``, a small initial radius: it
+    starts next to the per-frame optima).  The temporal prior is on velocity
+    (``order`` 1, the paper's) or acceleration (2, the default; see the module
+    docstring for the measurements that chose it), with the step sd of a ``speed`` (m/s) or an ``acceleration``
     (m/s^2) at the rig's fps (None: the model prior's ``gamma``); ``shape_bias``
     weighs each frame by its data weight (:meth:`BatchEngine.data_weights`; the
     paper's form without).
