@@ -15,7 +15,8 @@ from bayestrack.sim import SimulationConfig, simulate
 METHODS = ("map", "batch", "rjmcmc", "ensemble", "pf", "pointcloud")
 _RJ = {"n_chains": 1, "burn_in": 60, "warm_burn_in": 30, "n_draws": 10, "thin": 1}
 # Few steps and particles, by the command line's own --set, so the matrix stays fast.
-_FAST = {"map": {"engine.dogleg.max_iterations": 5}, "batch": {"engine.sweeps": 1},
+_FAST = {"map": {"engine.dogleg.max_iterations": 5},
+         "batch": {"engine.dogleg.max_iterations": 5},
          "rjmcmc": {f"engine.{k}": v for k, v in _RJ.items()},
          "ensemble": {"engine.sampler.burn_in": 20, "engine.sampler.n_steps": 20,
                       **{f"engine.count.{k}": v for k, v in _RJ.items()}},
