@@ -704,9 +704,13 @@ class MapEngine:
         refined at full resolution with each; the engine keeps it (:attr:`girth`).
 
         One factor for everyone: the body's misfit is mostly the cylinder's
-        (articulated adults and children both fit best at 0.6-0.8 of the model's
+        (articulated adults and children both fit best at 0.6-0.9 of the model's
         radius), and one parameter fitted on everyone's pixels is stable from the
-        first frame on, where a person seen at an edge could not fix their own.
+        first frame on, where a person seen at an edge could not fix their own.  The
+        search climbs from the current girth to its neighbours in ``girths`` while
+        the posterior rises (measured unimodal over the factors on every frame
+        tried), so the model's own cylinders cost one refinement more than a plain
+        cold start.
 
         Parameters
         ----------
@@ -724,15 +728,26 @@ class MapEngine:
         X = np.asarray(X, float)
         if not cfg.girths or not len(X):
             return X
-        best = (-np.inf, self.girth, X)
-        for factor in cfg.girths:
-            self.set_girth(factor)
-            Y = self.refine(X, obs, 0, cfg.warm_radius).x.reshape(X.shape)
-            lp = self.log_posterior(Y, obs)
-            if lp > best[0]:
-                best = (lp, factor, Y)
-        self.set_girth(best[1])
-        return best[2]
+        factors = sorted(set(float(g) for g in cfg.girths) | {self.girth})
+        start = factors.index(self.girth)
+        scores = {start: (self.log_posterior(X, obs), X)}
+
+        def score(i):
+            if i not in scores:
+                self.set_girth(factors[i])
+                Y = self.refine(X, obs, 0, cfg.warm_radius).x.reshape(X.shape)
+                scores[i] = (self.log_posterior(Y, obs), Y)
+            return scores[i][0]
+
+        best = start
+        for step in (-1, 1):
+            i = best
+            while 0 <= i + step < len(factors) and score(i + step) > score(best):
+                i = best = i + step
+            if best != start:
+                break  # it climbed one way: the other way falls (unimodal)
+        self.set_girth(factors[best])
+        return scores[best][1]
 
     def refine(self, X: np.ndarray, obs: Observation, level: int = 0,
                radius: float | None = None):
