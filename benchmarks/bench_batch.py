@@ -6,15 +6,17 @@ longest length; each run fits its first T frames with the count known.  The tabl
 gives, per T, the time per frame of the whole fit, of its per-frame MAP
 initialisation and of the joint refinement (the rest), each as a ratio to the
 shortest sequence's, all measured in the same run.  The sequence objective's normal
-equations are banded and the person solver sweeps the frames, so the time per frame
+equations are banded (the default joint dogleg factorises them by sparse LU; the
+person solver sweeps the frames), so the time per frame
 should not grow with T (ratio about 1, or below: the first frame's cold start, a
 full pyramid from the occupancy peaks, is shared by fewer frames in a short
 sequence).  Run with NUMBA_NUM_THREADS=1; the machine may be shared, so each time is
 the minimum over ``--repeats``.
 
-Measured (seed 0, 4 people, --repeats 3, a shared machine): ms per frame 350, 259,
-163, 214 at T = 5, 10, 20, 40 (ratios 1.00, 0.74, 0.47, 0.61); the joint refinement
-alone 188, 129, 53, 126 (1.00, 0.69, 0.28, 0.67).
+Measured (seed 0, 4 people, --repeats 1, a shared machine; the default joint dogleg
+on the acceleration prior, the initialisation with map's girth fit): ms per frame
+382, 342, 309, 221 at T = 5, 10, 20, 40 (ratios 1.00, 0.90, 0.81, 0.58); the joint
+refinement alone 117, 118, 110, 49 (1.00, 1.00, 0.94, 0.42).
 
     python benchmarks/bench_batch.py [--lengths 5 10 20 40] [--people 4] [--repeats 2]
 """
