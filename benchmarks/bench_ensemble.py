@@ -1,30 +1,34 @@
-"""Effective samples per second and calibration of the ``ensemble`` engine (issue 21):
-the blocked sampler against the joint one it replaced as the default, measured in the
-same run, with emcee-style moves compared.
+"""Speed, convergence and calibration of ``track --method ensemble`` with the command
+line's defaults (issues 21 and 14), against map and the joint sampler in the same run.
 
 Scene: a realistic simulation (articulated people, furniture, depth noise) of 5
-people seen by 3 cameras, one frame per seed; the posterior is the ``ensemble``
-method's (the counting model, heights in the state) or map's (``map``: the Gaussian loss
-the shape-bias factor was calibrated on), at the engine's sampling level.
+people seen by 3 cameras, one frame per seed, the count left to the engine (map's, as
+on the command line).  Runs, each the ensemble method's settings with the ``--set``
+keys shown:
 
-- **joint** (the engine before): emcee on the whole configuration, walkers in the
-  Laplace ball, batched likelihoods, the autocorrelation stop
-  (``EnsembleTrackConfig(scheme="joint")``), its likelihood untempered;
-- **blocked** (the default): person by person, each person's likelihood tempered by
-  its shape-bias factor (:func:`~bayestrack.inference.ensemble.sample_blocked`), one
-  row per ``BLOCK_MOVES`` entry;
-- **blocked-untempered**: the same sampler without the tempering, the coverage's
-  negative control (its ellipses must not cover).
+- **default**: the method's defaults (map's model, the blocked sampler tempered by
+  map's shape-bias factor, likelihood and prior);
+- **level 0** (``engine.level=0``): sampled at full resolution instead of the
+  automatic pyramid level;
+- **untempered** (``engine.effective_pixels=None``): the coverage's negative control
+  (its ellipses must not cover);
+- **joint** (``engine.scheme=joint``): emcee on the whole configuration, the sampler
+  before, on the same model;
+- **before** (``model.observation.loss=robust model.prior.beta=1.0``, the ``auto``
+  scheme then joint): what ``track --method ensemble`` ran before this change.
 
-Reported per run: seconds per frame (sampling only, map excluded), the smallest
-effective sample size over the coordinates, ESS per second and its ratio to "joint"
-of the same seed, the largest distance of a posterior mean to map's estimate, and,
-pooled over the seeds, the 50 % and 90 % ellipse coverage of the true positions.
+Reported per run: seconds per frame (the whole engine, map's fit included) and their
+ratio to map's in the same run, the smallest effective sample size over the
+coordinates, ESS per second and its ratio to "joint" of the same seed, the distance
+of each posterior mean to map's estimate (the reference the walkers started at), and
+per coordinate (x, y, height) the largest |mean - map| in centimetres and in posterior
+sds; pooled over the seeds, the 50 % and 90 % ellipse coverage of the true positions.
 
-    NUMBA_NUM_THREADS=1 python benchmarks/bench_ensemble.py [seeds] [WIDTHxHEIGHT] \
-        [joint seeds] [counting|map]
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_ensemble.py [seeds] [WIDTHxHEIGHT] \\
+        [joint seeds] [runs]
 
-``joint seeds`` (default: all) limits the slow joint runs to the first few seeds.
+``joint seeds`` (default: all) limits the slow joint runs ("joint", "before") to the
+first few seeds; ``runs`` is a comma-separated subset of the names above.
 """
 from __future__ import annotations
 
@@ -32,111 +36,107 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from bayestrack.eval import ellipse_coverage
-from bayestrack.inference.ensemble import (BLOCK_MOVES, EnsembleAdapter, EnsembleConfig,
-                                           EnsembleTrackConfig, laplace_covariance,
-                                           sample_blocked, sample_positions)
-from bayestrack.inference.map_engine import MapEngine
 from bayestrack.io import load_recording
-from bayestrack.models import COUNTING_MODEL, ModelSpec, SceneModel
-from bayestrack.settings import apply_settings
+from bayestrack.methods import get_method
 from bayestrack.sim import SimulationConfig, simulate
 
-
-#: the posteriors: the ensemble method's (counting model, robust loss) and map's
-#: (ModelSpec's defaults, the Gaussian loss the shape-bias factor was calibrated on)
-SPECS = {"counting": apply_settings(ModelSpec(), COUNTING_MODEL.items()), "map": ModelSpec()}
-
-
-def scene(seed: int, root: Path, size=(188, 120), spec: str = "counting"):
-    path = root / f"rec{seed}"
-    simulate(path, SimulationConfig(people=5, frames=1, rgb=False, size=size), rng=seed)
-    rec = load_recording(path)
-    return rec, SceneModel.from_spec(rec, SPECS[spec])
+#: each run's ``--set`` keys on top of the ensemble method's defaults
+RUNS = {"default": {}, "level 0": {"engine.level": 0},
+        "untempered": {"engine.effective_pixels": None},
+        "joint": {"engine.scheme": "joint"},
+        "before": {"model.observation.loss": "robust", "model.prior.beta": 1.0}}
+SLOW = ("joint", "before")
 
 
-def joint(model, frame, X, seed):
-    adapter = EnsembleAdapter(model, EnsembleTrackConfig(scheme="joint"), rng=seed)
-    lm, lo = adapter.level_problem(frame)
+def timed(method, rec, frame, settings, seed):
+    """``(seconds, estimate)`` of one frame with ``settings``, the count the engine's."""
+    engine = method.build(rec, settings, rng=seed)
     t = time.perf_counter()
-    cov = laplace_covariance(lm, lo, X)
-    res = sample_positions(lm, lo, X, adapter.config.sampler, seed, cov=cov)
-    return time.perf_counter() - t, res
+    est = next(iter(engine.run([frame])))
+    return time.perf_counter() - t, est
 
 
-def blocked(model, mapper, frame, est, seed, move, effective_pixels="default"):
-    cfg = EnsembleTrackConfig(sampler=EnsembleConfig(block_move=move), scheme="blocked")
-    if effective_pixels != "default":
-        cfg = replace(cfg, effective_pixels=effective_pixels)
-    adapter = EnsembleAdapter(model, cfg, rng=seed)
-    lm, lo = adapter.level_problem(frame)
-    t = time.perf_counter()
-    cov, factors = adapter._blocked_tempering(mapper, frame, est.state, est)
-    res = sample_blocked(lm, lo, est.state, cov, factors, cfg.sampler, seed, reach=cfg.reach)
-    return time.perf_counter() - t, res
-
-
-def truth_errors(rec, frame, mean):
+def truth_errors(rec, frame, positions):
     gt = rec.ground_truth()
     truth = gt[gt.frame == frame][["x", "y"]].to_numpy()
-    i, j = linear_sum_assignment(np.linalg.norm(truth[:, None] - mean[None, :, :2], axis=2))
-    return truth[i] - mean[j, :2], j
+    i, j = linear_sum_assignment(np.linalg.norm(truth[:, None] - positions[None], axis=2))
+    return truth[i] - positions[j], j
 
 
-def main(seeds, size=(188, 120), joint_seeds=None, spec="counting"):
+def main(seeds, size=(188, 120), joint_seeds=None, runs=tuple(RUNS)):
+    ens, mapm = get_method("ensemble"), get_method("map")
     rows = []
     pooled = defaultdict(lambda: ([], []))
     joint_seeds = seeds if joint_seeds is None else seeds[:joint_seeds]
     with tempfile.TemporaryDirectory() as tmp:
         for seed in seeds:
-            rec, model = scene(seed, Path(tmp), size, spec)
+            path = Path(tmp) / f"rec{seed}"
+            simulate(path, SimulationConfig(people=5, frames=1, rgb=False, size=size), rng=seed)
+            rec = load_recording(path)
             frame = rec.frames[0]
-            mapper = MapEngine(model)
-            est = mapper.fit(frame, people=5)
             if seed == seeds[0]:  # numba's compilation (or cache load) is not timed
-                lm, lo = EnsembleAdapter(model).level_problem(frame)
-                sample_blocked(lm, lo, est.state, np.tile(np.eye(3) * 1e-3, (5, 1, 1)), None,
-                               EnsembleConfig(min_ess=None, burn_in=1, n_steps=1), seed)
-            runs = {}
-            if seed in joint_seeds:
-                runs["joint"] = joint(model, frame, est.state, seed)
-            for move in BLOCK_MOVES:
-                runs[f"blocked {move}"] = blocked(model, mapper, frame, est, seed, move)
-            runs["blocked-untempered"] = blocked(model, mapper, frame, est, seed, "de", None)
-            base = runs["joint"][1].min_ess / runs["joint"][0] if "joint" in runs else np.nan
-            for name, (secs, res) in runs.items():
-                ess_s = res.min_ess / secs
-                off = np.max(np.hypot(*(res.mean[:, :2] - est.positions).T))
-                e, j = truth_errors(rec, frame, res.mean)
+                timed(ens, rec, frame, ens.settings(**{"engine.sampler.min_ess": None,
+                                                        "engine.sampler.burn_in": 2,
+                                                        "engine.sampler.n_steps": 2}), seed)
+            map_secs, map_est = timed(mapm, rec, frame, mapm.default_settings(), seed)
+            e, j = truth_errors(rec, frame, map_est.positions)
+            pooled["map"][0].append(e)
+            pooled["map"][1].append(map_est.covariances[j])
+            for name in runs:
+                if name in SLOW and seed not in joint_seeds:
+                    continue
+                secs, est = timed(ens, rec, frame, ens.settings(**RUNS[name]), seed)
+                res = est.posterior.result
+                sd = np.sqrt(np.einsum("nii->ni", res.cov))
+                off = np.abs(res.mean - res.reference)
+                dist = np.hypot(*off[:, :2].T)
+                e, j = truth_errors(rec, frame, est.positions)
                 pooled[name][0].append(e)
-                pooled[name][1].append(res.cov[j, :2, :2])
-                rows.append((seed, name, secs, res.min_ess, ess_s, ess_s / base, off))
-                print(f"seed {seed} {name:>20}: {secs:6.2f} s  steps {res.steps:5d}  "
-                      f"min ESS {res.min_ess:7.1f}  ESS/s {ess_s:8.2f}  x{ess_s / base:7.1f}  "
-                      f"acceptance {res.acceptance:.2f}  |mean - map| <= {100 * off:.1f} cm",
+                pooled[name][1].append(est.covariances[j])
+                rows.append(dict(seed=seed, name=name, secs=secs, ratio_map=secs / map_secs,
+                                 ess=res.min_ess, ess_s=res.min_ess / secs,
+                                 dist=dist, off=off, off_sd=off / sd, mc=sd / np.sqrt(res.ess),
+                                 n=len(res.mean), steps=res.steps))
+                print(f"seed {seed} {name:>10}: n {len(res.mean)} {secs:6.2f} s "
+                      f"({secs / map_secs:5.0f} x map's {map_secs:.2f} s)  steps {res.steps:5d}  "
+                      f"min ESS {res.min_ess:6.1f}  ESS/s {res.min_ess / secs:7.2f}  "
+                      f"|mean - map| median {100 * np.median(dist):.1f} max "
+                      f"{100 * dist.max():.1f} cm; per x, y, h max "
+                      f"{np.round(100 * off.max(axis=0), 1)} cm = "
+                      f"{np.round((off / sd).max(axis=0), 2)} sd; MC error "
+                      f"{np.round(100 * np.median(sd / np.sqrt(res.ess), axis=0), 2)} cm",
                       flush=True)
-    print("\nmedian over seeds, coverage pooled:")
+    print("\nmedian over seeds (|mean - map| over people), coverage pooled:")
     for name in pooled:
-        sel = [r for r in rows if r[1] == name]
         cov = ellipse_coverage(np.concatenate(pooled[name][0]), np.concatenate(pooled[name][1]))
-        print(f"{name:>20}: {np.median([r[2] for r in sel]):6.2f} s/frame  "
-              f"min ESS {np.median([r[3] for r in sel]):7.1f}  "
-              f"ESS/s {np.median([r[4] for r in sel]):8.2f}  "
-              f"ratio x{np.median([r[5] for r in sel if np.isfinite(r[5])] or [np.nan]):.1f}  "
-              f"|mean - map| median {100 * np.median([r[6] for r in sel]):.1f} cm  "
-              f"coverage 50 % {cov['ellipse_coverage_50']:.2f} 90 % "
-              f"{cov['ellipse_coverage_90']:.2f} ({cov['num_calibration_pairs']} people)"
-              f"  NEES {cov['mean_nees']:.2f}")
+        sel = [r for r in rows if r["name"] == name]
+        line = ""
+        if sel:
+            base = {r["seed"]: r["ess_s"] for r in rows if r["name"] == "joint"}
+            ratio = [r["ess_s"] / base[r["seed"]] for r in sel if r["seed"] in base]
+            dist = np.concatenate([r["dist"] for r in sel])
+            off_sd = np.concatenate([r["off_sd"] for r in sel])
+            line = (f"{np.median([r['secs'] for r in sel]):6.2f} s/frame "
+                    f"({np.median([r['ratio_map'] for r in sel]):.0f} x map)  "
+                    f"min ESS {min(r['ess'] for r in sel):6.1f}-{max(r['ess'] for r in sel):6.1f}  "
+                    f"ESS/s x{np.median(ratio) if ratio else np.nan:.1f} joint  "
+                    f"|mean - map| median {100 * np.median(dist):.1f} cm, "
+                    f"{np.mean(dist < 0.01):.2f} within 1 cm, max {100 * dist.max():.1f} cm; "
+                    f"median |mean - map| / sd per x, y, h "
+                    f"{np.round(np.median(off_sd, axis=0), 2)}  ")
+        print(f"{name:>10}: {line}coverage 50 % {cov['ellipse_coverage_50']:.2f} 90 % "
+              f"{cov['ellipse_coverage_90']:.2f} ({cov['num_calibration_pairs']} people)  "
+              f"NEES {cov['mean_nees']:.2f}", flush=True)
 
 
 if __name__ == "__main__":
     main([int(s) for s in sys.argv[1].split(",")] if len(sys.argv) > 1 else [0, 1, 2],
          tuple(int(v) for v in sys.argv[2].split("x")) if len(sys.argv) > 2 else (188, 120),
          int(sys.argv[3]) if len(sys.argv) > 3 else None,
-         sys.argv[4] if len(sys.argv) > 4 else "counting")
+         tuple(sys.argv[4].split(",")) if len(sys.argv) > 4 else tuple(RUNS))

@@ -17,8 +17,7 @@ _RJ = {"n_chains": 1, "burn_in": 60, "warm_burn_in": 30, "n_draws": 10, "thin": 
 # Few steps and particles, by the command line's own --set, so the matrix stays fast.
 _FAST = {"map": {"engine.dogleg.max_iterations": 5}, "batch": {"engine.sweeps": 1},
          "rjmcmc": {f"engine.{k}": v for k, v in _RJ.items()},
-         "ensemble": {"engine.sampler.burn_in": 20, "engine.sampler.n_steps": 20,
-                      **{f"engine.count.{k}": v for k, v in _RJ.items()}},
+         "ensemble": {"engine.sampler.burn_in": 20, "engine.sampler.n_steps": 20},
          "pf": {"engine.filter.n_particles": 16},
          # Three frames at 10 fps: a track must be confirmed within them to be reported.
          "pointcloud": {"engine.manager.confirm_time": 0.1}}

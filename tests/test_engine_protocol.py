@@ -19,9 +19,7 @@ FAST = {
     "batch": {"engine.sweeps": 1},
     "rjmcmc": {"engine.n_chains": 2, "engine.burn_in": 300, "engine.warm_burn_in": 100,
                "engine.n_draws": 20, "engine.thin": 2},
-    "ensemble": {"engine.count.n_chains": 2, "engine.count.burn_in": 300,
-                 "engine.count.n_draws": 10, "engine.sampler.burn_in": 20,
-                 "engine.sampler.n_steps": 20},
+    "ensemble": {"engine.sampler.burn_in": 20, "engine.sampler.n_steps": 20},
     "pf": {"engine.n_particles": 16},
 }
 README = Path(__file__).resolve().parent.parent / "README.md"

@@ -10,7 +10,7 @@ from bayestrack.geometry import Area, Rig
 from bayestrack.inference.ensemble import (MOVES, EnsembleConfig, align_samples,
                                            credible_ellipse, initial_walkers, sample_ensemble,
                                            sample_positions)
-from bayestrack.models import ObservationModel, PersonShape, SceneModel
+from bayestrack.models import ObservationModel, PersonShape, SceneModel, ScenePrior
 from bayestrack.render import render_depth
 
 from conftest import make_camera
@@ -190,12 +190,19 @@ def _tempered_scene(seed):
 
 
 def test_walker_scenes_costs_stay_those_of_a_full_render():
-    """After blocked sweeps each walker's running cost is a fresh render's."""
+    """After blocked sweeps each walker's running cost is a fresh render's, and its
+    running prior energy, tempered per person (a pair's term by the larger factor), the
+    model's prior energy with each term so divided."""
     from bayestrack.inference.ensemble_kernels import WalkerScenes
 
     model, obs, X = _tempered_scene(0)
+    # people 0.5 m apart at most, so that the distance terms count
+    model = SceneModel(model.rig, observation=model.observation_model,
+                       prior=ScenePrior(beta=1.0, delta=1.0))
     rng = np.random.default_rng(0)
-    scenes = WalkerScenes(model, obs, X + rng.normal(0, [0.03, 0.03, 0.05], (6, 2, 3)))
+    factors = np.array([3.0, 40.0])
+    scenes = WalkerScenes(model, obs, X + rng.normal(0, [0.03, 0.03, 0.05], (6, 2, 3)),
+                          factors)
     lo, hi = X - 0.3, X + 0.3
     for _ in range(20):
         q = scenes.states[rng.permutation(6)[:3]] + rng.normal(0, 0.02, (3, 2, 3))
@@ -203,22 +210,32 @@ def test_walker_scenes_costs_stay_those_of_a_full_render():
     assert scenes.accepted.sum() > 0
     r = model.renderer(obs, capacity=2)
     for w in range(6):
-        assert scenes.cost[w] == pytest.approx(r.set_people(scenes.states[w]), abs=1e-6)
+        S = scenes.states[w]
+        assert scenes.cost[w] == pytest.approx(r.set_people(S), abs=1e-6)
+        own = [model.prior_energy(S[k:k + 1]) for k in range(2)]
+        pair = model.prior_energy(S) - sum(own)
+        assert abs(pair) > 1e-3  # the distance term is in play
+        want = own[0] / 3.0 + own[1] / 40.0 + pair / 40.0
+        assert scenes.prior_energy[w] == pytest.approx(want, rel=1e-9, abs=1e-9)
 
 
 @pytest.mark.slow  # ~15-35 s each (the joint sampler's chains)
 @pytest.mark.parametrize("seed, move", [(0, "de"), (1, "stretch-de")])
 def test_blocked_sampler_against_the_joint_one(seed, move):
     """Person by person (Metropolis within Gibbs) and emcee on the whole configuration
-    sample one posterior (a likelihood tempered 200 times, so that it is centimetres
-    wide and smooth): means within 4 Monte-Carlo errors, sds within 25 %.  Negative
+    sample one posterior (likelihood and prior tempered 200 times, so that it is
+    centimetres wide and smooth): means within 4 Monte-Carlo errors, sds within 25 %.  Negative
     control: untempered, the blocked sampler's sds are far narrower."""
-    from bayestrack.inference.ensemble import sample_blocked, tempered
+    from bayestrack.inference.ensemble import sample_blocked
+
+    from bayestrack.inference.ensemble import batch_log_posterior, sample_ensemble
 
     model, obs, X = _tempered_scene(seed)
     f = 200.0
-    joint = sample_positions(model, tempered(obs, 1 / f), X,
-                             EnsembleConfig(min_ess=300, n_steps=2000, move="de"), rng=seed)
+    log_post = batch_log_posterior(model, obs, len(X))  # the whole posterior tempered
+    joint = sample_ensemble(lambda S: log_post(S) / f, X,
+                            EnsembleConfig(min_ess=300, n_steps=2000, move="de"), rng=seed,
+                            vectorize=True)
     # centred where the mass is, as map's estimate would be: the truncation at 5 sd
     # is then in the tails
     cov = np.stack([np.diag(np.diag(c)) for c in joint.cov])

@@ -32,10 +32,10 @@ def test_dotted_keys_reach_the_dataclasses():
     assert s.engine.dogleg.initial_radius == 0.2 and s.engine.solver == "dogleg"
     assert get_method("rjmcmc").settings([("engine.n_chains", 3)]).engine.n_chains == 3
     # a key may skip levels where the rest names one field only
-    ens = get_method("ensemble").settings([("engine.n_chains", 3), ("n_steps", 7)])
-    assert ens.engine.count.n_chains == 3 and ens.engine.sampler.n_steps == 7
-    with pytest.raises(UsageError, match="engine.sampler.burn_in.*engine.count.burn_in"):
-        get_method("ensemble").settings([("engine.burn_in", 10)])
+    ens = get_method("ensemble").settings([("engine.max_iterations", 3), ("n_steps", 7)])
+    assert ens.engine.map.dogleg.max_iterations == 3 and ens.engine.sampler.n_steps == 7
+    with pytest.raises(UsageError, match="engine.map.dogleg.xtol.*engine.map.xtol"):
+        get_method("ensemble").settings([("engine.xtol", 1e-3)])
 
 
 def test_every_field_of_the_model_classes_is_a_key():
@@ -150,17 +150,17 @@ def test_config_output_round_trips_through_config(name, tmp_path, capsys):
 
 
 def test_model_defaults_are_declared_and_shown(capsys):
-    """One posterior per run: map and batch share the common model; rjmcmc and
-    ensemble share the declared counting one, pf its own (``PF_MODEL``); the table's
-    ``model`` column shows each method's differences."""
+    """One posterior per run: map, batch and ensemble share the common model; rjmcmc
+    declares the counting one, pf its own (``PF_MODEL``); the table's ``model`` column
+    shows each method's differences."""
     from bayestrack.inference.particle import PF_MODEL
 
     common = ModelSpec()
     assert get_method("map").default_settings().model == common
     assert get_method("batch").default_settings().model == common
+    assert get_method("ensemble").default_settings().model == common
     counting = get_method("rjmcmc").default_settings()
-    assert counting.model == get_method("ensemble").default_settings().model == \
-        apply_settings(common, COUNTING_MODEL.items())
+    assert counting.model == apply_settings(common, COUNTING_MODEL.items())
     assert get_method("pf").default_settings().model == apply_settings(common, PF_MODEL.items())
     assert counting.model.observation.loss == "robust" and counting.model.prior.beta == 1.0
     cols = settings_columns(get_method("rjmcmc"), counting)

@@ -33,13 +33,11 @@ import numpy as np
 from bayestrack.inference.base import (FrameEstimate, Linker, Posterior, link,
                                        report_statures)
 from bayestrack.inference.map_engine import MapConfig, MapEngine, ScenePyramid
-from bayestrack.inference.rjmcmc import RJMCMC, RJMCMCConfig
 from bayestrack.inference.samples import align_samples, aligned_covariances
 from bayestrack.methods import Method, register
 from bayestrack.models.observation import Observation
 from bayestrack.models.priors import box_residuals
 from bayestrack.models.scene import auto_level
-from bayestrack.models.spec import COUNTING_MODEL
 from bayestrack.models.tempering import SHAPE_BIAS_PIXELS, shape_bias_factor
 from bayestrack.random import as_generator
 from bayestrack.tracking.motion import ConstantVelocityModel
@@ -536,8 +534,13 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
     turn, in every walker, by one of emcee's moves (``config.move``) on that person's
     coordinates alone, its partners the other walkers' same person, priced against
     the walker's own other people (:class:`~bayestrack.inference.ensemble_kernels.WalkerScenes`:
-    only the pixels the person covers are re-rendered).  Each person's likelihood is
-    tempered by ``factors`` (:func:`person_tempering`).
+    only the pixels the person covers are re-rendered).  Each person's posterior terms
+    are tempered by ``factors``: its likelihood (:func:`person_tempering`) and its prior
+    terms (a pair's distance term by the larger factor of the two), so that the
+    posterior sampled is the untempered one to the power ``1 / factor`` where the
+    people are apart: its mode stays the untempered posterior's (map's estimate), and
+    its Laplace covariance is map's shape-bias one, whose Hessian holds the prior's
+    curvature as well as the pixels'.
 
     Each person stays within ``reach`` of its standard deviations (``cov``) of
     ``init`` (a prior truncated far in the tails: it bounds the pixels a person can
@@ -557,7 +560,7 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
         (n, d, d) per-person covariances (e.g. map's): the initial walkers' shape and
         the reach's unit.
     factors : np.ndarray, optional
-        (n,) likelihood tempering of each person (default: none).
+        (n,) tempering of each person's likelihood and prior terms (default: none).
     config : EnsembleConfig, optional
         Walkers, move and stopping rule (``n_walkers`` default ``max(16, 2 d + 2)``).
     rng : numpy.random.Generator, int or None, optional
@@ -601,7 +604,7 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
     # strictly inside the truncation, where the chain can start
     X = np.clip(X, lo + 1e-3 * half, hi - 1e-3 * half)
 
-    scenes = WalkerScenes(model, obs, X)
+    scenes = WalkerScenes(model, obs, X, factors)
     kinds = BLOCK_MOVES[config.block_move]
     g0 = 2.38 / np.sqrt(2 * d)  # ter Braak's DE scale for the block's d coordinates
     # the independence proposal: a t around init, T_SCALE times cov's sd (the sampled
@@ -614,7 +617,7 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
         e = Y - init
         return -0.5 * (T_DOF + d) * np.log1p(np.einsum("hni,nij,hnj->hn", e, t_prec, e) /
                                               T_DOF)
-    chain, costs = [], []
+    chain, energies = [], []
     rows, blocks = np.arange(W), np.arange(n)[None]
 
     def sweep():
@@ -641,7 +644,7 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
                 q = own + gamma * (partner - other)
             scenes.sweep(sel, q, log_factor, np.log(rng.random((h, n))), lo, hi)
         chain.append(scenes.states.reshape(W, -1).copy())
-        costs.append(scenes.cost.copy())
+        energies.append(scenes.cost + scenes.prior_energy)
 
     def run(sweeps):
         for _ in range(sweeps):
@@ -665,9 +668,12 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
     if config.min_ess is None or not np.all(np.isfinite(tau)):
         tau = _autocorr(full[burn:]) if kept > 1 else np.full(n * d, np.nan)
     samples = full[burn::config.thin].reshape(-1, n, d)
-    # the priors of the kept draws in one call (not one per sweep)
-    lp = batch_log_prior(model, samples) - scenes.empty_cost - \
-        np.asarray(costs)[burn::config.thin].ravel()
+    # the tempered posterior's energy, less the count prior and the position prior's
+    # normaliser (constant at a fixed count): untempered, model.log_posterior
+    prior = model.prior
+    constant = prior.log_count_prior(n) - \
+        n * prior.log_position_normaliser(model.area, model.observation_model.energy_scale)
+    lp = constant - scenes.empty_cost - np.asarray(energies)[burn::config.thin].ravel()
     return EnsembleResult(init, samples, samples.mean(axis=0), aligned_covariances(samples),
                           float(scenes.accepted.mean() / len(full)), lp, tau.reshape(n, d),
                           (W * kept / tau).reshape(n, d), len(full), burn, converged,
@@ -751,10 +757,9 @@ def batch_log_posterior(model, obs, n: int) -> Callable[[np.ndarray], np.ndarray
 class EnsembleTrackConfig:
     """Settings of the ``ensemble`` method.
 
-    ``sampler`` is emcee's (:class:`EnsembleConfig`); ``count`` the RJMCMC run that
-    picks the count when ``people`` is not given; ``map`` the MAP engine whose
-    estimate (and its Laplace covariance) the walkers start around; ``link_gate``
-    (metres) links frames into tracks.
+    ``sampler`` is emcee's (:class:`EnsembleConfig`); ``map`` the MAP engine whose
+    estimate (its count when ``people`` is not given, and its covariance) the walkers
+    start around; ``link_gate`` (metres) links frames into tracks.
 
     ``level`` is the pyramid level the walkers are evaluated at (``None``: the first
     at which every camera is at most ``max_width`` pixels wide,
@@ -766,9 +771,10 @@ class EnsembleTrackConfig:
 
     ``tempering`` is the likelihood temperature of the position posterior per pixel
     of the sampling level (``None``: the model's :attr:`ObservationModel.tempering
-    <bayestrack.models.ObservationModel.tempering>` of full-resolution pixels, so the
-    ensemble samples the posterior ``rjmcmc`` does).  What was measured with it on
-    realistic simulations is in the user guide's ensemble page.
+    <bayestrack.models.ObservationModel.tempering>` of full-resolution pixels: the
+    posterior map maximises).  It is the joint scheme's; the blocked one tempers each
+    person by its shape-bias factor instead.  What was measured with it on realistic
+    simulations is in the user guide's ensemble page.
 
     ``motion`` moves the previous frame's walkers to the next frame (a warm start):
     its prediction starts the MAP, and the walkers keep their spread, widened by the
@@ -778,10 +784,8 @@ class EnsembleTrackConfig:
     ----------
     sampler : EnsembleConfig, optional
         emcee's settings.
-    count : bayestrack.inference.rjmcmc.RJMCMCConfig, optional
-        The RJMCMC run that picks the count.
     map : bayestrack.inference.map_engine.MapConfig, optional
-        The MAP engine's settings.
+        The MAP engine's settings (the reference, and the count when not given).
     link_gate : float, optional
         The linking gate, metres.
     level : int or None, optional
@@ -798,16 +802,15 @@ class EnsembleTrackConfig:
         Person by person (:func:`sample_blocked`) or emcee on the whole configuration
         (:func:`sample_positions`, the engine before); ``"auto"``: :meth:`scheme_for`.
     effective_pixels : float or None, optional
-        The blocked scheme's shape-bias tempering: each person's likelihood divided by
-        :func:`~bayestrack.models.tempering.shape_bias_factor` of its pixels with this
-        ``n_eff`` (default map's, so that the sampled posterior is the one whose
-        Laplace approximation map reports; None: untempered).
+        The blocked scheme's shape-bias tempering: each person's likelihood and prior
+        terms divided by :func:`~bayestrack.models.tempering.shape_bias_factor` of its
+        pixels with this ``n_eff`` (default map's, so that the sampled posterior is the
+        one whose Laplace approximation map reports; None: untempered).
     reach : float, optional
         The blocked scheme's truncation, in standard deviations of map's covariance.
     """
 
     sampler: EnsembleConfig = field(default_factory=EnsembleConfig)
-    count: RJMCMCConfig = field(default_factory=RJMCMCConfig)
     map: MapConfig = field(default_factory=MapConfig)
     link_gate: float = 0.75
     level: int | None = None
@@ -824,6 +827,8 @@ class EnsembleTrackConfig:
             raise ValueError("EnsembleTrackConfig.tempering must be in (0, 1]")
         if self.scheme not in ("auto", "blocked", "joint"):
             raise ValueError("EnsembleTrackConfig.scheme must be 'auto', 'blocked' or 'joint'")
+        if self.effective_pixels is not None and not self.effective_pixels > 0:
+            raise ValueError("EnsembleTrackConfig.effective_pixels must be positive or None")
 
     def scheme_for(self, model) -> str:
         """The scheme run on ``model``: ``scheme``, or with ``"auto"`` the blocked one
@@ -844,8 +849,6 @@ class EnsembleTrackConfig:
         if self.scheme != "auto":
             return self.scheme
         return "blocked" if model.observation_model.loss == "gaussian" else "joint"
-        if self.effective_pixels is not None and not self.effective_pixels > 0:
-            raise ValueError("EnsembleTrackConfig.effective_pixels must be positive or None")
 
 
 def tempered(obs, factor: float):
@@ -902,16 +905,21 @@ def laplace_covariance(model, obs, X: np.ndarray, damping: float = 1e-9) -> np.n
 class EnsembleAdapter:
     """The ``ensemble`` method's :class:`~bayestrack.inference.base.Engine`.
 
-    Per frame: the count is ``people`` when given, otherwise the RJMCMC count mode;
-    the MAP at that count (:class:`~bayestrack.inference.map_engine.MapEngine`,
-    warm-started from the motion model's prediction) is the reference; the walkers
+    Per frame: the MAP (:class:`~bayestrack.inference.map_engine.MapEngine`, at
+    ``people`` when given, else at the count it finds; warm-started from the motion
+    model's prediction) is the reference and fixes the count; the walkers
     start in a ball around it scaled by its Laplace covariance (first frame, a change
     of count) or from the previous frame's walkers moved by the motion model, and
     emcee runs until every coordinate has ``sampler.min_ess`` effective samples.
     Each person's estimate is the posterior mean with its covariance, linked into
-    tracks by :class:`~bayestrack.inference.base.Linker`.  The model is the counting
-    methods' (:data:`~bayestrack.models.spec.COUNTING_MODEL`): the same posterior as
-    ``rjmcmc``, so their answers compare.
+    tracks by :class:`~bayestrack.inference.base.Linker`.
+
+    The model is :class:`~bayestrack.models.spec.ModelSpec`'s defaults, map's (the
+    Gaussian loss): one posterior, of which map reports the mode and its calibrated
+    covariance and the ensemble the samples (the blocked scheme, tempered by map's
+    shape-bias factor, its mean within a Monte-Carlo error or so of map's estimate).
+    On the counting methods' robust loss the shape-bias factor is not calibrated and
+    ``"auto"`` falls back to the joint sampler (the user guide's ensemble page).
 
     Parameters
     ----------
@@ -920,7 +928,7 @@ class EnsembleAdapter:
     config : EnsembleTrackConfig, optional
         The settings.
     rng : numpy.random.Generator, int or None, optional
-        The generator of the count chains and the walkers.
+        The generator of the walkers.
     """
 
     def __init__(self, model, config: EnsembleTrackConfig = EnsembleTrackConfig(), rng=None):
@@ -983,8 +991,7 @@ class EnsembleAdapter:
     def run(self, frames, people: int | None = None):
         model, cfg = self.model, self.config
         linker = Linker(cfg.link_gate, max_gap=2)
-        rj_rng, ens_rng = self.rng.spawn(2)
-        sampler = RJMCMC(model, cfg.count, rj_rng) if people is None else None
+        ens_rng = self.rng
         heights = cfg.map.heights
         mapper = MapEngine(model, cfg.map)
         scheme = cfg.scheme_for(model)
@@ -992,21 +999,18 @@ class EnsembleAdapter:
         velocity = None
         fps = model.rig.fps or 10.0
         for f in frames:
-            count = people
-            if sampler is not None:
-                count = len(sampler.run_frame(f).map_positions)
             _, mean, last = previous
             dt = 1.0 / fps
             if last is not None and not isinstance(f, Observation):
                 dt = max(abs(int(f) - int(last)), 1) / fps
             predicted = None
-            if mean is not None and cfg.warm and len(mean) == count:
+            if mean is not None and cfg.warm and people in (None, len(mean)):
                 predicted = mean.copy()
                 if velocity is not None and velocity.shape == (len(mean), 2):
                     F = cfg.motion.transition_matrix(dt)
                     xv = np.column_stack([mean[:, :2], velocity]) @ F.T
                     predicted[:, :2] = xv[:, :2]
-            est = mapper.fit(f, people=count, init=predicted)
+            est = mapper.fit(f, people=people, init=predicted)
             X = est.state if heights else est.positions
             lm, lo = self.level_problem(f)
             start = None
@@ -1045,7 +1049,7 @@ class EnsembleAdapter:
                               height_sd=height_sd, posterior=posterior), model, f)
 
 
-METHOD = register(Method("ensemble", "emcee ensemble sampler of positions at a fixed count "
-                                     "(--people N, or the rjmcmc count mode)",
-                         engine=EnsembleAdapter, config=EnsembleTrackConfig,
-                         model_defaults=COUNTING_MODEL))
+METHOD = register(Method("ensemble", "the posterior of positions and heights at a fixed "
+                                     "count (--people N, or map's), sampled around map's "
+                                     "estimate",
+                         engine=EnsembleAdapter, config=EnsembleTrackConfig))

@@ -27,7 +27,8 @@ from bayestrack.models.priors import person_prior_energy
 from bayestrack.models.shape import shapes_for_heights
 from bayestrack.render import kernels
 
-__all__ = ["batch_costs", "BatchLikelihood", "block_sweep", "reach_boxes", "WalkerScenes"]
+__all__ = ["batch_costs", "BatchLikelihood", "SceneBuffers", "block_sweep", "reach_boxes",
+           "WalkerScenes"]
 
 
 @njit(cache=True, parallel=True)
@@ -70,6 +71,50 @@ def _bind_frame(target, model, obs) -> None:
                                             target.loss, target.kappa, target.ecost)
 
 
+class SceneBuffers:
+    """Renderer buffers of many scenes of ``n`` people on one camera pack, one set per
+    entry of a leading axis (a thread of :class:`BatchLikelihood`, a walker of
+    :class:`WalkerScenes`): slots ``positions`` (L, m, 2), ``shapes`` (L, m, 3),
+    ``active`` (L, m; the first ``n`` set), ``bboxes`` (L, C, m, 4) and the pixel
+    buffers ``depth``, ``ids``, ``pcost`` (L, P) and ``drawn_rows`` (L, C, H, 2) of
+    :func:`~bayestrack.render.kernels.render`, each set cleared to the empty scene
+    (``m = max(n, 1)``).
+
+    Parameters
+    ----------
+    pack : bayestrack.render.pack.CameraPack
+        The cameras.
+    n : int
+        People per scene.
+    lead : int
+        Scenes (L).
+    empty, ecost : np.ndarray
+        (P,) the empty scene's depth and per-pixel costs (:func:`_bind_frame`).
+    """
+
+    def __init__(self, pack, n: int, lead: int, empty: np.ndarray, ecost: np.ndarray):
+        P, C = pack.n_pixels, len(pack)
+        H = max(c.height for c in pack.cameras)
+        m = max(n, 1)
+        self.positions = np.zeros((lead, m, 2))
+        self.shapes = np.zeros((lead, m, 3))
+        self.active = np.zeros((lead, m), dtype=np.bool_)
+        self.active[:, :n] = True
+        self.bboxes = np.zeros((lead, C, m, 4), dtype=np.int64)
+        self.depth = np.zeros((lead, P))
+        self.ids = np.full((lead, P), -1, dtype=np.int32)
+        self.pcost = np.zeros((lead, P))
+        self.drawn_rows = np.zeros((lead, C, H, 2), dtype=np.int64)
+        for i in range(lead):
+            kernels.clear(empty, ecost, self.depth[i], self.ids[i], self.pcost[i],
+                          self.drawn_rows[i])
+
+    def arrays(self) -> tuple:
+        """The buffers in the kernels' order (``positions`` ... ``drawn_rows``)."""
+        return (self.positions, self.shapes, self.active, self.bboxes, self.depth,
+                self.ids, self.pcost, self.drawn_rows)
+
+
 class BatchLikelihood:
     """Log-likelihoods of many configurations of ``n`` people on one observation.
 
@@ -87,24 +132,9 @@ class BatchLikelihood:
 
     def __init__(self, model, obs, n: int, threads: int | None = None):
         _bind_frame(self, model, obs)
-        pack = self.pack
         self.n = n
         T = max(1, min(threads or get_num_threads(), get_num_threads()))
-        P, C = pack.n_pixels, len(pack)
-        H = max(c.height for c in pack.cameras)
-        m = max(n, 1)
-        self._positions = np.zeros((T, m, 2))
-        self._shapes = np.zeros((T, m, 3))
-        self._active = np.zeros((T, m), dtype=np.bool_)
-        self._active[:, :n] = True
-        self._bboxes = np.zeros((T, C, m, 4), dtype=np.int64)
-        self._depth = np.zeros((T, P))
-        self._ids = np.full((T, P), -1, dtype=np.int32)
-        self._pcost = np.zeros((T, P))
-        self._drawn_rows = np.zeros((T, C, H, 2), dtype=np.int64)
-        for t in range(T):
-            kernels.clear(self.empty, self.ecost, self._depth[t], self._ids[t],
-                          self._pcost[t], self._drawn_rows[t])
+        self._buffers = SceneBuffers(self.pack, n, T, self.empty, self.ecost)
 
     def costs(self, states: np.ndarray) -> np.ndarray:
         """(W,) negative log-likelihoods relative to the empty scene of ``states``
@@ -126,8 +156,7 @@ class BatchLikelihood:
         p = self.pack
         batch_costs(p.ray_xyz, p.basis, p.row_planes, p.centers, p.proj, p.dims, positions,
                     np.ascontiguousarray(shapes), self.obs, self.empty, self.weight, self.loss,
-                    self.kappa, self.ecost, self._positions, self._shapes, self._active,
-                    self._bboxes, self._depth, self._ids, self._pcost, self._drawn_rows, out)
+                    self.kappa, self.ecost, *self._buffers.arrays(), out)
         return out
 
     def log_likelihoods(self, states: np.ndarray) -> np.ndarray:
@@ -136,30 +165,66 @@ class BatchLikelihood:
 
 
 @njit(cache=True)
+def tempered_person_energy(row, k, X, factors, prior_params, height_params):
+    """The prior energy of the terms involving person ``k`` of ``X`` (n, d) were it at
+    ``row`` (d,), tempered as its likelihood is: its own terms (box, height) divided by
+    ``factors[k]``, each pair's distance term by the larger factor of the two (as a pixel
+    both can cover is, :func:`~bayestrack.inference.ensemble.person_tempering`), so that
+    the whole posterior, not the likelihood alone, is tempered, and its mode stays
+    map's.  Built from :func:`~bayestrack.models.priors.person_prior_energy` (a pair's
+    term is that of the person with the other alone, less its own terms)."""
+    own = person_prior_energy(row, X[:0], prior_params, height_params)
+    e = own / factors[k]
+    if prior_params[5] != 0.0:  # beta: the distance terms
+        for j in range(X.shape[0]):
+            if j != k:
+                pair = person_prior_energy(row, X[j:j + 1], prior_params, height_params) - own
+                if pair != 0.0:
+                    e += pair / max(factors[k], factors[j])
+    return e
+
+
+@njit(cache=True)
+def tempered_prior_energy(X, factors, prior_params, height_params):
+    """The tempered prior energy of a whole configuration ``X`` (n, d)
+    (:func:`tempered_person_energy`: each person's own terms once, each pair once)."""
+    e = 0.0
+    empty = X[:0]
+    for k in range(X.shape[0]):
+        own = person_prior_energy(X[k], empty, prior_params, height_params)
+        e += own / factors[k]
+        if prior_params[5] != 0.0:
+            for j in range(k + 1, X.shape[0]):
+                pair = person_prior_energy(X[k], X[j:j + 1], prior_params, height_params) - own
+                e += pair / max(factors[k], factors[j])
+    return e
+
+
+@njit(cache=True)
 def block_sweep(ray_xyz, basis, row_planes, centers, proj, dims, walkers, proposals,
-                new_shapes, log_factor, log_u, lo, hi, prior_params, height_params, obs, empty,
-                weight, loss, kappa, states, positions, shapes, active, bboxes, depth, ids,
-                pcost, drawn_rows, new_bboxes, regions, row_ranges, scratch_depth, scratch_ids,
-                scratch_pcost, cost, accepted):
+                new_shapes, log_factor, log_u, lo, hi, factors, prior_params, height_params,
+                obs, empty, weight, loss, kappa, states, positions, shapes, active, bboxes,
+                depth, ids, pcost, drawn_rows, new_bboxes, regions, row_ranges, scratch_depth,
+                scratch_ids, scratch_pcost, cost, prior_energy, accepted):
     """One Metropolis-within-Gibbs pass over the people of each walker in ``walkers``
     (indices into the per-walker states ``states`` (W, n, d) and renderer buffers
     ``positions`` (W, m, 2) ... ``drawn_rows`` (W, C, H, 2)).
 
     Person ``k`` of walker ``walkers[i]`` proposes ``proposals[i, k]`` (shape row
     ``new_shapes[i, k]``), refused outside ``[lo[k], hi[k]]``; the change of its prior
-    terms (:func:`~bayestrack.models.priors.person_prior_energy`, with the walker's
+    terms tempered by ``factors`` (:func:`tempered_person_energy`, with the walker's
     other people as they are now) and the move's ``log_factor[i, k]`` with the uniform
     draw ``log_u[i, k]`` give the largest change of cost accepted, so
     :func:`~bayestrack.render.kernels.propose` re-renders only what the person covered
     or covers, against the walker's own other people, and stops early past it; an
-    accepted move is committed (``cost`` (W,) and ``accepted`` (W, n) updated).  The
+    accepted move is committed (``cost`` (W,), ``prior_energy`` (W,) and ``accepted``
+    (W, n) updated).  The
     scratch arrays are one renderer's.  Random numbers come in; none are drawn."""
     n = states.shape[1]
     d = states.shape[2]
     changed = np.zeros(1, dtype=np.int64)
     new_active = np.ones(1, dtype=np.bool_)
     xy = np.zeros((1, 2))
-    others = np.zeros((max(n - 1, 1), d))
     for i in range(walkers.shape[0]):
         w = walkers[i]
         for k in range(n):
@@ -170,17 +235,12 @@ def block_sweep(ray_xyz, basis, row_planes, centers, proj, dims, walkers, propos
                     inside = False
             if not inside:
                 continue
-            m = 0
-            for j in range(n):
-                if j != k:
-                    for c in range(d):
-                        others[m, c] = states[w, j, c]
-                    m += 1
-            e_new = person_prior_energy(q, others[:n - 1], prior_params, height_params)
+            e_new = tempered_person_energy(q, k, states[w], factors, prior_params,
+                                           height_params)
             if not np.isfinite(e_new):
                 continue
-            e_old = person_prior_energy(states[w, k], others[:n - 1], prior_params,
-                                        height_params)
+            e_old = tempered_person_energy(states[w, k], k, states[w], factors, prior_params,
+                                           height_params)
             limit = e_old - e_new + log_factor[i, k] - log_u[i, k]
             changed[0] = k
             xy[0, 0] = q[0]
@@ -199,6 +259,7 @@ def block_sweep(ray_xyz, basis, row_planes, centers, proj, dims, walkers, propos
                 for c in range(d):
                     states[w, k, c] = q[c]
                 cost[w] += delta
+                prior_energy[w] += e_new - e_old
                 accepted[w, k] += 1
 
 
@@ -220,7 +281,8 @@ class WalkerScenes:
     """One renderer state (z-buffer, ids, boxes) per walker, each walker a whole
     configuration of ``n`` people, for person-by-person (blocked) updates priced
     incrementally: a walker's move of one person re-renders only the pixels that
-    person covered or covers (:func:`move_slot`).
+    person covered or covers (:func:`~bayestrack.render.kernels.propose`).  The buffers
+    are a :class:`SceneBuffers` with one set per walker (``buffers``).
 
     Parameters
     ----------
@@ -231,49 +293,49 @@ class WalkerScenes:
     states : np.ndarray
         (W, n, d) initial walkers, rows ``x, y`` and, with d = 3, ``h`` (else the
         shape's height).
+    factors : np.ndarray, optional
+        (n,) each person's tempering of its prior terms, as its likelihood's
+        (:func:`~bayestrack.inference.ensemble.person_tempering`; default: none).
     """
 
-    def __init__(self, model, obs, states: np.ndarray):
+    def __init__(self, model, obs, states: np.ndarray, factors: np.ndarray | None = None):
         S = np.array(states, dtype=np.float64)
         W, n, d = S.shape
         #: (W, n, d) the walkers as they are
         self.states = S
         #: (W, n) accepted moves of each walker's people
         self.accepted = np.zeros((W, n), dtype=np.int64)
+        #: (n,) each person's tempering of its prior terms (:func:`tempered_person_energy`)
+        self.factors = np.ones(n) if factors is None else \
+            np.ascontiguousarray(factors, dtype=np.float64).reshape(n)
         self.prior_params = model.prior_params()
         _bind_frame(self, model, obs)
         pack = self.pack
         P, C = pack.n_pixels, len(pack)
         H = max(c.height for c in pack.cameras)
         m = max(n, 1)
-        self.positions = np.zeros((W, m, 2))
-        self.positions[:, :n] = S[:, :, :2]
-        self.shapes = np.zeros((W, m, 3))
-        self.shapes[:] = model.shape.as_array(m)[None]
+        self.buffers = b = SceneBuffers(pack, n, W, self.empty, self.ecost)
+        b.positions[:, :n] = S[:, :, :2]
+        b.shapes[:] = model.shape.as_array(m)[None]
         if d == 3:
-            self.shapes[:, :n] = self.shapes_for(S[:, :, 2].ravel()).reshape(W, n, 3)
-        self.active = np.zeros((W, m), dtype=np.bool_)
-        self.active[:, :n] = True
-        self.bboxes = np.zeros((W, C, m, 4), dtype=np.int64)
-        self.depth = np.zeros((W, P))
-        self.ids = np.full((W, P), -1, dtype=np.int32)
-        self.pcost = np.zeros((W, P))
-        self.drawn_rows = np.zeros((W, C, H, 2), dtype=np.int64)
+            b.shapes[:, :n] = self.shapes_for(S[:, :, 2].ravel()).reshape(W, n, 3)
         self._new_bboxes = np.zeros((C, m, 4), dtype=np.int64)
         self._regions = np.zeros((C, 4), dtype=np.int64)
         self._row_ranges = np.zeros((C, H, 2), dtype=np.int64)
         self._scratch = (np.zeros(P), np.full(P, -1, dtype=np.int32), np.zeros(P))
         #: (W,) each walker's negative log-likelihood relative to the empty scene
         self.cost = np.empty(W)
+        #: (W,) each walker's tempered prior energy (:func:`tempered_prior_energy`)
+        self.prior_energy = np.array([tempered_prior_energy(S[w], self.factors,
+                                                            *self.prior_params)
+                                      for w in range(W)])
         p = pack
         for w in range(W):
-            kernels.clear(self.empty, self.ecost, self.depth[w], self.ids[w], self.pcost[w],
-                          self.drawn_rows[w])
             self.cost[w] = kernels.render_cost(
                 p.ray_xyz, p.basis, p.row_planes, p.centers, p.proj, p.dims,
-                self.positions[w], self.shapes[w], self.active[w], self.bboxes[w], self.obs,
-                self.empty, self.weight, self.loss, self.kappa, self.ecost, self.depth[w],
-                self.ids[w], self.pcost[w], self.drawn_rows[w])
+                b.positions[w], b.shapes[w], b.active[w], b.bboxes[w], self.obs,
+                self.empty, self.weight, self.loss, self.kappa, self.ecost, b.depth[w],
+                b.ids[w], b.pcost[w], b.drawn_rows[w])
 
     def shapes_for(self, heights) -> np.ndarray:
         """Shape rows (k, 3) of people of ``heights`` (k,)."""
@@ -302,14 +364,14 @@ class WalkerScenes:
         if d == 3:
             new_shapes = self.shapes_for(q[:, :, 2].ravel()).reshape(k, n, 3)
         else:
-            new_shapes = np.broadcast_to(self.shapes[0, :n], (k, n, 3))
+            new_shapes = np.broadcast_to(self.buffers.shapes[0, :n], (k, n, 3))
         p = self.pack
         block_sweep(p.ray_xyz, p.basis, p.row_planes, p.centers, p.proj, p.dims,
                     np.ascontiguousarray(walkers, dtype=np.int64), q,
                     np.ascontiguousarray(new_shapes), np.ascontiguousarray(log_factor),
                     np.ascontiguousarray(log_u), np.ascontiguousarray(lo, dtype=np.float64),
-                    np.ascontiguousarray(hi, dtype=np.float64), *self.prior_params, self.obs,
-                    self.empty, self.weight, self.loss, self.kappa, self.states,
-                    self.positions, self.shapes, self.active, self.bboxes, self.depth,
-                    self.ids, self.pcost, self.drawn_rows, self._new_bboxes, self._regions,
-                    self._row_ranges, *self._scratch, self.cost, self.accepted)
+                    np.ascontiguousarray(hi, dtype=np.float64), self.factors,
+                    *self.prior_params, self.obs, self.empty, self.weight, self.loss,
+                    self.kappa, self.states, *self.buffers.arrays(), self._new_bboxes,
+                    self._regions, self._row_ranges, *self._scratch, self.cost,
+                    self.prior_energy, self.accepted)
