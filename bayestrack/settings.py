@@ -15,7 +15,8 @@ class's own checks run on the result; an unknown key, an ambiguous one or a bad 
 is a :class:`~bayestrack.errors.UsageError` naming the key.
 
 A key may leave out intermediate levels when what remains names one field only
-(``engine.n_chains`` for ``engine.count.n_chains`` of the ensemble method).
+(``engine.max_iterations`` for ``engine.map.dogleg.max_iterations`` of the ensemble
+method).
 """
 from __future__ import annotations
 

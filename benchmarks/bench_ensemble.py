@@ -22,7 +22,9 @@ ratio to map's in the same run, the smallest effective sample size over the
 coordinates, ESS per second and its ratio to "joint" of the same seed, the distance
 of each posterior mean to map's estimate (the reference the walkers started at), and
 per coordinate (x, y, height) the largest |mean - map| in centimetres and in posterior
-sds; pooled over the seeds, the 50 % and 90 % ellipse coverage of the true positions.
+sds; over the seeds, per coordinate, the median |mean - map|, |mode - map| (the
+marginal's peak) and mean - median, in sds, and, pooled, the 50 % and 90 % ellipse
+coverage of the true positions (map's too, its shape-bias covariance).
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_ensemble.py [seeds] [WIDTHxHEIGHT] \\
         [joint seeds] [runs]
@@ -40,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.stats import gaussian_kde
 
 from bayestrack.eval import ellipse_coverage
 from bayestrack.io import load_recording
@@ -67,6 +70,21 @@ def truth_errors(rec, frame, positions):
     truth = gt[gt.frame == frame][["x", "y"]].to_numpy()
     i, j = linear_sum_assignment(np.linalg.norm(truth[:, None] - positions[None], axis=2))
     return truth[i] - positions[j], j
+
+
+def marginal_modes(samples: np.ndarray) -> np.ndarray:
+    """(n, d) the mode of each coordinate's marginal (the peak of a Gaussian kernel
+    density, Scott's bandwidth) of (S, n, d) draws."""
+    out = np.empty(samples.shape[1:])
+    for k in range(samples.shape[1]):
+        for c in range(samples.shape[2]):
+            x = samples[:, k, c]
+            if np.ptp(x) == 0:
+                out[k, c] = x[0]
+                continue
+            grid = np.linspace(x.min(), x.max(), 512)
+            out[k, c] = grid[np.argmax(gaussian_kde(x)(grid))]
+    return out
 
 
 def main(seeds, size=(188, 120), joint_seeds=None, runs=tuple(RUNS)):
@@ -99,9 +117,12 @@ def main(seeds, size=(188, 120), joint_seeds=None, runs=tuple(RUNS)):
                 e, j = truth_errors(rec, frame, est.positions)
                 pooled[name][0].append(e)
                 pooled[name][1].append(est.covariances[j])
+                mode, median = marginal_modes(res.samples), np.median(res.samples, axis=0)
                 rows.append(dict(seed=seed, name=name, secs=secs, ratio_map=secs / map_secs,
                                  ess=res.min_ess, ess_s=res.min_ess / secs,
                                  dist=dist, off=off, off_sd=off / sd, mc=sd / np.sqrt(res.ess),
+                                 mode_sd=np.abs(mode - res.reference) / sd,
+                                 skew_sd=(res.mean - median) / sd,
                                  n=len(res.mean), steps=res.steps))
                 print(f"seed {seed} {name:>10}: n {len(res.mean)} {secs:6.2f} s "
                       f"({secs / map_secs:5.0f} x map's {map_secs:.2f} s)  steps {res.steps:5d}  "
@@ -128,8 +149,11 @@ def main(seeds, size=(188, 120), joint_seeds=None, runs=tuple(RUNS)):
                     f"ESS/s x{np.median(ratio) if ratio else np.nan:.1f} joint  "
                     f"|mean - map| median {100 * np.median(dist):.1f} cm, "
                     f"{np.mean(dist < 0.01):.2f} within 1 cm, max {100 * dist.max():.1f} cm; "
-                    f"median |mean - map| / sd per x, y, h "
-                    f"{np.round(np.median(off_sd, axis=0), 2)}  ")
+                    f"per x, y, h: median |mean - map| / sd "
+                    f"{np.round(np.median(off_sd, axis=0), 2)}, |mode - map| / sd "
+                    f"{np.round(np.median(np.concatenate([r['mode_sd'] for r in sel]), axis=0), 2)}"
+                    f", (mean - median) / sd "
+                    f"{np.round(np.median(np.concatenate([r['skew_sd'] for r in sel]), axis=0), 2)}  ")
         print(f"{name:>10}: {line}coverage 50 % {cov['ellipse_coverage_50']:.2f} 90 % "
               f"{cov['ellipse_coverage_90']:.2f} ({cov['num_calibration_pairs']} people)  "
               f"NEES {cov['mean_nees']:.2f}", flush=True)

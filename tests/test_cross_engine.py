@@ -5,6 +5,8 @@
   that (negative control);
 - map's estimate and the ensemble's mean agree within 3 sd plus a pixel-scale floor,
   with the same negative control;
+- with the defaults, map's estimate and covariance and the ensemble's samples describe
+  one posterior (means within a fraction of an sd, sds alike);
 - pf's filtered mean agrees with batch's within the filter's sd.
 """
 import numpy as np
@@ -108,6 +110,35 @@ def test_map_agrees_with_the_ensemble_mean(seed, spec, tmp_path):
     wrong = next(iter(MapAdapter(other).detect(rec.frames, people=people)))
     e_mean, e_sd = _moments(ens.posterior.samples, wrong.state)
     assert np.any(np.abs(wrong.state - e_mean) > 3 * e_sd + MODE_FLOOR)
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_map_and_the_default_ensemble_describe_one_posterior(seed, tmp_path):
+    """Issue 14's one posterior: with the defaults (map's model, each person tempered
+    by map's shape-bias factor, likelihood and prior) the ensemble samples the
+    posterior whose mode map reports and whose Laplace approximation is map's
+    covariance: on the model's own family its means within 0.6 sd of map's estimate,
+    its sds within 0.6-1.6 of map's.  Measured (seeds 0, 3; 2 people): means 0.0-0.4
+    sd off, sd ratios 0.78-1.09.  Negative control: untempered, the ensemble's sds are
+    under a quarter of map's (measured 0.01-0.11)."""
+    from bayestrack.inference import MapAdapter
+
+    rec = _recording(tmp_path, seed, 2, 1)
+    model = SceneModel.from_spec(rec, MAP_SPEC)
+    est = next(iter(MapAdapter(model).detect(rec.frames)))
+    map_sd = np.sqrt(np.einsum("nii->ni", est.covariances))
+    for cfg, ratio in ((EnsembleTrackConfig(), (0.6, 1.6)),
+                       (EnsembleTrackConfig(sampler=EnsembleConfig(min_ess=None, n_steps=100),
+                                            effective_pixels=None), (0.0, 0.25))):
+        ens = next(iter(EnsembleAdapter(model, cfg, rng=seed).run(rec.frames)))
+        res = ens.posterior.result
+        assert ens.n == est.n == 2 and np.array_equal(res.reference, est.state)
+        sd = np.sqrt(np.einsum("nii->ni", res.cov))
+        if cfg.effective_pixels is not None:
+            assert res.converged
+            assert np.all(np.abs(res.mean - est.state) < 0.6 * sd), (res.mean - est.state) / sd
+        assert np.all((ratio[0] < sd[:, :2] / map_sd) & (sd[:, :2] / map_sd < ratio[1])), \
+            sd[:, :2] / map_sd
 
 
 def _matched(a, b):

@@ -295,6 +295,10 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
                               sampler=EnsembleConfig(min_ess=None, n_steps=150),
                               effective_pixels=None))):
             est = next(iter(EnsembleAdapter(model, cfg, rng=seed).run(rec.frames, people=5)))
+            res = est.posterior.result
+            if name == "tempered":  # the mode is map's: its mean within a fraction of an sd
+                off = np.abs(res.mean - res.reference) / np.sqrt(np.einsum("nii->ni", res.cov))
+                assert np.all(off < 1.0), off
             i, j = linear_sum_assignment(np.linalg.norm(truth[:, None] - est.positions[None],
                                                         axis=2))
             pooled[name][0].append(truth[i] - est.positions[j])
