@@ -957,20 +957,22 @@ class EnsembleAdapter:
     def _blocked_tempering(self, mapper: MapEngine, frame, X: np.ndarray, est):
         """``(cov, factors)`` of the blocked scheme at map's estimate ``est`` (state
         ``X``): each person's :func:`~bayestrack.models.tempering.shape_bias_factor`
-        with ``effective_pixels``, and map's covariance (positions, height) re-widened
-        from map's factor to it (the Laplace approximation of the tempered posterior)."""
+        with ``effective_pixels``, and each person's block of map's covariance of the
+        state (positions and fitted height, :func:`laplace_covariance` at full
+        resolution times the factor: the Laplace approximation of the tempered
+        posterior).  Not ``est.height_sd``: that is the measured stature's
+        (:func:`~bayestrack.inference.base.report_statures`), not the fitted
+        height's."""
         n, d = X.shape
         if not n:
             return np.zeros((0, d, d)), np.zeros(0)
         tau = self.model.observation_model.tempering
-        pixels = mapper.person_pixels(self.model.frame(frame), X)
+        obs = self.model.frame(frame)
+        pixels = mapper.person_pixels(obs, X)
         factors = shape_bias_factor(pixels, self.config.effective_pixels, tau)
-        widen = factors / shape_bias_factor(pixels, mapper.config.effective_pixels, tau)
-        cov = np.zeros((n, d, d))
-        cov[:, :2, :2] = est.covariances
-        if d == 3:
-            cov[:, 2, 2] = est.height_sd ** 2
-        return cov * widen[:, None, None], factors
+        C = laplace_covariance(self.model, obs, X).reshape(n, d, n, d)
+        cov = C[np.arange(n), :, np.arange(n), :]
+        return cov * factors[:, None, None], factors
 
     def _warm_start(self, previous, X: np.ndarray, dt: float, rng) -> np.ndarray | None:
         """The previous frame's walkers (aligned, W x n x d) moved to ``X``: each
