@@ -143,6 +143,8 @@ def main(seeds, size=(188, 120), joint_seeds=None, runs=tuple(RUNS)):
             ratio = [r["ess_s"] / base[r["seed"]] for r in sel if r["seed"] in base]
             dist = np.concatenate([r["dist"] for r in sel])
             off_sd = np.concatenate([r["off_sd"] for r in sel])
+            mode_sd = np.concatenate([r["mode_sd"] for r in sel])
+            skew_sd = np.concatenate([r["skew_sd"] for r in sel])
             line = (f"{np.median([r['secs'] for r in sel]):6.2f} s/frame "
                     f"({np.median([r['ratio_map'] for r in sel]):.0f} x map)  "
                     f"min ESS {min(r['ess'] for r in sel):6.1f}-{max(r['ess'] for r in sel):6.1f}  "
@@ -151,9 +153,8 @@ def main(seeds, size=(188, 120), joint_seeds=None, runs=tuple(RUNS)):
                     f"{np.mean(dist < 0.01):.2f} within 1 cm, max {100 * dist.max():.1f} cm; "
                     f"per x, y, h: median |mean - map| / sd "
                     f"{np.round(np.median(off_sd, axis=0), 2)}, |mode - map| / sd "
-                    f"{np.round(np.median(np.concatenate([r['mode_sd'] for r in sel]), axis=0), 2)}"
-                    f", (mean - median) / sd "
-                    f"{np.round(np.median(np.concatenate([r['skew_sd'] for r in sel]), axis=0), 2)}  ")
+                    f"{np.round(np.median(mode_sd, axis=0), 2)}, (mean - median) / sd "
+                    f"{np.round(np.median(skew_sd, axis=0), 2)}  ")
         print(f"{name:>10}: {line}coverage 50 % {cov['ellipse_coverage_50']:.2f} 90 % "
               f"{cov['ellipse_coverage_90']:.2f} ({cov['num_calibration_pairs']} people)  "
               f"NEES {cov['mean_nees']:.2f}", flush=True)

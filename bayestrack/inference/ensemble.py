@@ -4,9 +4,11 @@
 Two schemes (:attr:`EnsembleTrackConfig.scheme`).  The blocked one
 (:func:`sample_blocked`) updates one person at a time in every walker (Metropolis
 within Gibbs with emcee-style ensemble moves on that person's coordinates), each
-person's likelihood tempered by map's shape-bias factor (:func:`person_tempering`), so
-that the sampled posterior is the one whose Laplace approximation map reports.  The
-joint one, described below, is emcee on the whole configuration.
+person's likelihood (:func:`person_tempering`) and prior terms tempered by map's
+shape-bias factor, so that the sampled posterior is the one whose mode and Laplace
+approximation map reports.  The joint one, described below, is emcee on the whole
+configuration.  The method's model is map's (the common defaults): one posterior,
+map's estimate and covariance and the ensemble's samples of it.
 
 Walkers start in a ball around the MAP shaped by its Laplace covariance
 (:func:`initial_walkers`, :func:`laplace_covariance`), or from the previous frame's
@@ -63,8 +65,8 @@ MOVES = ("stretch", "de", "de-snooker", "stretch-de")
 #: Weare's stretch, differential evolution (ter Braak 2006), a half-and-half mix
 #: (drawn per half-sweep), and DE half and half with independence proposals from a
 #: Student t around the reference (``laplace``: the covariance given, map's, is close
-#: to the posterior's, so its draws are often accepted and forget the chain's state).  Their measured effective samples per second: the user
-#: guide's ensemble page.
+#: to the posterior's, so its draws are often accepted and forget the chain's state).
+#: Their measured effective samples per second: the user guide's ensemble page.
 BLOCK_MOVES = {"de": ("de",), "stretch": ("stretch",), "stretch-de": ("stretch", "de"),
                "de-laplace": ("de", "laplace")}
 
