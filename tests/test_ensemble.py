@@ -332,3 +332,20 @@ def test_blocked_moves_agree(seed):
     mc = np.hypot(*(s / np.sqrt(r.ess) for s, r in zip(sd, runs)))
     assert np.all(np.abs(runs[0].mean - runs[1].mean) < 4 * mc)
     assert np.all(np.abs(sd[1] / sd[0] - 1) < 0.2), sd[1] / sd[0]
+
+
+def test_blocked_walkers_stay_in_the_height_prior_support():
+    """A person fitted near the height prior's lower end (0.9 m) with a reach below it:
+    the truncation is cut at the support, so no walker starts or moves where the
+    prior is zero (such a walker's energy is infinite and it never moves again:
+    measured ESS 31 against 1500 for the others, 376x240 seed 6)."""
+    from bayestrack.inference.ensemble import sample_blocked
+
+    model, obs, X = _tempered_scene(0)
+    X[1, 2] = 0.92
+    cov = np.tile(np.diag([0.01, 0.01, 0.05]) ** 2, (2, 1, 1))
+    res = sample_blocked(model, obs, X, cov, np.full(2, 200.0),
+                         EnsembleConfig(min_ess=None, burn_in=5, n_steps=30), rng=0)
+    assert np.all(res.samples[:, 1, 2] > model.prior.height.range[0])
+    assert np.all(np.isfinite(res.log_prob))
+    assert np.ptp(res.samples[:, 1, 2]) > 0.01  # the height moves

@@ -592,6 +592,9 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
     factors = np.ones(n) if factors is None else np.asarray(factors, float).reshape(n)
     half = np.maximum(reach * np.sqrt(np.maximum(np.einsum("nii->ni", cov), 0.0)), min_reach)
     lo, hi = init - half, init + half
+    if d == 3:  # within the height prior's support: a walker outside has no energy
+        h0, h1 = model.prior.height.range
+        lo[:, 2], hi[:, 2] = np.maximum(lo[:, 2], h0), np.minimum(hi[:, 2], h1)
     height = init[:, 2] + half[:, 2] if d == 3 else np.full(n, model.shape.height)
     obs = person_tempering(model, obs, np.column_stack([init[:, :2], height]),
                            half[:, :2].max(axis=1), factors)
@@ -774,8 +777,8 @@ class EnsembleTrackConfig:
     ``tempering`` is the likelihood temperature of the position posterior per pixel
     of the sampling level (``None``: the model's :attr:`ObservationModel.tempering
     <bayestrack.models.ObservationModel.tempering>` of full-resolution pixels: the
-    posterior map maximises).  It is the joint scheme's; the blocked one tempers each
-    person by its shape-bias factor instead.  What was measured with it on realistic
+    posterior map maximises).  The blocked scheme tempers each person by its
+    shape-bias factor on top of it.  What was measured with it on realistic
     simulations is in the user guide's ensemble page.
 
     ``motion`` moves the previous frame's walkers to the next frame (a warm start):
@@ -919,7 +922,8 @@ class EnsembleAdapter:
     The model is :class:`~bayestrack.models.spec.ModelSpec`'s defaults, map's (the
     Gaussian loss): one posterior, of which map reports the mode and its calibrated
     covariance and the ensemble the samples (the blocked scheme, tempered by map's
-    shape-bias factor, its mean within a Monte-Carlo error or so of map's estimate).
+    shape-bias factor, its means within a fraction of a posterior sd of map's
+    estimate: the user guide's ensemble page).
     On the counting methods' robust loss the shape-bias factor is not calibrated and
     ``"auto"`` falls back to the joint sampler (the user guide's ensemble page).
 
@@ -956,9 +960,9 @@ class EnsembleAdapter:
         return (self.pyramid.level_model(self.level),
                 tempered(self.pyramid.reduce(obs, self.level), self._factor))
 
-    def _blocked_tempering(self, mapper: MapEngine, frame, X: np.ndarray, est):
-        """``(cov, factors)`` of the blocked scheme at map's estimate ``est`` (state
-        ``X``): each person's :func:`~bayestrack.models.tempering.shape_bias_factor`
+    def _blocked_tempering(self, mapper: MapEngine, frame, X: np.ndarray):
+        """``(cov, factors)`` of the blocked scheme at map's estimate, the state ``X``
+        (n, d): each person's :func:`~bayestrack.models.tempering.shape_bias_factor`
         with ``effective_pixels``, and each person's block of map's covariance of the
         state (positions and fitted height, :func:`laplace_covariance` at full
         resolution times the factor: the Laplace approximation of the tempered
@@ -1021,7 +1025,7 @@ class EnsembleAdapter:
             if cfg.warm and last is not None:
                 start = self._warm_start(previous, X, dt, ens_rng)
             if scheme == "blocked":
-                cov, factors = self._blocked_tempering(mapper, f, X, est)
+                cov, factors = self._blocked_tempering(mapper, f, X)
                 res = sample_blocked(lm, lo, X, cov, factors, cfg.sampler, ens_rng,
                                      start=start, reach=cfg.reach)
             else:
