@@ -10,7 +10,7 @@ from bayestrack.geometry import Area, Rig
 from bayestrack.inference.ensemble import (MOVES, EnsembleConfig, align_samples,
                                            credible_ellipse, initial_walkers, sample_ensemble,
                                            sample_positions)
-from bayestrack.models import ObservationModel, PersonShape, SceneModel
+from bayestrack.models import ObservationModel, PersonShape, SceneModel, ScenePrior
 from bayestrack.render import render_depth
 
 from conftest import make_camera
@@ -190,12 +190,19 @@ def _tempered_scene(seed):
 
 
 def test_walker_scenes_costs_stay_those_of_a_full_render():
-    """After blocked sweeps each walker's running cost is a fresh render's."""
+    """After blocked sweeps each walker's running cost is a fresh render's, and its
+    running prior energy, tempered per person (a pair's term by the larger factor), the
+    model's prior energy with each term so divided."""
     from bayestrack.inference.ensemble_kernels import WalkerScenes
 
     model, obs, X = _tempered_scene(0)
+    # people 0.5 m apart at most, so that the distance terms count
+    model = SceneModel(model.rig, observation=model.observation_model,
+                       prior=ScenePrior(beta=1.0, delta=1.0))
     rng = np.random.default_rng(0)
-    scenes = WalkerScenes(model, obs, X + rng.normal(0, [0.03, 0.03, 0.05], (6, 2, 3)))
+    factors = np.array([3.0, 40.0])
+    scenes = WalkerScenes(model, obs, X + rng.normal(0, [0.03, 0.03, 0.05], (6, 2, 3)),
+                          factors)
     lo, hi = X - 0.3, X + 0.3
     for _ in range(20):
         q = scenes.states[rng.permutation(6)[:3]] + rng.normal(0, 0.02, (3, 2, 3))
@@ -203,22 +210,32 @@ def test_walker_scenes_costs_stay_those_of_a_full_render():
     assert scenes.accepted.sum() > 0
     r = model.renderer(obs, capacity=2)
     for w in range(6):
-        assert scenes.cost[w] == pytest.approx(r.set_people(scenes.states[w]), abs=1e-6)
+        S = scenes.states[w]
+        assert scenes.cost[w] == pytest.approx(r.set_people(S), abs=1e-6)
+        own = [model.prior_energy(S[k:k + 1]) for k in range(2)]
+        pair = model.prior_energy(S) - sum(own)
+        assert abs(pair) > 1e-3  # the distance term is in play
+        want = own[0] / 3.0 + own[1] / 40.0 + pair / 40.0
+        assert scenes.prior_energy[w] == pytest.approx(want, rel=1e-9, abs=1e-9)
 
 
 @pytest.mark.slow  # ~15-35 s each (the joint sampler's chains)
 @pytest.mark.parametrize("seed, move", [(0, "de"), (1, "stretch-de")])
 def test_blocked_sampler_against_the_joint_one(seed, move):
     """Person by person (Metropolis within Gibbs) and emcee on the whole configuration
-    sample one posterior (a likelihood tempered 200 times, so that it is centimetres
-    wide and smooth): means within 4 Monte-Carlo errors, sds within 25 %.  Negative
+    sample one posterior (likelihood and prior tempered 200 times, so that it is
+    centimetres wide and smooth): means within 4 Monte-Carlo errors, sds within 25 %.  Negative
     control: untempered, the blocked sampler's sds are far narrower."""
-    from bayestrack.inference.ensemble import sample_blocked, tempered
+    from bayestrack.inference.ensemble import sample_blocked
+
+    from bayestrack.inference.ensemble import batch_log_posterior, sample_ensemble
 
     model, obs, X = _tempered_scene(seed)
     f = 200.0
-    joint = sample_positions(model, tempered(obs, 1 / f), X,
-                             EnsembleConfig(min_ess=300, n_steps=2000, move="de"), rng=seed)
+    log_post = batch_log_posterior(model, obs, len(X))  # the whole posterior tempered
+    joint = sample_ensemble(lambda S: log_post(S) / f, X,
+                            EnsembleConfig(min_ess=300, n_steps=2000, move="de"), rng=seed,
+                            vectorize=True)
     # centred where the mass is, as map's estimate would be: the truncation at 5 sd
     # is then in the tails
     cov = np.stack([np.diag(np.diag(c)) for c in joint.cov])
@@ -256,8 +273,11 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
     """Issue 21: on realistic simulations (5 people, 3 cameras, map's model) the
     ensemble's 90 % ellipses hold about 90 % of the true positions: each person's
     likelihood tempered by map's shape-bias factor.  Negative control: untempered, the
-    ellipses cover almost nobody.  Measured (benchmarks/bench_ensemble.py, seeds 10-13,
-    20 people): 50 % 0.90, 90 % 0.90, NEES 0.83; untempered 0.05, 0.05, 1.8e5."""
+    ellipses cover almost nobody.  The tempered posterior's mode is map's (prior and
+    likelihood tempered alike), so its means are within a fraction of an sd of map's
+    estimate.  Measured (benchmarks/bench_ensemble.py with the defaults, seeds 0-5, 30
+    people): 50 % 0.83, 90 % 0.97, NEES 0.77, |mean - map| at most 1.03 sd (a height);
+    untempered 0.00, 0.00, 4e6."""
     from scipy.optimize import linear_sum_assignment
 
     from bayestrack.eval import ellipse_coverage
@@ -278,6 +298,10 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
                               sampler=EnsembleConfig(min_ess=None, n_steps=150),
                               effective_pixels=None))):
             est = next(iter(EnsembleAdapter(model, cfg, rng=seed).run(rec.frames, people=5)))
+            res = est.posterior.result
+            if name == "tempered":  # the mode is map's: its mean within about an sd
+                off = np.abs(res.mean - res.reference) / np.sqrt(np.einsum("nii->ni", res.cov))
+                assert np.all(off < 1.5), off
             i, j = linear_sum_assignment(np.linalg.norm(truth[:, None] - est.positions[None],
                                                         axis=2))
             pooled[name][0].append(truth[i] - est.positions[j])
@@ -308,3 +332,20 @@ def test_blocked_moves_agree(seed):
     mc = np.hypot(*(s / np.sqrt(r.ess) for s, r in zip(sd, runs)))
     assert np.all(np.abs(runs[0].mean - runs[1].mean) < 4 * mc)
     assert np.all(np.abs(sd[1] / sd[0] - 1) < 0.2), sd[1] / sd[0]
+
+
+def test_blocked_walkers_stay_in_the_height_prior_support():
+    """A person fitted near the height prior's lower end (0.9 m) with a reach below it:
+    the truncation is cut at the support, so no walker starts or moves where the
+    prior is zero (such a walker's energy is infinite and it never moves again:
+    measured ESS 31 against 1500 for the others, 376x240 seed 6)."""
+    from bayestrack.inference.ensemble import sample_blocked
+
+    model, obs, X = _tempered_scene(0)
+    X[1, 2] = 0.92
+    cov = np.tile(np.diag([0.01, 0.01, 0.05]) ** 2, (2, 1, 1))
+    res = sample_blocked(model, obs, X, cov, np.full(2, 200.0),
+                         EnsembleConfig(min_ess=None, burn_in=5, n_steps=30), rng=0)
+    assert np.all(res.samples[:, 1, 2] > model.prior.height.range[0])
+    assert np.all(np.isfinite(res.log_prob))
+    assert np.ptp(res.samples[:, 1, 2]) > 0.01  # the height moves
