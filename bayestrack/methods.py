@@ -182,7 +182,8 @@ class Method:
         run = engine.detect if detect and hasattr(engine, "detect") else engine.run
         estimates = run(frames, people)
         if getattr(rec, "moving", False) and self.uses_model:
-            estimates = (in_view_estimate(rec, est) for est in estimates)
+            estimates = (in_view_estimate(rec, est, settings.model.shape)
+                         for est in estimates)
         return zip(frames, estimates)
 
     def detect(self, rec, frames, people=None, rng=None, settings=None, **options) -> FrameRows:
@@ -199,12 +200,37 @@ class Method:
             yield frame, [count_row(est)]
 
 
-def in_view_estimate(rec, est):
+def in_view_estimate(rec, est, shape=None):
     """The people of ``est`` a moving rig's cameras see in its frame (FORMAT.md: results
     report the people in view, as robot data sets are annotated); the engine keeps
-    the others in memory.  In view as the point-cloud method's results are
-    (:func:`~bayestrack.pointcloud.method.in_view`, the detector's depth range, the
-    top of the head at the person's estimated height)."""
+    the others in memory.
+
+    In view as the point-cloud method's results are
+    (:func:`~bayestrack.pointcloud.method.in_view`: the body and the top of the head,
+    at the person's estimated height, in the image within the detector's depth range)
+    and, with the model's ``shape``, seen as the annotation sees people: at least
+    :data:`~bayestrack.models.moving.MIN_VISIBLE_AREA` of the model's body in that
+    camera's view, neither hidden by the others of ``est`` nor behind a nearer
+    measured surface (:func:`~bayestrack.models.moving.visible_area`).  A person
+    standing behind another has a flat likelihood (no pixel tells where they are), so
+    an engine keeps them from memory; they are not seen, and reporting them would be
+    a false alarm against any annotation.
+
+    Parameters
+    ----------
+    rec : bayestrack.io.Recording
+        The moving-rig recording.
+    est : bayestrack.inference.base.FrameEstimate
+        The engine's estimate of one frame (every person it holds).
+    shape : bayestrack.models.PersonShape, optional
+        The model's body family (``None``: the view test alone).
+
+    Returns
+    -------
+    bayestrack.inference.base.FrameEstimate
+        The estimate of the people seen.
+    """
+    from bayestrack.models.moving import MIN_VISIBLE_AREA, visible_area
     from bayestrack.pointcloud.detection import DetectorConfig
     from bayestrack.pointcloud.method import in_view
 
@@ -212,8 +238,16 @@ def in_view_estimate(rec, est):
         return est
     cfg = DetectorConfig()
     heads = est.heights if est.heights is not None else 1.6
-    keep = in_view(rec.cameras_at(est.frame), est.positions, cfg.min_depth, cfg.max_depth,
-                   head_height=heads)
+    cameras = rec.cameras_at(est.frame)
+    seen = np.stack([in_view([cam], est.positions, cfg.min_depth, cfg.max_depth,
+                             head_height=heads) for cam in cameras])
+    if shape is not None and seen.any():
+        fitted = est.model_heights if est.model_heights is not None else est.heights
+        shapes = shape.for_heights(fitted) if fitted is not None else shape.as_array(est.n)
+        area = visible_area(cameras, shapes, est.positions, cfg.max_depth,
+                            rec.depth_frame(est.frame))
+        seen &= area >= MIN_VISIBLE_AREA
+    keep = seen.any(axis=0)
     if keep.all():
         return est
     return est.select(keep)

@@ -15,7 +15,7 @@ from bayestrack.io import load_recording
 from bayestrack.io.odometry import camera_at_pose, rig_at_pose
 from bayestrack.models import PersonShape
 from bayestrack.methods import get_method
-from bayestrack.models.moving import viewing_pose
+from bayestrack.models.moving import MIN_VISIBLE_AREA, visible_area, viewing_pose
 from bayestrack.pointcloud.method import in_view
 from bayestrack.render.pack import CameraPack, SceneRenderer
 from bayestrack.render.posing import pose_pack
@@ -70,6 +70,46 @@ def test_viewing_pose_looks_at_the_point():
     uv, z = cam.project(np.array([[*target, 0.0]]))
     assert abs(uv[0, 0] - (cam.width - 1) / 2) < 1e-6
     assert np.hypot(*(cam.center[:2] - target)) == pytest.approx(3.0)
+
+
+def _queue(gap):
+    """A camera of the corridor robot at the origin looking along +x, a person 3 m
+    ahead and one ``gap`` metres behind them, on the same line of sight."""
+    cam = camera_at_pose(robot_mounting("cam0", (160, 120), 131.0, 1.2, np.radians(6.0)),
+                         (0.0, 0.0, 0.0))
+    shape = PersonShape()
+    return cam, shape.as_array(2), np.array([[3.0, 0.0], [3.0 + gap, 0.0]])
+
+
+def test_a_person_behind_another_is_not_seen():
+    """The model's surface in view: an adult alone is well over the annotation's
+    threshold, the same adult right behind another is not seen (the check can fail
+    both ways: offset sideways, both are seen)."""
+    cam, shapes, xy = _queue(0.8)
+    alone = visible_area([cam], shapes[1:], xy[1:], 8.0)[0, 0]
+    both = visible_area([cam], shapes, xy, 8.0)[0]
+    assert 0.45 < alone < 0.8  # about an adult's silhouette, square metres
+    assert both[0] > MIN_VISIBLE_AREA > both[1]
+    assert abs(both[0] - visible_area([cam], shapes[:1], xy[:1], 8.0)[0, 0]) < 1e-9
+    side = xy + np.array([[0.0, 0.0], [0.0, 0.9]])  # beside, not behind
+    assert np.all(visible_area([cam], shapes, side, 8.0)[0] > MIN_VISIBLE_AREA)
+    # Beyond the sensor's range nothing is seen.
+    assert visible_area([cam], shapes[1:], xy[1:] + [[6.0, 0.0]], 8.0)[0, 0] == 0.0
+
+
+def test_a_measured_surface_in_front_hides_a_person():
+    """Someone the estimate does not hold (or a wall) hides the person behind them
+    when the camera measures them; a measurement behind the body (the floor, the
+    person's own surface) does not."""
+    cam, shapes, xy = _queue(0.8)
+    from bayestrack.render.pack import render_depth
+
+    front = render_depth([cam], shapes[:1], xy[:1])[0]  # the first person, measured
+    hidden = visible_area([cam], shapes[1:], xy[1:], 8.0, [front])[0, 0]
+    own = render_depth([cam], shapes[1:], xy[1:])[0]
+    seen = visible_area([cam], shapes[1:], xy[1:], 8.0, [own + 0.1 * (own > 0)])[0, 0]
+    assert hidden < MIN_VISIBLE_AREA < seen
+    assert seen == pytest.approx(visible_area([cam], shapes[1:], xy[1:], 8.0)[0, 0])
 
 
 @pytest.fixture(scope="module")

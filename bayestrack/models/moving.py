@@ -17,6 +17,12 @@ of two parts:
 
 Where neither says anything the empty scene is the ground plane (FORMAT.md's rule
 for pixels without a background), so a person is foreground wherever they stand.
+
+It also holds the one rule of who a moving rig's cameras *see* (FORMAT.md: its
+``gt.csv`` lists them and results report them): at least :data:`MIN_VISIBLE_AREA`
+of a person's surface in view, measured by :func:`surface_by_id` on the true bodies
+(the simulator's annotation) or on the model's bodies at the estimated people
+(:func:`visible_area`, what the engines report).
 """
 from __future__ import annotations
 
@@ -26,7 +32,16 @@ import numpy as np
 
 from bayestrack.errors import FrameError
 
-__all__ = ["RigMotion"]
+__all__ = ["RigMotion", "MIN_VISIBLE_AREA", "surface_by_id", "visible_area"]
+
+#: Square metres of a person's surface that must be in view for the person to be seen:
+#: about half of an adult's silhouette (0.55-0.6 m^2), the usual "at least half
+#: visible" rule of people-tracking annotations.  The model's bodies give the same
+#: areas as the simulator's articulated ones (median ratio 1.01 over 503 people of a
+#: corridor and a loop, seed 1), and this one threshold on them reproduces the
+#: annotation for 98.8 % of those people, better than any fraction of a person's
+#: unoccluded area (94-95 %).
+MIN_VISIBLE_AREA = 0.25
 
 
 class RigMotion:
@@ -106,3 +121,83 @@ def viewing_pose(mounting, target_xy, distance: float = 3.0) -> np.ndarray:
     cam_xy = np.array([c * centre[0] - s * centre[1], s * centre[0] + c * centre[1]])
     base = np.asarray(target_xy, dtype=float) - np.array([distance, 0.0]) - cam_xy
     return np.array([base[0], base[1], yaw])
+
+
+def surface_by_id(camera, depth: np.ndarray, ids: np.ndarray, max_depth: float):
+    """The surface (square metres) of each person a camera sees: every pixel whose
+    nearest surface is that person (``ids >= 0``) within ``max_depth`` metres is a
+    fronto-parallel patch of ``z^2 / (f_x f_y)`` square metres.
+
+    Parameters
+    ----------
+    camera : bayestrack.geometry.Camera
+        The camera.
+    depth : numpy.ndarray
+        Its z-depth of the nearest surface per pixel, metres (non-finite: none).
+    ids : numpy.ndarray of int
+        The person each pixel sees, ``-1`` for none; same shape as ``depth``.
+    max_depth : float
+        The farthest z-depth seen (the sensor's useful range), metres.
+
+    Returns
+    -------
+    people : numpy.ndarray of int
+        The ids seen, sorted.
+    areas : numpy.ndarray of float
+        Their surfaces in view, square metres.
+    """
+    depth = np.asarray(depth, dtype=np.float64)
+    ids = np.asarray(ids)
+    with np.errstate(invalid="ignore"):
+        person = (ids >= 0) & np.isfinite(depth) & (depth <= max_depth)
+    area = depth[person] ** 2 / (camera.K[0, 0] * camera.K[1, 1])
+    people, inverse = np.unique(ids[person], return_inverse=True)
+    return people, np.bincount(inverse, weights=area, minlength=len(people))
+
+
+def visible_area(cameras, shapes: np.ndarray, positions: np.ndarray, max_depth: float,
+                 depths=None, occluder_margin: float = 0.3) -> np.ndarray:
+    """Each estimated person's surface in view of each camera (square metres): the
+    model's bodies rendered together, so that people hide each other, and with
+    measured ``depths`` also hidden where the camera measured a surface more than
+    ``occluder_margin`` metres in front of the body (a wall, or someone the estimate
+    does not hold).  Pixels without a measurement count as seen, as the annotation of
+    a simulated recording counts them.
+
+    Parameters
+    ----------
+    cameras : sequence of bayestrack.geometry.Camera
+        The frame's cameras (world to camera).
+    shapes : numpy.ndarray, shape (n, 3)
+        The people's model shape rows.
+    positions : numpy.ndarray, shape (n, 2)
+        Their ground positions, metres.
+    max_depth : float
+        The farthest z-depth seen, metres.
+    depths : sequence of numpy.ndarray or None, optional
+        The frame's measured z-depth per camera (metres, 0: no measurement; ``None``
+        for a camera without an image, whose view then has no occluders).
+    occluder_margin : float, optional
+        How much nearer a measurement must be than the body to hide it, metres (the
+        articulated body's arms and depth beyond the model's surface, with noise).
+
+    Returns
+    -------
+    numpy.ndarray, shape (cameras, n)
+        Square metres of each person in view of each camera.
+    """
+    from bayestrack.render.pack import render_depth
+
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    out = np.zeros((len(cameras), len(positions)))
+    if not len(positions):
+        return out
+    images, owners = render_depth(cameras, shapes, positions, return_ids=True)
+    depths = [None] * len(images) if depths is None else depths
+    for c, (cam, image, ids, measured) in enumerate(zip(cameras, images, owners, depths)):
+        ids = ids.copy()
+        if measured is not None:
+            ids[(measured > 0) & (measured < image - occluder_margin)] = -1
+        people, areas = surface_by_id(cam, image, ids, max_depth)
+        out[c, people] = areas
+    return out

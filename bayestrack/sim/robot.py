@@ -27,6 +27,7 @@ from bayestrack.errors import UsageError
 from bayestrack.geometry import Area, Camera, Rig
 from bayestrack.io import Odometry, RecordingWriter
 from bayestrack.io.odometry import rig_at_pose
+from bayestrack.models.moving import MIN_VISIBLE_AREA, surface_by_id
 from bayestrack.random import as_generator
 from bayestrack.sim.motion import MotionConfig, simulate_trajectories
 from bayestrack.sim.noise import DepthNoise
@@ -175,10 +176,10 @@ class RobotConfig:
     odometry_noise: OdometryNoise = field(default_factory=OdometryNoise)
     bodies: BodyVariation = field(default_factory=BodyVariation)
     motion: MotionConfig = field(default_factory=MotionConfig)
-    min_visible_area: float = 0.25
+    min_visible_area: float = MIN_VISIBLE_AREA
     """Square metres of a person's surface that must be visible for gt.csv to list
-    them: about half of an adult's silhouette (0.55 m^2), the usual "at least half
-    visible" rule of people-tracking annotations."""
+    them (:data:`~bayestrack.models.moving.MIN_VISIBLE_AREA`, the rule the engines
+    report people by)."""
     max_visible_depth: float = 8.0
     """Farthest z-depth that counts as seen (the depth sensor's useful range)."""
 
@@ -315,20 +316,13 @@ class RobotScene:
                 for p, xy, (_, hb, rh) in zip(ids_t, pos, shapes)}
         seen = set()
         for cam, ids, clean in zip(self.rig_at(t).cameras, images.ids, images.clean):
-            person = (ids >= 0) & np.isfinite(clean) & (clean <= cfg.max_visible_depth)
-            area = clean[person] ** 2 / (cam.K[0, 0] * cam.K[1, 1])
-            for pid, a in zip(*_sum_by(ids[person], area)):
+            for pid, a in zip(*surface_by_id(cam, clean, ids, cfg.max_visible_depth)):
                 if a < cfg.min_visible_area:
                     continue
                 uv, z = cam.project(tops[int(pid)])
                 if z > 0 and 0 <= uv[0] <= cam.width - 1 and 0 <= uv[1] <= cam.height - 1:
                     seen.add(int(pid))
         return np.array(sorted(seen), dtype=np.int64)
-
-
-def _sum_by(keys: np.ndarray, values: np.ndarray):
-    uniq, inv = np.unique(keys, return_inverse=True)
-    return uniq, np.bincount(inv, weights=values, minlength=len(uniq))
 
 
 def build_robot_scene(config: RobotConfig | None = None, rng=None) -> RobotScene:
