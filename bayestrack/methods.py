@@ -239,8 +239,11 @@ def in_view_estimate(rec, est, shape=None):
     cfg = DetectorConfig()
     heads = est.heights if est.heights is not None else 1.6
     cameras = rec.cameras_at(est.frame)
-    seen = np.stack([in_view([cam], est.positions, cfg.min_depth, cfg.max_depth,
-                             head_height=heads) for cam in cameras])
+    # Seen by the surface in view, as the annotation: its pixels within the depth
+    # range, not the body's centre (someone 8.1 m away shows a front nearer than 8 m).
+    near, far = (cfg.min_depth, cfg.max_depth) if shape is None else (0.0, np.inf)
+    seen = np.stack([in_view([cam], est.positions, near, far, head_height=heads)
+                     for cam in cameras])
     if shape is not None and seen.any():
         fitted = est.model_heights if est.model_heights is not None else est.heights
         shapes = shape.for_heights(fitted) if fitted is not None else shape.as_array(est.n)
