@@ -6,6 +6,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from bayestrack.cli import main
@@ -143,6 +144,28 @@ def test_generative_tracks_in_the_world_frame(corridor, method):
     assert np.median(errors) < 0.25, errors
     assert np.mean(np.array(errors) < 0.5) >= 0.8, errors
     assert extra <= len(out)  # at most one false alarm a frame on average
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [3, 4])
+def test_map_mota_on_a_realistic_corridor(tmp_path, seed):
+    """Issue 16's target where the cameras see the people: a realistic corridor robot
+    (5 walkers, 160x120, 30 fps, drifting odometry), scored against gt.csv (the
+    people the camera sees).  Measured MOTA 0.97 and 1.0; before the reported people
+    had to be seen (the view test alone) map scored 0.28-0.94 on 320x240 corridors."""
+    from bayestrack.eval.mot import evaluate_tracks
+
+    simulate_robot(tmp_path / "rec", RobotConfig(path="corridor", frames=20,
+                                                 size=(160, 120), speed=0.6), rng=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rec = load_recording(tmp_path / "rec", odometry="odometry_noisy.csv")
+        rows = [{"frame": f, **r} for f, rs in get_method("map").track(rec, rec.frames)
+                for r in rs]
+    gt = rec.ground_truth()
+    assert gt.id.nunique() >= 2
+    m = evaluate_tracks(gt, pd.DataFrame(rows)[["frame", "id", "x", "y"]], frames=rec.frames)
+    assert m["mota"] >= 0.9, m
 
 
 @pytest.mark.parametrize("method", ["batch", "rjmcmc", "ensemble"])

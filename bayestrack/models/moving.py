@@ -156,7 +156,7 @@ def surface_by_id(camera, depth: np.ndarray, ids: np.ndarray, max_depth: float):
 
 
 def visible_area(cameras, shapes: np.ndarray, positions: np.ndarray, max_depth: float,
-                 depths=None, occluder_margin: float = 0.3) -> np.ndarray:
+                 depths=None, occluder_margin: float = 0.6) -> np.ndarray:
     """Each estimated person's surface in view of each camera (square metres): the
     model's bodies rendered together, so that people hide each other, and with
     measured ``depths`` also hidden where the camera measured a surface more than
@@ -178,8 +178,11 @@ def visible_area(cameras, shapes: np.ndarray, positions: np.ndarray, max_depth: 
         The frame's measured z-depth per camera (metres, 0: no measurement; ``None``
         for a camera without an image, whose view then has no occluders).
     occluder_margin : float, optional
-        How much nearer a measurement must be than the body to hide it, metres (the
-        articulated body's arms and depth beyond the model's surface, with noise).
+        How much nearer a measurement must be than the body to hide it, metres: more
+        than an estimate's own range error, or a person ranged too far would be hidden
+        by their own body (map is up to 0.5 m off at 4 m on the simulated loop; at 0.3 m
+        its loop MOTA fell from 0.83 to 0.70, seed 0), and less than the depth between
+        two people one behind the other.
 
     Returns
     -------
