@@ -152,7 +152,8 @@ def test_map_mota_on_a_realistic_corridor(tmp_path, seed):
     """Issue 16's target where the cameras see the people: a realistic corridor robot
     (5 walkers, 160x120, 30 fps, drifting odometry), scored against gt.csv (the
     people the camera sees).  Measured MOTA 0.97 and 1.0; before the reported people
-    had to be seen (the view test alone) map scored 0.28-0.94 on 320x240 corridors."""
+    had to be seen (the view test alone) map scored 0.28/0.94/0.92 on 320x240 corridors,
+    seeds 0-2 (0.94/0.98/0.99 since)."""
     from bayestrack.eval.mot import evaluate_tracks
 
     simulate_robot(tmp_path / "rec", RobotConfig(path="corridor", frames=20,
