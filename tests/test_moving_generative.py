@@ -6,6 +6,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from bayestrack.cli import main
@@ -15,7 +16,7 @@ from bayestrack.io import load_recording
 from bayestrack.io.odometry import camera_at_pose, rig_at_pose
 from bayestrack.models import PersonShape
 from bayestrack.methods import get_method
-from bayestrack.models.moving import viewing_pose
+from bayestrack.models.moving import MIN_VISIBLE_AREA, visible_area, viewing_pose
 from bayestrack.pointcloud.method import in_view
 from bayestrack.render.pack import CameraPack, SceneRenderer
 from bayestrack.render.posing import pose_pack
@@ -72,6 +73,46 @@ def test_viewing_pose_looks_at_the_point():
     assert np.hypot(*(cam.center[:2] - target)) == pytest.approx(3.0)
 
 
+def _queue(gap):
+    """A camera of the corridor robot at the origin looking along +x, a person 3 m
+    ahead and one ``gap`` metres behind them, on the same line of sight."""
+    cam = camera_at_pose(robot_mounting("cam0", (160, 120), 131.0, 1.2, np.radians(6.0)),
+                         (0.0, 0.0, 0.0))
+    shape = PersonShape()
+    return cam, shape.as_array(2), np.array([[3.0, 0.0], [3.0 + gap, 0.0]])
+
+
+def test_a_person_behind_another_is_not_seen():
+    """The model's surface in view: an adult alone is well over the annotation's
+    threshold, the same adult right behind another is not seen (the check can fail
+    both ways: offset sideways, both are seen)."""
+    cam, shapes, xy = _queue(0.8)
+    alone = visible_area([cam], shapes[1:], xy[1:], 8.0)[0, 0]
+    both = visible_area([cam], shapes, xy, 8.0)[0]
+    assert 0.45 < alone < 0.8  # about an adult's silhouette, square metres
+    assert both[0] > MIN_VISIBLE_AREA > both[1]
+    assert abs(both[0] - visible_area([cam], shapes[:1], xy[:1], 8.0)[0, 0]) < 1e-9
+    side = xy + np.array([[0.0, 0.0], [0.0, 0.9]])  # beside, not behind
+    assert np.all(visible_area([cam], shapes, side, 8.0)[0] > MIN_VISIBLE_AREA)
+    # Beyond the sensor's range nothing is seen.
+    assert visible_area([cam], shapes[1:], xy[1:] + [[6.0, 0.0]], 8.0)[0, 0] == 0.0
+
+
+def test_a_measured_surface_in_front_hides_a_person():
+    """Someone the estimate does not hold (or a wall) hides the person behind them
+    when the camera measures them; a measurement behind the body (the floor, the
+    person's own surface) does not."""
+    cam, shapes, xy = _queue(0.8)
+    from bayestrack.render.pack import render_depth
+
+    front = render_depth([cam], shapes[:1], xy[:1])[0]  # the first person, measured
+    hidden = visible_area([cam], shapes[1:], xy[1:], 8.0, [front])[0, 0]
+    own = render_depth([cam], shapes[1:], xy[1:])[0]
+    seen = visible_area([cam], shapes[1:], xy[1:], 8.0, [own + 0.1 * (own > 0)])[0, 0]
+    assert hidden < MIN_VISIBLE_AREA < seen
+    assert seen == pytest.approx(visible_area([cam], shapes[1:], xy[1:], 8.0)[0, 0])
+
+
 @pytest.fixture(scope="module")
 def corridor(tmp_path_factory):
     path = tmp_path_factory.mktemp("moving-generative") / "corridor"
@@ -103,6 +144,29 @@ def test_generative_tracks_in_the_world_frame(corridor, method):
     assert np.median(errors) < 0.25, errors
     assert np.mean(np.array(errors) < 0.5) >= 0.8, errors
     assert extra <= len(out)  # at most one false alarm a frame on average
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [3, 4])
+def test_map_mota_on_a_realistic_corridor(tmp_path, seed):
+    """Issue 16's target where the cameras see the people: a realistic corridor robot
+    (5 walkers, 160x120, 30 fps, drifting odometry), scored against gt.csv (the
+    people the camera sees).  Measured MOTA 0.97 and 1.0; before the reported people
+    had to be seen (the view test alone) map scored 0.28/0.94/0.92 on 320x240 corridors,
+    seeds 0-2 (0.94/0.98/0.99 since)."""
+    from bayestrack.eval.mot import evaluate_tracks
+
+    simulate_robot(tmp_path / "rec", RobotConfig(path="corridor", frames=20,
+                                                 size=(160, 120), speed=0.6), rng=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rec = load_recording(tmp_path / "rec", odometry="odometry_noisy.csv")
+        rows = [{"frame": f, **r} for f, rs in get_method("map").track(rec, rec.frames)
+                for r in rs]
+    gt = rec.ground_truth()
+    assert gt.id.nunique() >= 2
+    m = evaluate_tracks(gt, pd.DataFrame(rows)[["frame", "id", "x", "y"]], frames=rec.frames)
+    assert m["mota"] >= 0.9, m
 
 
 @pytest.mark.parametrize("method", ["batch", "rjmcmc", "ensemble"])
