@@ -976,7 +976,8 @@ class EnsembleAdapter:
         obs = self.model.frame(frame)
         pixels = mapper.person_pixels(obs, X)
         factors = shape_bias_factor(pixels, self.config.effective_pixels, tau)
-        C = laplace_covariance(self.model, obs, X).reshape(n, d, n, d)
+        C = laplace_covariance(self.model.with_shape(mapper.shape), obs, X
+                               ).reshape(n, d, n, d)
         cov = C[np.arange(n), :, np.arange(n), :]
         return cov * factors[:, None, None], factors
 
@@ -1021,6 +1022,8 @@ class EnsembleAdapter:
             est = mapper.fit(f, people=people, init=predicted)
             X = est.state if heights else est.positions
             lm, lo = self.level_problem(f)
+            # map's fitted girth: the walkers sample the posterior map maximised
+            lm = lm.with_shape(mapper.shape)
             start = None
             if cfg.warm and last is not None:
                 start = self._warm_start(previous, X, dt, ens_rng)
@@ -1054,7 +1057,8 @@ class EnsembleAdapter:
                 FrameEstimate(f if not isinstance(f, Observation) else -1, mean[:, :2],
                               linker(mean[:, :2]), cov[:, :2, :2],
                               np.full(len(mean), np.nan), heights=hs,
-                              height_sd=height_sd, posterior=posterior), model, f)
+                              height_sd=height_sd, posterior=posterior,
+                              girths=np.full(len(mean), mapper.girth)), model, f)
 
 
 METHOD = register(Method("ensemble", "the posterior of positions and heights at a fixed "

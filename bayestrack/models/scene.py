@@ -23,6 +23,8 @@ height prior (``ScenePrior.height``).
 """
 from __future__ import annotations
 
+import copy
+
 from collections import OrderedDict
 from collections.abc import Sequence
 
@@ -225,6 +227,30 @@ class SceneModel:
         from bayestrack.models.spec import ModelSpec
 
         return ModelSpec(self.shape, self.observation_model, self.prior)
+
+    def with_shape(self, shape: PersonShape) -> "SceneModel":
+        """The same model (rig, observation model, prior, recording and its cached
+        frames) drawing people with ``shape``: e.g. map's fitted girth
+        (:meth:`~bayestrack.inference.map_engine.MapEngine.fit_girth`), so that
+        another engine evaluates the posterior map found.
+
+        Parameters
+        ----------
+        shape : PersonShape
+            The person shape.
+
+        Returns
+        -------
+        SceneModel
+            This model, or a shallow copy with ``shape`` and its own renderer.
+        """
+        if shape == self.shape:
+            return self
+        other = copy.copy(self)
+        other.shape = shape
+        other._renderer = None
+        other._renderer_obs = None
+        return other
 
     def at_level(self, level: int) -> "SceneModel":
         """The same model seen at pyramid ``level``: every camera keeps every
