@@ -47,12 +47,32 @@ def _renders(rig, seed, loss):
             out[t] = costs, r.depth.copy(), r.ids.copy()
     finally:
         numba.set_num_threads(before)
+    out["serial"] = _serial_renders(pack, hypotheses, (obs, empty, weight, loss, kappa))
     return out
+
+
+def _serial_renders(pack, hypotheses, observation):
+    """What :func:`_renders` gives, from the serial kernel other kernels call
+    (``kernels.render_cost``) on a renderer's buffers."""
+    r = SceneRenderer(pack, PersonShape(), capacity=16)
+    r.set_observation(*observation)
+    costs = []
+    for h in hypotheses:
+        r.positions[:] = 0.0
+        r.positions[:len(h)] = h
+        r.active[:] = False
+        r.active[:len(h)] = True
+        costs.append(kernels.render_cost(
+            pack.ray_xyz, pack.basis, pack.row_planes, pack.centers, pack.proj, pack.dims,
+            r.positions, r.shapes, r.active, r.bboxes, r.obs, r.empty, r.weight, r.loss,
+            r.kappa, r._ecost, r.depth, r.ids, r._pcost, r._drawn_rows))
+    return costs, r.depth.copy(), r.ids.copy()
 
 
 def check_identical():
     """Assert that every thread count gives the one-thread figures (also run as the
-    child process's body): full renders, and point-cloud outlier removal."""
+    child process's body): full renders (and the serial kernel's), and point-cloud
+    outlier removal."""
     check_outliers_identical()
     rigs = [overhead_rig(3, 96, 72), overhead_rig(1, 40, 30)]  # more, and fewer rows than blocks
     for seed in range(3):
@@ -61,7 +81,7 @@ def check_identical():
                 out = _renders(rig, seed, loss)
                 costs, depth, ids = out[1]
                 assert any(c != 0 for c in costs)
-                for t in THREADS[1:]:
+                for t in THREADS[1:] + ("serial",):
                     assert out[t][0] == costs, (seed, loss, t)
                     assert np.array_equal(out[t][1], depth)
                     assert np.array_equal(out[t][2], ids)

@@ -665,17 +665,16 @@ def render(ray_xyz, basis, row_planes, centers, dims, positions, shapes, active,
 @njit(cache=True, error_model="numpy", nogil=True)
 def render_serial(ray_xyz, basis, row_planes, centers, dims, positions, shapes, active, bboxes,
                   obs, empty, weight, loss, kappa, ecost, depth, ids, pcost, drawn_rows):
-    """:func:`render` on the calling thread, the same blocks in the same order (so the
-    same result to the bit), for calls from other kernels (see :func:`render`)."""
+    """:func:`render` on the calling thread, for calls from other kernels (see
+    :func:`render`): every row in one block, which gives the same result to the bit
+    (a row's pixels and segment costs depend on that row alone, and the costs are
+    summed in the same order)."""
     keep = loss != LOSS_GAUSSIAN
     log_kappa = math.log(kappa) if keep else 0.0
-    seg_cost, seg_n, nblocks = _segment_buffers(dims, positions)
-    n_rows = seg_n.shape[0]
-    for block in range(nblocks):
-        _render_block(block * n_rows // nblocks, (block + 1) * n_rows // nblocks, ray_xyz,
-                      basis, row_planes, centers, dims, positions, shapes, active, bboxes, obs,
-                      empty, weight, keep, log_kappa, ecost, depth, ids, pcost, drawn_rows,
-                      seg_cost, seg_n)
+    seg_cost, seg_n, _ = _segment_buffers(dims, positions)
+    _render_block(0, seg_n.shape[0], ray_xyz, basis, row_planes, centers, dims, positions,
+                  shapes, active, bboxes, obs, empty, weight, keep, log_kappa, ecost, depth,
+                  ids, pcost, drawn_rows, seg_cost, seg_n)
     return _segments_total(seg_cost, seg_n)
 
 
