@@ -146,26 +146,40 @@ def test_generative_tracks_in_the_world_frame(corridor, method):
     assert extra <= len(out)  # at most one false alarm a frame on average
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", [3, 4])
-def test_map_mota_on_a_realistic_corridor(tmp_path, seed):
-    """Issue 16's target where the cameras see the people: a realistic corridor robot
-    (5 walkers, 160x120, 30 fps, drifting odometry), scored against gt.csv (the
-    people the camera sees).  Measured MOTA 0.97 and 1.0; before the reported people
-    had to be seen (the view test alone) map scored 0.28/0.94/0.92 on 320x240 corridors,
-    seeds 0-2 (0.94/0.98/0.99 since)."""
+def _realistic_corridor_mota(path, method, seed):
+    """MOTA of `method` on a realistic corridor robot (5 walkers, 160x120, 30 fps,
+    20 frames, drifting odometry) of seed `seed`, scored against gt.csv (the people
+    the camera sees)."""
     from bayestrack.eval.mot import evaluate_tracks
 
-    simulate_robot(tmp_path / "rec", RobotConfig(path="corridor", frames=20,
-                                                 size=(160, 120), speed=0.6), rng=seed)
+    simulate_robot(path, RobotConfig(path="corridor", frames=20, size=(160, 120),
+                                     speed=0.6), rng=seed)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        rec = load_recording(tmp_path / "rec", odometry="odometry_noisy.csv")
-        rows = [{"frame": f, **r} for f, rs in get_method("map").track(rec, rec.frames)
+        rec = load_recording(path, odometry="odometry_noisy.csv")
+        rows = [{"frame": f, **r} for f, rs in get_method(method).track(rec, rec.frames, rng=0)
                 for r in rs]
     gt = rec.ground_truth()
     assert gt.id.nunique() >= 2
-    m = evaluate_tracks(gt, pd.DataFrame(rows)[["frame", "id", "x", "y"]], frames=rec.frames)
+    return evaluate_tracks(gt, pd.DataFrame(rows)[["frame", "id", "x", "y"]], frames=rec.frames)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [3, 4])
+def test_map_mota_on_a_realistic_corridor(tmp_path, seed):
+    """Issue 16's target where the cameras see the people.  Measured MOTA 0.97 and
+    1.0; before the reported people had to be seen (the view test alone) map scored
+    0.28/0.94/0.92 on 320x240 corridors, seeds 0-2 (0.94/0.98/0.99 since)."""
+    m = _realistic_corridor_mota(tmp_path / "rec", "map", seed)
+    assert m["mota"] >= 0.9, m
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [3, 4])
+def test_pf_mota_on_a_realistic_corridor(tmp_path, seed):
+    """Issue 16's target for the particle filter, on the same corridors as map.
+    Measured MOTA PFFIGURES."""
+    m = _realistic_corridor_mota(tmp_path / "rec", "pf", seed)
     assert m["mota"] >= 0.9, m
 
 
