@@ -178,7 +178,7 @@ def test_map_mota_on_a_realistic_corridor(tmp_path, seed):
 @pytest.mark.parametrize("seed", [3, 4])
 def test_pf_mota_on_a_realistic_corridor(tmp_path, seed):
     """Issue 16's target for the particle filter, on the same corridors as map.
-    Measured MOTA PFFIGURES."""
+    Measured MOTA 1.0 and 1.0 (IDF1 1.0, no misses, false alarms or switches)."""
     m = _realistic_corridor_mota(tmp_path / "rec", "pf", seed)
     assert m["mota"] >= 0.9, m
 
