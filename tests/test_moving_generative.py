@@ -147,7 +147,7 @@ def test_generative_tracks_in_the_world_frame(corridor, method):
 
 
 def _realistic_corridor_mota(path, method, seed):
-    """MOTA of `method` on a realistic corridor robot (5 walkers, 160x120, 30 fps,
+    """Tracking metrics of `method` on a realistic corridor robot (5 walkers, 160x120, 30 fps,
     20 frames, drifting odometry) of seed `seed`, scored against gt.csv (the people
     the camera sees)."""
     from bayestrack.eval.mot import evaluate_tracks
@@ -178,7 +178,10 @@ def test_map_mota_on_a_realistic_corridor(tmp_path, seed):
 @pytest.mark.parametrize("seed", [3, 4])
 def test_pf_mota_on_a_realistic_corridor(tmp_path, seed):
     """Issue 16's target for the particle filter, on the same corridors as map.
-    Measured MOTA 1.0 and 1.0 (IDF1 1.0, no misses, false alarms or switches)."""
+    Measured MOTA 1.0 and 1.0 (IDF1 1.0, no misses, false alarms or switches).  On
+    larger recordings (320x240, frames 0-59, seeds 0-2) pf is short of it:
+    0.88/0.81/0.96 down the corridor, 0.92/0.82/0.81 round the loop, from false alarms
+    of people the annotation leaves out because the image cuts their head (README)."""
     m = _realistic_corridor_mota(tmp_path / "rec", "pf", seed)
     assert m["mota"] >= 0.9, m
 
