@@ -98,8 +98,10 @@ def previous_frame_starts(truth, area, seed):
     return [prev[1:], prev, np.vstack([prev, extra]), prev[2:]]
 
 
-def throughput(model, obs, init, full: bool, proposals: int, chains: int = 1) -> float:
-    cfg = RJMCMCConfig(n_chains=chains, burn_in=proposals, n_draws=1, thin=1, walk_sd=0.03)
+def throughput(model, obs, init, full: bool, proposals: int, chains: int = 1,
+               heights: bool = True) -> float:
+    cfg = RJMCMCConfig(n_chains=chains, burn_in=proposals, n_draws=1, thin=1, walk_sd=0.03,
+                       heights=heights)
     moves = [(FullRender(m) if full else m, w) for m, w in cfg.moves()]
     sampler = RJMCMC(model, cfg, rng=1, moves=moves)
     start = time.perf_counter()
