@@ -14,6 +14,7 @@ import pytest
 
 from bayestrack.inference import (EnsembleAdapter, EnsembleConfig, EnsembleTrackConfig,
                                   RJMCMCAdapter, RJMCMCConfig)
+from bayestrack.inference.map_engine import MapConfig
 from bayestrack.inference.samples import align_samples
 from bayestrack.io import load_recording
 from bayestrack.models import COUNTING_MODEL, ModelSpec, PersonShape, SceneModel
@@ -38,9 +39,11 @@ def _moments(samples, reference):
 
 
 def _ensemble(model, frames, seed):
-    # the model's own posterior (no shape-bias tempering), the one rjmcmc samples
+    # the model's own posterior (no shape-bias tempering, and the model's own body:
+    # no girth fit, which would also undo the broader person of the negative control),
+    # the one rjmcmc samples
     cfg = EnsembleTrackConfig(sampler=EnsembleConfig(burn_in=200, n_steps=200),
-                              effective_pixels=None)
+                              effective_pixels=None, map=MapConfig(girths=None))
     return next(iter(EnsembleAdapter(model, cfg, rng=seed).run(frames, people=2)))
 
 
@@ -96,7 +99,6 @@ MAP_CASES = [pytest.param(0, MAP_SPEC, id="0-map-model"),
 @pytest.mark.parametrize("seed, spec", MAP_CASES)
 def test_map_agrees_with_the_ensemble_mean(seed, spec, tmp_path):
     from bayestrack.inference import MapAdapter
-    from bayestrack.inference.map_engine import MapConfig
 
     rec = _recording(tmp_path, seed, 1 if spec is MAP_SPEC else 2, 1)
     people = len(rec.ground_truth().query(f"frame == {rec.frames[0]}"))

@@ -142,13 +142,14 @@ def test_a_height_outside_the_range_has_infinite_energy(scene):
 
 def test_temporal_gamma_is_a_step_sd(scene):
     """gamma's scale: the paper's 0.01 with sigma 0.05 is a random walk of 0.5 m steps
-    (batch's paper form, ``speed=None``), temporal_gamma inverts BatchEngine.step_sd,
-    and by default the step is a walking speed over the rig's fps."""
+    (batch's paper form, ``order=1, speed=None``), temporal_gamma inverts
+    BatchEngine.step_sd, and the step is a walking speed over the rig's fps (order 1)
+    or, by default, an acceleration over its square (order 2)."""
     from bayestrack.inference.batch import BatchConfig, BatchEngine
     from bayestrack.models.priors import temporal_gamma
 
     rig, _ = scene
-    paper = BatchConfig(speed=None)
+    paper = BatchConfig(order=1, speed=None)
     engine = BatchEngine(SceneModel(rig), paper)
     assert engine.step_sd == pytest.approx(0.5)
     scale = engine.model.observation_model.energy_scale
@@ -156,9 +157,12 @@ def test_temporal_gamma_is_a_step_sd(scene):
     walk = temporal_gamma(1.4 / 10, scale)  # 1.4 m/s at 10 fps
     fast = BatchEngine(SceneModel(rig, prior=ScenePrior(gamma=walk)), paper)
     assert fast.step_sd == pytest.approx(0.14)
-    walking = BatchEngine(SceneModel(rig), BatchConfig(speed=1.4))
+    walking = BatchEngine(SceneModel(rig), BatchConfig(order=1, speed=1.4))
     assert walking.step_sd == pytest.approx(1.4 / rig.fps)
     assert walking.gamma == pytest.approx(temporal_gamma(1.4 / rig.fps, scale))
+    default = BatchEngine(SceneModel(rig), BatchConfig())
+    assert default.config.order == 2
+    assert default.step_sd == pytest.approx(default.config.acceleration / rig.fps ** 2)
     with pytest.raises(ValueError):
         temporal_gamma(0.0, scale)
 
