@@ -272,8 +272,7 @@ class BatchEngine:
         girth = next((float(e.girths[0]) for e in estimates
                       if e.girths is not None and e.n), self.map_engine.girth)
         self.map_engine.set_girth(girth)
-        self._renderer.base = self.map_engine.shape
-        self._renderer.shapes[:] = self.map_engine.shape.as_array(self._renderer.capacity)
+        self._renderer.set_base(self.map_engine.shape)
         sizes = [e.n for e in estimates]
         offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
         chains = _chains(estimates, offsets)

@@ -694,8 +694,7 @@ class MapEngine:
         self.shape = base if factor == 1.0 else \
             replace(base, body_radius=base.body_radius * factor)
         for r in self._renderers.values():
-            r.base = self.shape
-            r.shapes[:] = self.shape.as_array(r.capacity)
+            r.set_base(self.shape)
         self._observed.clear()  # re-render with the new shape at the next question
         self._hessian = None
 

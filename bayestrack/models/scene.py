@@ -24,7 +24,6 @@ height prior (``ScenePrior.height``).
 from __future__ import annotations
 
 import copy
-
 from collections import OrderedDict
 from collections.abc import Sequence
 

@@ -135,6 +135,18 @@ class SceneRenderer:
         self.set_observation(np.zeros(P), np.full(P, np.inf), np.zeros(P))
         self.cost = 0.0
 
+    def set_base(self, shape) -> None:
+        """Draw every slot from the body family ``shape`` (see the class docstring):
+        each slot's row reset to ``shape``'s, to take effect at the next render.
+
+        Parameters
+        ----------
+        shape : PersonShape or any body family with ``as_array`` and ``for_heights``
+            The body family.
+        """
+        self.base = shape
+        self.shapes[:] = shape.as_array(self.capacity)
+
     def set_observation(self, obs: np.ndarray, empty: np.ndarray, weight: np.ndarray,
                         loss: int = kernels.LOSS_GAUSSIAN, kappa: float = 0.0) -> None:
         """Flat (P,) foreground depth, empty-scene depth and inverse variance (0 leaves a
