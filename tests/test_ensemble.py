@@ -219,6 +219,31 @@ def test_walker_scenes_costs_stay_those_of_a_full_render():
         assert scenes.prior_energy[w] == pytest.approx(want, rel=1e-9, abs=1e-9)
 
 
+def test_tempered_prior_keeps_the_hard_core():
+    """The walkers' tempered prior is the model's with its terms divided: a hard core
+    stays a hard core even with no soft distance term (beta 0), and pairs beyond it
+    cost nothing then."""
+    from bayestrack.inference.ensemble_kernels import (tempered_person_energy,
+                                                       tempered_prior_energy)
+
+    model, _, X = _tempered_scene(0)
+    model = SceneModel(model.rig, observation=model.observation_model,
+                       prior=ScenePrior(beta=0.0, hard_core=0.3))
+    params = model.prior_params()
+    factors = np.array([3.0, 40.0])
+    close = X.copy()
+    close[1, :2] = close[0, :2] + [0.2, 0.0]
+    apart = X.copy()
+    apart[1, :2] = apart[0, :2] + [0.5, 0.0]
+    assert model.prior_energy(close) == np.inf
+    assert tempered_prior_energy(close, factors, *params) == np.inf
+    assert tempered_person_energy(close[1], 1, close, factors, *params) == np.inf
+    own = [model.prior_energy(apart[k:k + 1]) for k in range(2)]
+    assert model.prior_energy(apart) == pytest.approx(sum(own))
+    assert tempered_prior_energy(apart, factors, *params) == \
+        pytest.approx(own[0] / 3.0 + own[1] / 40.0)
+
+
 @pytest.mark.slow  # ~15-35 s each (the joint sampler's chains)
 @pytest.mark.parametrize("seed, move", [(0, "de"), (1, "stretch-de")])
 def test_blocked_sampler_against_the_joint_one(seed, move):

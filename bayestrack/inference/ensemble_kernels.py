@@ -175,12 +175,13 @@ def tempered_person_energy(row, k, X, factors, prior_params, height_params):
     term is that of the person with the other alone, less its own terms)."""
     own = person_prior_energy(row, X[:0], prior_params, height_params)
     e = own / factors[k]
-    if prior_params[5] != 0.0:  # beta: the distance terms
-        for j in range(X.shape[0]):
-            if j != k:
-                pair = person_prior_energy(row, X[j:j + 1], prior_params, height_params) - own
-                if pair != 0.0:
-                    e += pair / max(factors[k], factors[j])
+    # every pair, not only with a distance weight: a hard core is a pair term too
+    # (person_prior_energy skips the pairs itself when neither is set)
+    for j in range(X.shape[0]):
+        if j != k:
+            pair = person_prior_energy(row, X[j:j + 1], prior_params, height_params) - own
+            if pair != 0.0:
+                e += pair / max(factors[k], factors[j])
     return e
 
 
@@ -193,10 +194,9 @@ def tempered_prior_energy(X, factors, prior_params, height_params):
     for k in range(X.shape[0]):
         own = person_prior_energy(X[k], empty, prior_params, height_params)
         e += own / factors[k]
-        if prior_params[5] != 0.0:
-            for j in range(k + 1, X.shape[0]):
-                pair = person_prior_energy(X[k], X[j:j + 1], prior_params, height_params) - own
-                e += pair / max(factors[k], factors[j])
+        for j in range(k + 1, X.shape[0]):
+            pair = person_prior_energy(X[k], X[j:j + 1], prior_params, height_params) - own
+            e += pair / max(factors[k], factors[j])
     return e
 
 
