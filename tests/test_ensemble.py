@@ -220,9 +220,10 @@ def test_walker_scenes_costs_stay_those_of_a_full_render():
 
 
 def test_tempered_prior_keeps_the_hard_core():
-    """The walkers' tempered prior is the model's with its terms divided: a hard core
-    stays a hard core even with no soft distance term (beta 0), and pairs beyond it
-    cost nothing then."""
+    """The walkers' tempered prior is the model's with its terms divided, and the joint
+    scheme's batched prior the model's: a hard core stays a hard core even with no
+    soft distance term (beta 0), and pairs beyond it cost nothing then."""
+    from bayestrack.inference.ensemble import batch_log_prior
     from bayestrack.inference.ensemble_kernels import (tempered_person_energy,
                                                        tempered_prior_energy)
 
@@ -238,6 +239,10 @@ def test_tempered_prior_keeps_the_hard_core():
     assert model.prior_energy(close) == np.inf
     assert tempered_prior_energy(close, factors, *params) == np.inf
     assert tempered_person_energy(close[1], 1, close, factors, *params) == np.inf
+    # the joint scheme's batched prior too, walker by walker the model's
+    got = batch_log_prior(model, np.stack([close, apart]))
+    assert got[0] == -np.inf
+    assert got[1] == pytest.approx(model.log_prior(apart), rel=1e-12)
     own = [model.prior_energy(apart[k:k + 1]) for k in range(2)]
     assert model.prior_energy(apart) == pytest.approx(sum(own))
     assert tempered_prior_energy(apart, factors, *params) == \

@@ -38,7 +38,7 @@ from bayestrack.inference.map_engine import MapConfig, MapEngine, ScenePyramid
 from bayestrack.inference.samples import align_samples, aligned_covariances
 from bayestrack.methods import Method, register
 from bayestrack.models.observation import Observation
-from bayestrack.models.priors import box_residuals
+from bayestrack.models.priors import scene_prior_energies
 from bayestrack.models.scene import auto_level
 from bayestrack.models.tempering import SHAPE_BIAS_PIXELS, shape_bias_factor
 from bayestrack.random import as_generator
@@ -687,8 +687,9 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
 
 def batch_log_prior(model, states: np.ndarray) -> np.ndarray:
     """(W,) :meth:`SceneModel.log_prior <bayestrack.models.SceneModel.log_prior>` of W
-    configurations (W, n, d) of one count, as arrays over the batch (the same terms:
-    count prior, box prior with its normaliser, distance prior, and the height prior
+    configurations (W, n, d) of one count, in one call
+    (:func:`~bayestrack.models.priors.scene_prior_energies`: the same terms, count
+    prior and position normaliser, box, distance and hard core, and the height prior
     where d = 3).
 
     Parameters
@@ -703,23 +704,14 @@ def batch_log_prior(model, states: np.ndarray) -> np.ndarray:
     np.ndarray
         (W,) log priors (``-inf`` outside the prior's support).
     """
-    S = np.asarray(states, float)
+    S = np.ascontiguousarray(states, dtype=np.float64)
     W, n = S.shape[:2]
     prior, scale = model.prior, model.observation_model.energy_scale
     lp = prior.log_count_prior(n) - n * prior.log_position_normaliser(model.area, scale)
-    box = box_residuals(S[:, :, :2].reshape(-1, 2), model.area)[0].reshape(W, -1)
-    energy = prior.alpha * np.sum(box * box, axis=1)
-    if n > 1:
-        i, j = np.triu_indices(n, 1)
-        diff = S[:, i, :2] - S[:, j, :2]
-        # distance_residuals' inverse-distance form, over the batch
-        dist = np.maximum(np.hypot(diff[..., 0], diff[..., 1]), 1e-3)
-        r = np.where(dist < prior.delta, 1.0 / dist - 1.0 / prior.delta, 0.0)
-        energy = energy + prior.beta * np.sum(r * r, axis=1)
-    out = lp - energy / scale
-    if S.shape[2] == 3:
-        out = out + prior.height.log_pdf(S[:, :, 2].ravel()).reshape(W, n).sum(axis=1)
-    return out
+    # the one prior-energy kernel (every term, the hard core's too), one call per batch
+    energy = np.empty(W)
+    scene_prior_energies(S, *model.prior_params(), energy)
+    return lp - energy
 
 
 def batch_log_posterior(model, obs, n: int) -> Callable[[np.ndarray], np.ndarray]:

@@ -20,7 +20,7 @@ from bayestrack.geometry import Area
 
 __all__ = ["ScenePrior", "HeightPrior", "height_log_pdf", "box_energy", "distance_energy",
            "temporal_energy", "temporal_gamma", "person_prior_energy", "scene_prior_energy",
-           "candidate_prior_energies"]
+           "candidate_prior_energies", "scene_prior_energies"]
 
 
 @njit(cache=True)
@@ -101,6 +101,14 @@ def candidate_prior_energies(candidates, others, params, height_params, out):
     or (N, 3) with heights, with the same ``others``, into ``out`` (N,)."""
     for i in range(candidates.shape[0]):
         out[i] = person_prior_energy(candidates[i], others, params, height_params)
+
+
+@njit(cache=True)
+def scene_prior_energies(states, params, height_params, out):
+    """:func:`scene_prior_energy` of each configuration of ``states`` (W, n, 2), or
+    (W, n, 3) with heights, into ``out`` (W,): many walkers' priors in one call."""
+    for w in range(states.shape[0]):
+        out[w] = scene_prior_energy(states[w], params, height_params)
 
 
 def _energy_params(xmin=-np.inf, xmax=np.inf, ymin=-np.inf, ymax=np.inf, alpha=0.0,
