@@ -211,7 +211,10 @@ def in_view_estimate(rec, est, shape=None):
     and, with the model's ``shape``, seen as the annotation sees people: at least
     :data:`~bayestrack.models.moving.MIN_VISIBLE_AREA` of the model's body in that
     camera's view, neither hidden by the others of ``est`` nor behind a nearer
-    measured surface (:func:`~bayestrack.models.moving.visible_area`).  A person
+    measured surface (:func:`~bayestrack.models.moving.visible_area`), and not running
+    off the top of the image (:func:`~bayestrack.models.moving.crown_cut`: the
+    annotation needs the crown in the image, and a cut person's fitted height sinks
+    until the head-top test passes).  A person
     standing behind another has a flat likelihood (no pixel tells where they are), so
     an engine keeps them from memory; they are not seen, and reporting them would be
     a false alarm against any annotation.
@@ -230,7 +233,7 @@ def in_view_estimate(rec, est, shape=None):
     bayestrack.inference.base.FrameEstimate
         The estimate of the people seen.
     """
-    from bayestrack.models.moving import MIN_VISIBLE_AREA, visible_area
+    from bayestrack.models.moving import MIN_VISIBLE_AREA, crown_cut, visible_area
     from bayestrack.pointcloud.detection import DetectorConfig
     from bayestrack.pointcloud.method import in_view
 
@@ -247,9 +250,9 @@ def in_view_estimate(rec, est, shape=None):
     if shape is not None and seen.any():
         fitted = est.model_heights if est.model_heights is not None else est.heights
         shapes = shape.for_heights(fitted) if fitted is not None else shape.as_array(est.n)
-        area = visible_area(cameras, shapes, est.positions, cfg.max_depth,
-                            rec.depth_frame(est.frame))
-        seen &= area >= MIN_VISIBLE_AREA
+        depths = rec.depth_frame(est.frame)
+        area = visible_area(cameras, shapes, est.positions, cfg.max_depth, depths)
+        seen &= (area >= MIN_VISIBLE_AREA) & ~crown_cut(cameras, shapes, est.positions, depths)
     keep = seen.any(axis=0)
     if keep.all():
         return est

@@ -16,7 +16,7 @@ from bayestrack.io import load_recording
 from bayestrack.io.odometry import camera_at_pose, rig_at_pose
 from bayestrack.models import PersonShape
 from bayestrack.methods import get_method
-from bayestrack.models.moving import MIN_VISIBLE_AREA, visible_area, viewing_pose
+from bayestrack.models.moving import MIN_VISIBLE_AREA, crown_cut, visible_area, viewing_pose
 from bayestrack.pointcloud.method import in_view
 from bayestrack.render.pack import CameraPack, SceneRenderer
 from bayestrack.render.posing import pose_pack
@@ -111,6 +111,30 @@ def test_a_measured_surface_in_front_hides_a_person():
     seen = visible_area([cam], shapes[1:], xy[1:], 8.0, [own + 0.1 * (own > 0)])[0, 0]
     assert hidden < MIN_VISIBLE_AREA < seen
     assert seen == pytest.approx(visible_area([cam], shapes[1:], xy[1:], 8.0)[0, 0])
+
+
+def test_a_person_running_off_the_top_of_the_image_is_cut():
+    """Close to the camera a tall person's crown is above the image: the model's body,
+    even at a sunk height whose head top projects inside the image, is cut; the same
+    person farther away is not, nor is a short one there (the top row then measures
+    the wall behind)."""
+    cam = camera_at_pose(robot_mounting("cam0", (160, 120), 131.0, 1.2, np.radians(6.0)),
+                         (0.0, 0.0, 0.0))
+    shape = PersonShape()
+    tall, sunk = shape.for_heights([1.85]), shape.for_heights([1.55])
+    from bayestrack.render.pack import render_depth
+
+    def measured(xy, person=tall):  # the true person in front of a wall 6 m away
+        d = render_depth([cam], person, xy)[0]
+        return np.where(d > 0, d, 6.0)
+
+    near, far = np.array([[1.3, 0.0]]), np.array([[3.0, 0.0]])
+    uv, _ = cam.project(np.array([[*near[0], 1.55]]))
+    assert uv[0, 1] > 0  # the sunk head top alone says "in the image"
+    assert crown_cut([cam], sunk, near, [measured(near)])[0, 0]
+    assert not crown_cut([cam], sunk, far, [measured(far)])[0, 0]
+    assert not crown_cut([cam], sunk, near, [measured(near, shape.for_heights([1.3]))])[0, 0]
+    assert not crown_cut([cam], sunk, near, [None])[0, 0]  # no image, nobody cut
 
 
 @pytest.fixture(scope="module")

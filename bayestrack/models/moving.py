@@ -22,7 +22,8 @@ It also holds the one rule of who a moving rig's cameras *see* (FORMAT.md: its
 ``gt.csv`` lists them and results report them): at least :data:`MIN_VISIBLE_AREA`
 of a person's surface in view, measured by :func:`surface_by_id` on the true bodies
 (the simulator's annotation) or on the model's bodies at the estimated people
-(:func:`visible_area`, what the engines report).
+(:func:`visible_area`, what the engines report), with the top of the head inside the
+image (on the model's bodies: :func:`crown_cut`).
 """
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ import numpy as np
 
 from bayestrack.errors import FrameError
 
-__all__ = ["RigMotion", "MIN_VISIBLE_AREA", "surface_by_id", "visible_area"]
+__all__ = ["RigMotion", "MIN_VISIBLE_AREA", "surface_by_id", "visible_area", "crown_cut"]
 
 #: Square metres of a person's surface that must be in view for the person to be seen:
 #: about half of an adult's silhouette (0.55-0.6 m^2), the usual "at least half
@@ -203,4 +204,59 @@ def visible_area(cameras, shapes: np.ndarray, positions: np.ndarray, max_depth: 
             ids[(measured > 0) & (measured < image - occluder_margin)] = -1
         people, areas = surface_by_id(cam, image, ids, max_depth)
         out[c, people] = areas
+    return out
+
+
+def crown_cut(cameras, shapes: np.ndarray, positions: np.ndarray, depths,
+              margin: float = 0.3, min_pixels: int = 2) -> np.ndarray:
+    """Whether each estimated person runs off the top of each camera's image: the
+    image's top row measures, above the model's body, a surface within ``margin`` of
+    the body's own depth.  The annotation leaves out a person whose crown is above
+    the image (the head top must project inside it, :mod:`bayestrack.sim.robot`);
+    the estimate's height cannot say so, since a person cut by the border shows no
+    crown, the measured stature is where the image ends, and the fitted height sinks
+    with it (then the head top projects inside the image).
+
+    Parameters
+    ----------
+    cameras : sequence of bayestrack.geometry.Camera
+        The frame's cameras (world to camera).
+    shapes : numpy.ndarray, shape (n, 3)
+        The people's model shape rows.
+    positions : numpy.ndarray, shape (n, 2)
+        Their ground positions, metres.
+    depths : sequence of numpy.ndarray or None
+        The frame's measured z-depth per camera (metres, 0: no measurement; ``None``:
+        a camera without an image, where nobody is cut).
+    margin : float, optional
+        How close to the body's depth a top-row measurement must be to be the person,
+        metres: more than an estimate's range error, less than the gap to a wall.
+    min_pixels : int, optional
+        Top-row pixels it takes (one could be noise).
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (cameras, n)
+        Whether each person is cut by the top edge of each camera's image.
+    """
+    from bayestrack.render.pack import render_depth
+
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    out = np.zeros((len(cameras), len(positions)), dtype=bool)
+    if not len(positions):
+        return out
+    images, owners = render_depth(cameras, shapes, positions, return_ids=True)
+    for c, (image, ids, measured) in enumerate(zip(images, owners, depths)):
+        if measured is None:
+            continue
+        top = np.asarray(measured, dtype=np.float64)[0]
+        for k in range(len(positions)):
+            mine = ids == k
+            columns = mine.any(axis=0)
+            if not columns.any():
+                continue
+            # the body's depth at the top of its silhouette, column by column
+            body = image[np.argmax(mine, axis=0), np.arange(image.shape[1])]
+            person = columns & (top > 0) & (np.abs(top - body) < margin)
+            out[c, k] = np.count_nonzero(person) >= min_pixels
     return out
