@@ -91,6 +91,11 @@ class Method:
         Where the engine's default model differs from :class:`ModelSpec`'s, dotted
         keys below ``model`` (``{"observation.loss": "robust"}``); the engine's
         docstring says why.  Shown by ``bayestrack config`` and the comparison table.
+    moving_model_defaults : Mapping of str to object, optional
+        Where the engine's default model on a moving rig differs further, applied
+        after ``model_defaults`` when the recording has odometry (before
+        ``--config``/``--set``, which still override them); the engine's docstring
+        says why.
     uses_model : bool, optional
         ``False`` for a method without a scene model (``pointcloud``).
     moving : bool, optional
@@ -104,6 +109,7 @@ class Method:
     config: Callable[[], object]
     roles: tuple[str, ...] = ("track",)
     model_defaults: Mapping[str, object] = field(default_factory=dict)
+    moving_model_defaults: Mapping[str, object] = field(default_factory=dict)
     uses_model: bool = True
     moving: bool = False
 
@@ -112,24 +118,28 @@ class Method:
         return role in self.roles
 
     # -- settings --------------------------------------------------------------------
-    def default_settings(self):
+    def default_settings(self, moving: bool = False):
         """The :class:`~bayestrack.settings.Settings` of this method before any
-        ``--config`` or ``--set``."""
+        ``--config`` or ``--set``; ``moving``: on a moving rig (with
+        :attr:`moving_model_defaults`)."""
         from bayestrack.models.spec import ModelSpec
         from bayestrack.settings import Settings, apply_settings
 
         model = None
         if self.uses_model:
-            model = apply_settings(ModelSpec(), self.model_defaults.items())
+            defaults = [*self.model_defaults.items(),
+                        *(self.moving_model_defaults.items() if moving else ())]
+            model = apply_settings(ModelSpec(), defaults)
         return Settings(model, self.config())
 
     def settings(self, assignments: Iterable[tuple[str, object]] = (), base=None,
-                 **options):
-        """The settings of a run: ``base`` (default :meth:`default_settings`) with the
-        ``(key, value)`` ``assignments`` and then the keyword ``options`` applied."""
+                 moving: bool = False, **options):
+        """The settings of a run: ``base`` (default :meth:`default_settings` of a
+        ``moving`` rig or not) with the ``(key, value)`` ``assignments`` and then the
+        keyword ``options`` applied."""
         from bayestrack.settings import apply_settings
 
-        base = self.default_settings() if base is None else base
+        base = self.default_settings(moving) if base is None else base
         return apply_settings(base, [*assignments, *options.items()])
 
     # -- running ---------------------------------------------------------------------
@@ -137,8 +147,9 @@ class Method:
         """The engine of this method on recording ``rec`` with ``settings``."""
         from bayestrack.random import as_generator
 
-        settings = self.default_settings() if settings is None else settings
-        if getattr(rec, "moving", False) and not self.moving:
+        moving = getattr(rec, "moving", False)
+        settings = self.default_settings(moving) if settings is None else settings
+        if moving and not self.moving:
             able = [m for m in available_methods() if get_method(m).moving]
             raise UsageError(f"method {self.name!r} cannot run on a moving rig (the recording "
                              f"has odometry); methods that can: {', '.join(able)}",
@@ -176,7 +187,8 @@ class Method:
         engine's configuration, as a setting."""
         if people is not None and people < 0:
             raise UsageError(f"must not be negative, got {people}", field="--people")
-        settings = self.settings(base=settings, **options)
+        settings = self.settings(base=settings, moving=getattr(rec, "moving", False),
+                                 **options)
         engine = self.build(rec, settings, rng) if built is None else built
         frames = list(frames)
         run = engine.detect if detect and hasattr(engine, "detect") else engine.run

@@ -137,6 +137,60 @@ def test_a_person_running_off_the_top_of_the_image_is_cut():
     assert not crown_cut([cam], sunk, near, [None])[0, 0]  # no image, nobody cut
 
 
+def _range_error(spec, radius, distance=4.0):
+    """map's cold-start range error (metres, + too far) on one frame of a robot's camera:
+    a cylinder person of body ``radius`` ``distance`` metres ahead in front of a wall
+    6 m away, the frame's static structure known everywhere but behind the person (as a
+    moving rig's single frame knows it)."""
+    from bayestrack.inference.map_engine import MapEngine
+    from bayestrack.models import SceneModel
+    from bayestrack.render.pack import render_depth
+
+    cam = camera_at_pose(robot_mounting("cam0", (160, 120), 131.0, 1.2, np.radians(6.0)),
+                         (0.0, 0.0, 0.0))
+    truth = np.array([[distance, 0.3]])
+    body = render_depth([cam], np.array([[radius, 1.55, 0.12]]), truth)[0].astype(float)
+    ground = cam.ground_depth()
+    wall = np.where(np.isfinite(ground), ground, 6.0)
+    static = np.where(body > 0, 0.0, wall)
+    model = SceneModel(Rig((cam,), Area(0.0, 8.0, -3.0, 3.0), 30.0), spec.shape,
+                       spec.observation, spec.prior, [static])
+    est = MapEngine(model).fit(model.observe([np.where(body > 0, body, wall)]))
+    assert est.n == 1
+    return float(np.hypot(*est.positions[0]) - np.hypot(*truth[0]))
+
+
+def test_map_ranges_people_by_their_depth_on_a_moving_rig():
+    """map's model on a moving rig (the robust loss) places a broad and a narrow person
+    where their pixels' depth says; the static default (Gaussian) trades range for
+    width (a broad body drawn ~0.9 m too near at 4 m, the loop's misranged people),
+    which is why the moving rig's default differs."""
+    method = get_method("map")
+    moving = method.default_settings(moving=True).model
+    assert moving.observation.loss == "robust"
+    for radius in (0.17, 0.24):
+        assert abs(_range_error(moving, radius)) < 0.1, radius
+    assert _range_error(method.default_settings().model, 0.24) < -0.5
+
+
+def test_moving_model_defaults_are_resolved_for_the_recording(corridor):
+    """The recording decides map's default loss, the command line still overrides it."""
+    import argparse
+
+    from bayestrack.cli.options import resolve_settings
+
+    method = get_method("map")
+    assert method.default_settings().model.observation.loss == "gaussian"
+    assert method.settings([("model.observation.loss", "gaussian")], moving=True
+                           ).model.observation.loss == "gaussian"
+    args = argparse.Namespace(recording=str(corridor), odometry=None, config=None, settings=[])
+    assert resolve_settings(args, method).model.observation.loss == "robust"
+    args.settings = ["model.observation.loss=gaussian"]
+    assert resolve_settings(args, method).model.observation.loss == "gaussian"
+    static = argparse.Namespace(recording=None, config=None, settings=[])
+    assert resolve_settings(static, method).model.observation.loss == "gaussian"
+
+
 @pytest.fixture(scope="module")
 def corridor(tmp_path_factory):
     path = tmp_path_factory.mktemp("moving-generative") / "corridor"

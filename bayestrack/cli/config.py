@@ -23,6 +23,9 @@ def run(args) -> int:
     if method.model_defaults:
         changed = ", ".join(f"model.{k}={v}" for k, v in method.model_defaults.items())
         header += f"\nthis method's model defaults differ from the common ones: {changed}"
+    if method.moving_model_defaults:
+        changed = ", ".join(f"model.{k}={v}" for k, v in method.moving_model_defaults.items())
+        header += f"\non a moving rig (a recording with odometry) also: {changed}"
     from bayestrack.settings import settings_yaml
 
     print(settings_yaml(settings, header), end="")

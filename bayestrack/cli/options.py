@@ -61,7 +61,23 @@ def resolve_settings(args, method):
         The resolved model and engine settings.
     """
     pairs = assignments(args)
-    settings = method.settings(pairs)
+    settings = method.settings(pairs, moving=_moving(args))
     args.resolved_settings = settings.as_dict()
     args.method_options = dict(pairs)
     return settings
+
+
+def _moving(args) -> bool:
+    """Whether the command's recording is a moving rig (a method's model defaults
+    differ there); a recording that does not open is the command's own error to
+    report, later."""
+    from bayestrack.errors import BayestrackError
+    from bayestrack.io import load_recording
+
+    path = getattr(args, "recording", None)
+    if not path:
+        return False
+    try:
+        return load_recording(path, odometry=getattr(args, "odometry", None)).moving
+    except (BayestrackError, OSError):
+        return False

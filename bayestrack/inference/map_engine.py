@@ -40,7 +40,7 @@ from bayestrack.models.tempering import SHAPE_BIAS_PIXELS, shape_bias_covariance
 from bayestrack.render.pack import SceneRenderer
 
 __all__ = ["MapConfig", "MapEngine", "MapAdapter", "ScenePyramid", "FrameProblem",
-           "DescentResult", "METHOD"]
+           "DescentResult", "MOVING_MODEL", "METHOD"]
 
 
 @dataclass(frozen=True)
@@ -1083,7 +1083,8 @@ class MapAdapter:
     people), 0.010 and 0.007 m against 0.012 and 0.006 m (``--ideal``); before the
     robust residual's silhouette rows used its secant
     (:mod:`bayestrack.render.gradient`) it stalled at 0.113 and 0.120 m (0.057 and
-    0.037 m ideal), which is why the Gaussian loss was kept.
+    0.037 m ideal), which is why the Gaussian loss was kept.  On a moving rig the
+    default is the robust loss (:data:`MOVING_MODEL` says why).
 
     Parameters
     ----------
@@ -1118,6 +1119,23 @@ class MapAdapter:
         return Linker(config.link_gate)
 
 
+#: Where ``map``'s model on a moving rig differs from its static one: the robust loss.
+#: With the Gaussian loss a pixel the model's silhouette gets wrong costs
+#: ``(B - d)^2 / sigma^2`` against the empty scene ``B``, so at a few metres the fit
+#: trades range for width: a person broader than the one girth
+#: (:meth:`MapEngine.fit_girth`) fits everyone is drawn nearer, a narrower one
+#: farther, by range x radius ratio, whatever the depth of their pixels says (round
+#: the loop, a 0.237 m body at 4.1 m was placed 0.58 m too near, 1.59 m tall for
+#: 1.80, from the cold start on, with the true odometry as with the noisy one, and
+#: the posterior at the truth 2.4e6 log units below the estimate).  A moving camera
+#: makes it worse: a single frame has no empty scene behind a person (the hole its
+#: static structure leaves is the 10 m depth cap), so every such pixel costs about
+#: ``(10 - d)^2`` (0.36 m too near with the true empty room).  The robust loss caps
+#: those pixels and the body's depth sets the range: 0.05 m at 3.5-6 m, heights within
+#: 2 cm (320x240, loop seed 1; MOTA in the README).
+MOVING_MODEL = {"observation.loss": "robust"}
+
 METHOD = register(Method("map", "per-frame MAP by dogleg over an image pyramid "
                                 "(generative depth model)", engine=MapAdapter,
-                         config=MapConfig, roles=("detect", "track"), moving=True))
+                         config=MapConfig, roles=("detect", "track"), moving=True,
+                         moving_model_defaults=MOVING_MODEL))

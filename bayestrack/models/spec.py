@@ -26,7 +26,9 @@ __all__ = ["ModelSpec", "COUNTING_MODEL"]
 #:
 #: ``map`` keeps the Gaussian loss, chosen when the robust one cost it 3-5 cm of MOTP;
 #: since its Jacobian prices silhouettes by the residual's secant the robust loss
-#: does as well or better (see :class:`~bayestrack.inference.map_engine.MapAdapter`).
+#: does as well or better (see :class:`~bayestrack.inference.map_engine.MapAdapter`),
+#: and on a moving rig ``map`` takes it
+#: (:data:`~bayestrack.inference.map_engine.MOVING_MODEL`).
 #: ``pf`` gives the same figures with either distance weight (MOTP 0.036 m, 4 seeds,
 #: 6 people).
 COUNTING_MODEL = {"observation.loss": "robust", "prior.beta": 1.0}
