@@ -224,18 +224,19 @@ def test_generative_tracks_in_the_world_frame(corridor, method):
     assert extra <= len(out)  # at most one false alarm a frame on average
 
 
-def _realistic_corridor_mota(path, method, seed):
-    """Tracking metrics of `method` on a realistic corridor robot (5 walkers, 160x120, 30 fps,
-    20 frames, drifting odometry) of seed `seed`, scored against gt.csv (the people
-    the camera sees)."""
+def _realistic_corridor_mota(path, method, seed, robot="corridor", **options):
+    """Tracking metrics of `method` (with settings `options`) on a realistic `robot`
+    recording (5 walkers, 160x120, 30 fps, 20 frames, drifting odometry) of seed `seed`,
+    scored against gt.csv (the people the camera sees)."""
     from bayestrack.eval.mot import evaluate_tracks
 
-    simulate_robot(path, RobotConfig(path="corridor", frames=20, size=(160, 120),
+    simulate_robot(path, RobotConfig(path=robot, frames=20, size=(160, 120),
                                      speed=0.6), rng=seed)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         rec = load_recording(path, odometry="odometry_noisy.csv")
-        rows = [{"frame": f, **r} for f, rs in get_method(method).track(rec, rec.frames, rng=0)
+        rows = [{"frame": f, **r} for f, rs in get_method(method).track(rec, rec.frames, rng=0,
+                                                                         **options)
                 for r in rs]
     gt = rec.ground_truth()
     assert gt.id.nunique() >= 2
@@ -243,12 +244,14 @@ def _realistic_corridor_mota(path, method, seed):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [3, 4])
-def test_map_mota_on_a_realistic_corridor(tmp_path, seed):
-    """Issue 16's target where the cameras see the people.  Measured MOTA 0.97 and
-    1.0; before the reported people had to be seen (the view test alone) map scored
-    0.28/0.94/0.92 on 320x240 corridors, seeds 0-2 (0.94/0.98/0.99 since)."""
-    m = _realistic_corridor_mota(tmp_path / "rec", "map", seed)
+@pytest.mark.parametrize("robot, seed", [("corridor", 3), ("loop", 1)])
+def test_map_mota_on_a_realistic_robot(tmp_path, robot, seed):
+    """Issue 16's target where the cameras see the people, down a corridor and round
+    the loop.  Measured MOTA 1.0 and 1.0; the loop's was 0.5 with the Gaussian loss
+    (a broad person drawn 0.5 m too near, see ``map_engine.MOVING_MODEL``).  Before the
+    reported people had to be seen (the view test alone) map scored 0.28/0.94/0.92 on
+    320x240 corridors, seeds 0-2 (0.94/0.98/0.99 since)."""
+    m = _realistic_corridor_mota(tmp_path / "rec", "map", seed, robot)
     assert m["mota"] >= 0.9, m
 
 
