@@ -189,6 +189,12 @@ def test_moving_model_defaults_are_resolved_for_the_recording(corridor):
     assert resolve_settings(args, method).model.observation.loss == "gaussian"
     static = argparse.Namespace(recording=None, config=None, settings=[])
     assert resolve_settings(static, method).model.observation.loss == "gaussian"
+    # and a comparison resolves each recording's settings the same way
+    from bayestrack.eval.comparison import method_settings
+
+    both = {"map": method, "pf": get_method("pf")}
+    assert method_settings(both, moving=True)["map"].model.observation.loss == "robust"
+    assert method_settings(both)["map"].model.observation.loss == "gaussian"
 
 
 @pytest.fixture(scope="module")

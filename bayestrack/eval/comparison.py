@@ -209,19 +209,20 @@ def settings_columns(method, settings) -> dict:
     return {"model": model, "settings": json.dumps(settings.as_dict())}
 
 
-def method_settings(methods: dict, assignments=()) -> dict:
+def method_settings(methods: dict, assignments=(), moving: bool = False) -> dict:
     """The resolved :class:`~bayestrack.settings.Settings` of each method (name ->
     :class:`~bayestrack.methods.Method`) with ``(key, value)`` ``assignments``: each
-    applies to the methods that have the key, and a key no method has is an error."""
+    applies to the methods that have the key, and a key no method has is an error;
+    ``moving``: for a moving rig's recording (the methods' moving-rig defaults)."""
     from bayestrack.settings import has_setting
 
     assignments = list(assignments)
-    defaults = {name: method.default_settings() for name, method in methods.items()}
+    defaults = {name: method.default_settings(moving) for name, method in methods.items()}
     for key, _ in assignments:
         if not any(has_setting(base, key) for base in defaults.values()):
             raise UsageError(f"unknown setting (not one of {', '.join(methods)})", field=key)
     return {name: method.settings([(k, v) for k, v in assignments
-                                   if has_setting(defaults[name], k)])
+                                   if has_setting(defaults[name], k)], moving=moving)
             for name, method in methods.items()}
 
 
@@ -256,7 +257,8 @@ def execute_run(spec: RunSpec, method=None) -> tuple[dict, dict[str, pd.DataFram
         if not frames:
             raise UsageError(f"no frames of {rec.path} in {spec.frames!r}", field="--frames")
         method = method if method is not None else get_method(spec.method)
-        settings = spec.settings if spec.settings is not None else method.default_settings()
+        settings = spec.settings if spec.settings is not None else \
+            method.default_settings(rec.moving)
         row.update(settings_columns(method, settings))
         track_ss, _ = run_seed_sequence(spec.name, spec.method, spec.seed).spawn(2)
         t0 = time.perf_counter()
@@ -468,6 +470,7 @@ def compare(recordings: list[str | Path], methods: list[str], out: str | Path, s
         raise UsageError(f"--threshold must be positive, got {threshold}", field="--threshold")
     registered = {m: get_method(m) for m in methods}
     resolved = method_settings(registered, assignments)
+    on_robot = method_settings(registered, assignments, moving=True)
     if people is not None:
         if people < 0:
             raise UsageError(f"must not be negative, got {people}", field="--people")
@@ -477,14 +480,17 @@ def compare(recordings: list[str | Path], methods: list[str], out: str | Path, s
                 raise UsageError(f"{people} exceeds {name}'s largest count max_people = "
                                  f"{cap}", field="--people")
     names = _labels(paths)
-    selected = {}
+    selected, moving = {}, {}
     for p, name in zip(paths, names):  # fail early on a recording that cannot be opened
-        selected[name] = parse_frames(frames, load_recording(p).frames)
+        rec = load_recording(p)
+        moving[name] = rec.moving
+        selected[name] = parse_frames(frames, rec.frames)
         if not selected[name]:
             raise UsageError(f"no frames of {p} in {frames!r}", field="--frames")
     out = Path(out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
-    specs = [RunSpec(str(p), n, m, k, people, frames, float(threshold), resolved[m])
+    specs = [RunSpec(str(p), n, m, k, people, frames, float(threshold),
+                     (on_robot if moving[n] else resolved)[m])
              for p, n in zip(paths, names) for m in methods for k in range(int(seeds))]
 
     runs = (_run_serial(specs, registered) if serial
