@@ -181,8 +181,8 @@ def visible_area(cameras, shapes: np.ndarray, positions: np.ndarray, max_depth: 
     occluder_margin : float, optional
         How much nearer a measurement must be than the body to hide it, metres: more
         than an estimate's own range error, or a person ranged too far would be hidden
-        by their own body (map is up to 0.5 m off at 4 m on the simulated loop; at 0.3 m
-        its loop MOTA fell from 0.83 to 0.70, seed 0), and less than the depth between
+        by their own body (map was up to 0.5 m off at 4 m on the simulated loop with the
+        Gaussian loss; at 0.3 m its loop MOTA fell from 0.83 to 0.70, seed 0), and less than the depth between
         two people one behind the other.
 
     Returns
