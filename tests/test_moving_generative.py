@@ -117,7 +117,8 @@ def test_a_person_running_off_the_top_of_the_image_is_cut():
     """Close to the camera a tall person's crown is above the image: the model's body,
     even at a sunk height whose head top projects inside the image, is cut; the same
     person farther away is not, nor is a short one there (the top row then measures
-    the wall behind)."""
+    the wall behind).  At a side edge the crown is out when less than half the
+    measured head is in view."""
     cam = camera_at_pose(robot_mounting("cam0", (160, 120), 131.0, 1.2, np.radians(6.0)),
                          (0.0, 0.0, 0.0))
     shape = PersonShape()
@@ -135,6 +136,20 @@ def test_a_person_running_off_the_top_of_the_image_is_cut():
     assert not crown_cut([cam], sunk, far, [measured(far)])[0, 0]
     assert not crown_cut([cam], sunk, near, [measured(near, shape.for_heights([1.3]))])[0, 0]
     assert not crown_cut([cam], sunk, near, [None])[0, 0]  # no image, nobody cut
+    # at the left edge, 4 m away: the crown just outside, or just inside, the image
+    # (u = -2 and +3 px), the estimate drawn 0.1 m inward in both cases
+    person = shape.for_heights([1.7])
+    def crown_u(y):
+        return cam.project(np.array([[4.0, y, 1.7]]))[0][0, 0]
+
+    for u, cut in ((-2.0, True), (3.0, False)):
+        y = 2.0
+        for _ in range(3):  # the crown's column is nearly linear in y
+            y += (u - crown_u(y)) / (crown_u(y + 0.01) - crown_u(y)) * 0.01
+        assert crown_u(y) == pytest.approx(u, abs=0.1)
+        xy = np.array([[4.0, y]])
+        seen = measured(xy, person)
+        assert crown_cut([cam], person, xy - [[0.0, 0.1]], [seen])[0, 0] == cut, u
 
 
 def _range_error(spec, radius, distance=4.0):

@@ -209,13 +209,15 @@ def visible_area(cameras, shapes: np.ndarray, positions: np.ndarray, max_depth: 
 
 def crown_cut(cameras, shapes: np.ndarray, positions: np.ndarray, depths,
               margin: float = 0.3, min_pixels: int = 2) -> np.ndarray:
-    """Whether each estimated person runs off the top of each camera's image: the
-    image's top row measures, above the model's body, a surface within ``margin`` of
-    the body's own depth.  The annotation leaves out a person whose crown is above
-    the image (the head top must project inside it, :mod:`bayestrack.sim.robot`);
-    the estimate's height cannot say so, since a person cut by the border shows no
-    crown, the measured stature is where the image ends, and the fitted height sinks
-    with it (then the head top projects inside the image).
+    """Whether each estimated person's crown is outside each camera's image: above it
+    (the image's top row measures, above the model's body, a surface within
+    ``margin`` of the body's own depth) or beyond a side edge (less than half the
+    measured head is in view).  The annotation leaves out a person whose head top
+    does not project inside the image (:mod:`bayestrack.sim.robot`); the estimate
+    cannot say so itself: a person cut by the top border shows no crown, the measured
+    stature is where the image ends and the fitted height sinks with it (then the
+    head top projects inside the image), and a body cut by a side edge is fitted a
+    few centimetres inward, where its visible part is.
 
     Parameters
     ----------
@@ -258,5 +260,25 @@ def crown_cut(cameras, shapes: np.ndarray, positions: np.ndarray, depths,
             # the body's depth at the top of its silhouette, column by column
             body = image[np.argmax(mine, axis=0), np.arange(image.shape[1])]
             person = columns & (top > 0) & (np.abs(top - body) < margin)
-            out[c, k] = np.count_nonzero(person) >= min_pixels
+            out[c, k] = np.count_nonzero(person) >= min_pixels or \
+                _beyond_side(cameras[c], measured, image[mine], columns, shapes[k, 2], margin)
     return out
+
+
+def _beyond_side(camera, measured, body, columns, head_radius, margin) -> bool:
+    # At a side edge the crown is outside the image when less than half the head's
+    # width is in view: the top rows of what the camera measures at the body's depth
+    # (around the model's columns) touch the edge over less than a head radius.
+    z = float(np.median(body))
+    radius = head_radius * camera.K[0, 0] / z
+    width = measured.shape[1]
+    cols = np.flatnonzero(columns)
+    lo, hi = max(int(cols[0] - 2 * radius), 0), min(int(cols[-1] + 2 * radius) + 1, width)
+    d = np.asarray(measured, dtype=np.float64)[:, lo:hi]
+    person = (d > 0) & (np.abs(d - z) < margin)
+    rows = np.flatnonzero(person.any(axis=1))
+    if not len(rows):
+        return False
+    head = np.flatnonzero(person[rows[0]:rows[0] + max(int(radius), 1)].any(axis=0)) + lo
+    return bool((head[0] == 0 and head[-1] + 1 < radius) or
+                (head[-1] == width - 1 and width - head[0] < radius))
