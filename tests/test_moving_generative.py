@@ -281,9 +281,10 @@ def test_map_mota_on_a_realistic_robot(tmp_path, robot, seed):
 def test_pf_mota_on_a_realistic_corridor(tmp_path, seed):
     """Issue 16's target for the particle filter, on the same corridors as map.
     Measured MOTA 1.0 and 1.0 (IDF1 1.0, no misses, false alarms or switches).  On
-    larger recordings (320x240, frames 0-59, seeds 0-2) pf is short of it:
-    0.88/0.81/0.96 down the corridor, 0.92/0.82/0.81 round the loop, from false alarms
-    of people the annotation leaves out because the image cuts their head (README)."""
+    larger recordings (320x240, frames 0-59, seeds 0-2) it scores 0.88/0.95/0.96 down
+    the corridor and 0.97/0.97/0.88 round the loop since people whose crown is out of
+    the image are not reported (``crown_cut``; 0.88/0.81/0.96 and 0.92/0.82/0.81
+    before, README)."""
     m = _realistic_corridor_mota(tmp_path / "rec", "pf", seed)
     assert m["mota"] >= 0.9, m
 
