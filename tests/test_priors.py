@@ -9,6 +9,7 @@ from bayestrack.inference.map_engine import FrameProblem
 from bayestrack.inference.particle_likelihood import RenderedLikelihood
 from bayestrack.inference.rjmcmc import FastLogPrior
 from bayestrack.models import ObservationModel, SceneModel, ScenePrior
+from bayestrack.models.priors import HeightPrior
 from bayestrack.models.priors import box_energy, distance_energy, temporal_energy
 from bayestrack.render import render_depth
 
@@ -182,3 +183,62 @@ def test_hard_core_forbids_closer_pairs_only():
     assert FastLogPrior(hard)(apart[:, :2]) == pytest.approx(FastLogPrior(soft)(apart[:, :2]))
     with pytest.raises(ValueError):
         ScenePrior(hard_core=1.0)
+
+
+# -- drawing heights (issue 19): the draws follow the densities the ratios use ------
+def _ks_against(draws: np.ndarray, log_pdf, lo: float, hi: float) -> float:
+    """Kolmogorov-Smirnov p-value of ``draws`` against the density ``exp(log_pdf)``
+    integrated on a fine grid over [lo, hi] (independent of how the draws are made)."""
+    from scipy import stats
+    from scipy.integrate import cumulative_trapezoid
+
+    grid = np.linspace(lo, hi, 20001)
+    cdf = cumulative_trapezoid(np.exp(log_pdf(grid)), grid, initial=0.0)
+    return stats.kstest(draws, lambda x: np.interp(x, grid, cdf / cdf[-1])).pvalue
+
+
+# the default, and a truncation an adult draw often falls outside (rejection runs)
+HEIGHT_PRIORS = [HeightPrior(), HeightPrior(adult_mean=1.75, adult_sd=0.3,
+                                            child_range=(1.4, 1.5), range=(1.3, 1.9))]
+
+
+@pytest.mark.parametrize("seed", [21, 22])
+@pytest.mark.parametrize("prior", HEIGHT_PRIORS)
+def test_height_prior_draws_follow_its_density(prior, seed):
+    draws = prior.sample(np.random.default_rng(seed), 30000)
+    assert np.all((draws >= prior.range[0]) & (draws <= prior.range[1]))
+    assert _ks_against(draws, prior.log_pdf, *prior.range) > 1e-3
+    # negative control: the same draws against a prior with its adults 2 cm taller
+    other = HeightPrior(adult_mean=prior.adult_mean + 0.02, adult_sd=prior.adult_sd,
+                        child_weight=prior.child_weight, child_range=prior.child_range,
+                        range=prior.range)
+    assert _ks_against(draws, other.log_pdf, *prior.range) < 1e-3
+
+
+@pytest.mark.parametrize("seed", [23, 24])
+@pytest.mark.parametrize("prior", HEIGHT_PRIORS)
+def test_height_proposal_draws_follow_its_density(prior, seed):
+    """Births draw a height from :class:`HeightProposal` and put its ``log_density``
+    in their ratios: over a seen cell, an unseen cell and outside the map, the draws
+    must follow that density; a density with another data weight must not fit."""
+    from bayestrack.geometry import Area
+    from bayestrack.inference.moves import HeightProposal
+    from bayestrack.models.occupancy import HeightMap
+
+    top = np.full((4, 5), np.nan)
+    top[1, 2] = 1.25  # a child seen in one cell
+    heights = HeightMap(Area(0.0, 1.0, 0.0, 0.8), 0.2, top)
+    rng = np.random.default_rng(seed)
+    for point in ([0.5, 0.3], [0.1, 0.1], [3.0, 3.0]):
+        xy = np.tile(point, (30000, 1))
+        q = HeightProposal(heights, prior, sd=0.08, data_weight=0.6)
+        draws = q.sample(rng, xy)
+        lo, hi = min(draws.min(), prior.range[0]) - 0.1, max(draws.max(), prior.range[1]) + 0.1
+
+        def density(h, proposal=q):
+            return proposal.log_density(h, np.tile(point, (len(h), 1)))
+
+        assert _ks_against(draws, density, lo, hi) > 1e-3, point
+        if point == [0.5, 0.3]:
+            wrong = HeightProposal(heights, prior, sd=0.08, data_weight=0.5)
+            assert _ks_against(draws, lambda h: density(h, wrong), lo, hi) < 1e-3

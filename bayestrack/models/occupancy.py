@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from scipy import ndimage
 
 from bayestrack.geometry import Area
@@ -268,16 +269,24 @@ class HeightMap:
     def at(self, xy: np.ndarray) -> np.ndarray:
         """The height (n,) of the cells of the ground points ``xy`` (n, 2); ``nan``
         outside the area or where nothing is seen."""
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        ny, nx = self.top.shape
-        out = np.full(len(xy), np.nan)
-        # samplers ask for one or two points at a time: plain floats beat array ops
-        for k in range(len(xy)):
-            ix = math.floor((xy[k, 0] - self.area.xmin) / self.cell)
-            iy = math.floor((xy[k, 1] - self.area.ymin) / self.cell)
-            if 0 <= ix < nx and 0 <= iy < ny:
-                out[k] = self.top[iy, ix]
+        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        out = np.empty(len(xy))
+        # samplers ask for one or two points per proposal: one jitted call, not the
+        # ~25 us of Python indexing it replaced
+        _cells_at(np.ascontiguousarray(self.top, dtype=np.float64), float(self.area.xmin),
+                  float(self.area.ymin), float(self.cell), xy, out)
         return out
+
+
+@njit(cache=True)
+def _cells_at(top, xmin, ymin, cell, xy, out):
+    """``out[k]``: the value of the cell of ``top`` (ny, nx) under ground point
+    ``xy[k]``, ``nan`` outside the grid."""
+    ny, nx = top.shape
+    for k in range(xy.shape[0]):
+        ix = math.floor((xy[k, 0] - xmin) / cell)
+        iy = math.floor((xy[k, 1] - ymin) / cell)
+        out[k] = top[iy, ix] if 0 <= ix < nx and 0 <= iy < ny else np.nan
 
 
 def height_map(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, area: Area,

@@ -44,6 +44,33 @@ def height_log_pdf(h, params):
 
 
 @njit(cache=True)
+def prior_height(u_component, u_child, z, params):
+    """One height of the :class:`HeightPrior` mixture (``params`` from
+    :meth:`HeightPrior.params`) from a uniform that picks the component, a uniform
+    for a child's height and a standard normal for an adult's; ``nan`` for an adult
+    outside the truncation range (the caller draws again: rejection).  The one
+    sampler of the prior: numpy callers go through :meth:`HeightPrior.sample`, the
+    birth's height proposal calls it from its own kernel."""
+    mean, sd, w_child, c_lo, c_hi, lo, hi = (params[1], params[2], params[4], params[5],
+                                             params[6], params[7], params[8])
+    if u_component < w_child:
+        return c_lo + (c_hi - c_lo) * u_child
+    h = mean + sd * z
+    return h if lo <= h <= hi else np.nan
+
+
+@njit(cache=True)
+def _prior_heights(u, z, params, out):
+    """``out[k]`` from ``u[:, k]`` and ``z[k]`` by :func:`prior_height`; returns how
+    many were rejected (``nan``)."""
+    missing = 0
+    for k in range(out.shape[0]):
+        out[k] = prior_height(u[0, k], u[1, k], z[k], params)
+        missing += math.isnan(out[k])
+    return missing
+
+
+@njit(cache=True)
 def _height_log_pdfs(h, params, out, slope):
     for i in range(h.shape[0]):
         out[i], slope[i] = height_log_pdf(h[i], params)
@@ -326,16 +353,25 @@ class HeightPrior:
 
     def sample(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
         """``n`` heights from the prior (the adult part by rejection into ``range``)."""
-        lo, hi = self.range
-        child = rng.random(n) < self.child_weight
-        out = rng.uniform(*self.child_range, n)
-        adult = np.flatnonzero(~child)
-        while len(adult):
-            draw = rng.normal(self.adult_mean, self.adult_sd, len(adult))
-            ok = (draw >= lo) & (draw <= hi)
-            out[adult[ok]] = draw[ok]
-            adult = adult[~ok]
+        out = np.empty(n)
+        if _prior_heights(rng.random((2, n)), rng.standard_normal(n), self.params(), out):
+            self.redraw_rejected(rng, out)
         return out
+
+    def redraw_rejected(self, rng: np.random.Generator, out: np.ndarray) -> None:
+        """Replace the ``nan`` entries of ``out`` (adults :func:`prior_height` drew
+        outside the range, some 1e-5 of them by default) by adults drawn again until
+        they fall inside: the rejection step.  Only the adult is drawn again: drawing
+        the component again too would move mass to the children."""
+        params = self.params()
+        again = np.flatnonzero(np.isnan(out))
+        while len(again):
+            u = rng.random((2, len(again)))
+            u[0] = 1.0  # the adult component
+            redraw = np.empty(len(again))
+            _prior_heights(u, rng.standard_normal(len(again)), params, redraw)
+            out[again] = redraw
+            again = again[np.isnan(redraw)]
 
     def clip(self, h):
         """Heights moved into the prior's support (optimisers' steps may leave it)."""

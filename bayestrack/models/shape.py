@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 __all__ = ["PersonShape", "shape_array", "shapes_for_heights", "height_slopes", "HEAD_SCALING",
            "GIRTH_SCALING"]
@@ -132,23 +133,26 @@ def shapes_for_heights(base: PersonShape, heights) -> np.ndarray:
     numpy.ndarray, shape (n, 3)
         The rows.
     """
-    h = np.asarray(heights, dtype=np.float64).reshape(-1)
+    h = np.ascontiguousarray(heights, dtype=np.float64).reshape(-1)
     out = np.empty((len(h), 3))
-    # row by row in plain floats: samplers ask for one or two rows per proposal,
-    # where numpy's per-call cost would dominate
-    r0, hb, rh0, H = base.body_radius, base.body_height, base.head_radius, base.height
-    girth = base.girth_scaling
-    shorter_only = base.girth_shorter_only
-    for k in range(len(h)):
-        hk = float(h[k])
-        rel = hk / H - 1.0
-        rh = rh0 * (1.0 + HEAD_SCALING * rel)
-        out[k, 0] = r0 * (1.0 + girth * (min(rel, 0.0) if shorter_only else rel))
+    _shape_rows(h, base.body_radius, base.body_height, base.head_radius, base.height,
+                base.girth_scaling, base.girth_shorter_only, HEAD_SCALING, out)
+    return out
+
+
+@njit(cache=True)
+def _shape_rows(h, body_radius, body_height, head_radius, height, girth, shorter_only,
+                head_scaling, out):
+    # jitted: samplers ask for one or two rows per proposal, where even plain Python
+    # floats cost ~10 us a call
+    for k in range(h.shape[0]):
+        rel = h[k] / height - 1.0
+        rh = head_radius * (1.0 + head_scaling * rel)
+        out[k, 0] = body_radius * (1.0 + girth * (min(rel, 0.0) if shorter_only else rel))
         # the base height gives the base body exactly, not up to rounding, so callers
         # that pass no heights render as they did with one fixed shape
-        out[k, 1] = hb if hk == H else hk - 2.0 * rh
+        out[k, 1] = body_height if h[k] == height else h[k] - 2.0 * rh
         out[k, 2] = rh
-    return out
 
 
 def height_slopes(base: PersonShape) -> tuple[float, float, float]:

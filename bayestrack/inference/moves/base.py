@@ -198,7 +198,9 @@ class Move(ABC):
             positions = r.positions.copy()
             positions[p.slots] = p.new_xy
         else:
-            positions = np.column_stack([r.positions, r.heights])
+            positions = np.empty((len(r.positions), 3))
+            positions[:, :2] = r.positions
+            positions[:, 2] = r.heights
             positions[p.slots, :2] = p.new_xy
             if p.new_h is not None:
                 positions[p.slots, 2] = p.new_h

@@ -6,14 +6,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from bayestrack.inference.moves.base import Move, MoveContext, Proposal, pick_person
-from bayestrack.models.priors import HeightPrior, height_log_pdf
+from bayestrack.models.priors import HeightPrior, height_log_pdf, prior_height
 
 __all__ = ["HeightProposal", "HeightWalk"]
-
-_LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
-
 
 class HeightProposal:
     """The height of a person proposed at ground point u (a birth, a relocation): with
@@ -45,49 +43,64 @@ class HeightProposal:
         self.prior = prior
         self.sd = float(sd)
         self.data_weight = float(data_weight)
-        self._log_sd = math.log(self.sd)
         self._params = prior.params()
 
     def _centres(self, xy) -> np.ndarray:
-        return np.asarray(self.top.at(np.asarray(xy, float).reshape(-1, 2)), dtype=float)
+        return np.ascontiguousarray(self.top.at(np.asarray(xy, float).reshape(-1, 2)),
+                                    dtype=np.float64)
 
     def sample(self, rng: np.random.Generator, xy: np.ndarray) -> np.ndarray:
         """One height (n,) per ground point of ``xy`` (n, 2)."""
         m = self._centres(xy)
         n = len(m)
-        data = np.isfinite(m) & (rng.random(n) < self.data_weight)
-        out = m + self.sd * rng.standard_normal(n)
-        if not data.all():
-            out[~data] = self.prior.sample(rng, int(n - data.sum()))
+        out = np.empty(n)
+        if _proposal_heights(m, rng.random((3, n)), rng.standard_normal((2, n)), self.sd,
+                             self.data_weight, self._params, out):
+            self.prior.redraw_rejected(rng, out)
         return out
 
     def log_density(self, h: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """log density (n,) of heights ``h`` (n,) proposed at ``xy`` (n, 2)."""
-        h = np.asarray(h, dtype=float).reshape(-1)
-        m = self._centres(xy)
+        h = np.ascontiguousarray(h, dtype=np.float64).reshape(-1)
         out = np.empty(len(h))
-        # one or two heights per move: scalar maths (numpy's per-call cost dominates)
-        log_w, log_1w = _safe_log(self.data_weight), math.log1p(-self.data_weight)
-        for k in range(len(h)):
-            prior = height_log_pdf(float(h[k]), self._params)[0]
-            if math.isfinite(m[k]):
-                z = (h[k] - m[k]) / self.sd
-                data = -0.5 * z * z - _LOG_SQRT_2PI - self._log_sd
-                out[k] = _logaddexp(log_w + data, log_1w + prior)
-            else:
-                out[k] = prior
+        _mixture_log_density(h, self._centres(xy), self.sd, self.data_weight,
+                             self._params, out)
         return out
 
 
-def _safe_log(x: float) -> float:
-    return math.log(x) if x > 0 else -math.inf
+@njit(cache=True)
+def _proposal_heights(centres, u, z, sd, data_weight, prior_params, out):
+    """``out[k]``: ``N(centres[k], sd)`` with probability ``data_weight`` where the
+    centre is known, else a prior draw (:func:`prior_height`, ``nan`` when rejected);
+    returns how many were rejected.  ``u`` (3, n) uniforms, ``z`` (2, n) normals."""
+    missing = 0
+    for k in range(out.shape[0]):
+        if u[0, k] < data_weight and math.isfinite(centres[k]):
+            out[k] = centres[k] + sd * z[0, k]
+        else:
+            out[k] = prior_height(u[1, k], u[2, k], z[1, k], prior_params)
+            missing += math.isnan(out[k])
+    return missing
 
 
-def _logaddexp(a: float, b: float) -> float:
-    hi = max(a, b)
-    if hi == -math.inf:
-        return hi
-    return hi + math.log(math.exp(a - hi) + math.exp(b - hi))
+@njit(cache=True)
+def _mixture_log_density(h, centres, sd, data_weight, prior_params, out):
+    """``out[k]``: log of ``w N(h[k]; centres[k], sd) + (1 - w) prior(h[k])``, the prior
+    alone where the centre is ``nan``.  Jitted: every birth, death and relocation
+    asks for one or two heights, where Python's scalar maths cost ~30 us a call."""
+    log_w = math.log(data_weight) if data_weight > 0 else -np.inf
+    log_1w = math.log1p(-data_weight)
+    log_norm = 0.5 * math.log(2.0 * math.pi) + math.log(sd)
+    for k in range(h.shape[0]):
+        prior = height_log_pdf(h[k], prior_params)[0]
+        if not math.isfinite(centres[k]):
+            out[k] = prior
+            continue
+        z = (h[k] - centres[k]) / sd
+        a = log_w - 0.5 * z * z - log_norm
+        b = log_1w + prior
+        hi = max(a, b)
+        out[k] = hi if hi == -np.inf else hi + math.log(math.exp(a - hi) + math.exp(b - hi))
 
 
 @dataclass
