@@ -44,12 +44,12 @@ def test_batch_under_model_mismatch():
     assert mot(scene, BatchEngine(model).fit(obs, 6))["mota"] >= 0.95
 
 
-def roughness(estimates, order=1):
+def roughness(estimates, order=1, columns=slice(0, 2)):
     """Summed squared ``order``-th differences of each track's positions (tracks
-    spanning every frame)."""
+    spanning every frame); ``columns`` of the state (default x, y)."""
     tracks = {}
     for e in estimates:
-        for i, p in zip(e.ids, e.positions):
+        for i, p in zip(e.ids, e.state[:, columns]):
             tracks.setdefault(int(i), []).append(p)
     return float(sum(np.sum(np.diff(np.array(P), n=order, axis=0) ** 2)
                      for P in tracks.values()))
@@ -80,12 +80,16 @@ def test_joint_solution_cost_and_temporal_term(order):
         # each person's state: position and height (issue 19)
         return (sum(w * (fitted.cost(e.state, o) + model.prior_energy(e.state))
                     for w, e, o in zip(weights, estimates, obs))
-                + engine.temporal_weight * roughness(estimates, order))
+                + engine.temporal_weight * roughness(estimates, order)
+                + engine.stature_weight * roughness(estimates, 1, 2))
 
     assert objective(result.estimates) < objective(init)
     assert result.cost == pytest.approx(objective(result.estimates), rel=1e-9)
     assert result.terms["temporal"] == pytest.approx(engine.temporal_weight
                                                      * roughness(result.estimates, order))
+    assert result.terms["stature"] == pytest.approx(engine.stature_weight
+                                                    * roughness(result.estimates, 1, 2))
+    assert engine.stature_weight == pytest.approx(0.5 / 0.01 ** 2)
     assert engine.step_sd == pytest.approx(1.0 / model.rig.fps ** order)
 
 
@@ -154,6 +158,27 @@ def test_batch_estimates_heights_of_children():
     assert m["recall_height_lt_1.3"] >= 0.95 or m["num_height_lt_1.3"] == 0
     assert min(m[k] for k in m if k.startswith("recall") and m[f"num_{k[7:]}"]) >= 0.95
     assert m["height_error_median"] <= 0.05
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_stature_term_ties_each_tracks_heights(seed):
+    """A person's stature barely changes: with a stiff stature term every track's
+    height is one over the sequence, close to the mean of map's per-frame heights;
+    without it (negative control) the heights vary as map's do."""
+    from bayestrack.inference.batch import BatchConfig
+    from bayestrack.inference.map_engine import MapEngine
+
+    scene, model, obs = sim_scene(seed, 3, 6)
+    per_frame = list(MapEngine(model).track(obs, 3))
+    stiff = BatchEngine(model, BatchConfig(stature_sd=1e-4)).fit(obs, 3, initial=per_frame)
+    free = BatchEngine(model, BatchConfig(stature_sd=None)).fit(obs, 3, initial=per_frame)
+    assert "stature" not in free.terms
+    spread_map = roughness(per_frame, 1, 2)
+    assert roughness(free.estimates, 1, 2) > 0.1 * spread_map > 0
+    assert roughness(stiff.estimates, 1, 2) < 1e-3 * spread_map
+    h_map = np.array([e.state[np.argsort(e.ids), 2] for e in per_frame])
+    h_stiff = np.array([e.state[np.argsort(e.ids), 2] for e in stiff.estimates])
+    assert np.all(np.abs(h_stiff.mean(0) - h_map.mean(0)) < 0.03)
 
 
 @pytest.mark.parametrize("seed", [1, 3])

@@ -40,6 +40,14 @@ over frames, which every accepted step lowers; the reported covariances are the
 Laplace ones of this objective, per track: each frame's information (map's
 covariance, widened per person) plus the temporal prior's curvature.
 
+Each track's stature is tied over its frames too (``BatchConfig.stature_sd``, a
+random walk of 1 cm per frame by default): a person's height barely changes, and a
+frame's height and range trade off against each other in an oblique camera, so
+frames that agree on the height also pin the position.  With it, on the seeds below:
+0.88, 0.60, 0.71, 0.89 of map's MOTP on seeds 0-3 (pooled 0.75, from 0.77 without)
+and 0.96, 0.76, 0.82, 0.82 on seeds 4-7 (pooled 0.89, from 0.91); a stiffer 3 mm
+gave 0.75 and 0.89 too.
+
 The temporal prior's scale: ``gamma / (2 sigma^2) |D X|^2`` is a random walk of the
 difference, whose sd per axis and frame is :attr:`BatchEngine.step_sd`
 ``= sigma / sqrt(gamma)``; by default the difference is the acceleration (``order``
@@ -130,6 +138,11 @@ class BatchConfig:
         The step sd of ``order`` 2 times the fps squared, m/s^2.
     shape_bias : bool, optional
         Weigh each frame's terms by its data weight.
+    stature_sd : float or None, optional
+        The sd (metres per frame) of a random walk on each track's height: a
+        person's stature barely changes, so the frames' heights are tied together
+        (None: each frame's height on its own).  Only the ``"dogleg"`` solver
+        takes it; the person solver, which solves one frame at a time, leaves it out.
     """
 
     map: MapConfig = field(default_factory=MapConfig)
@@ -142,13 +155,14 @@ class BatchConfig:
     speed: float | None = 1.0
     acceleration: float | None = 2.0
     shape_bias: bool = True
+    stature_sd: float | None = 0.01
 
     def __post_init__(self):
         if self.solver not in ("person", "dogleg"):
             raise ValueError("BatchConfig.solver must be 'person' or 'dogleg'")
         if self.order not in (1, 2):
             raise ValueError("BatchConfig.order must be 1 or 2")
-        for name in ("speed", "acceleration"):
+        for name in ("speed", "acceleration", "stature_sd"):
             value = getattr(self, name)
             if value is not None and not value > 0:
                 raise ValueError(f"BatchConfig.{name} must be positive or None")
@@ -190,6 +204,14 @@ class BatchEngine:
         if sd is None:
             return self.model.prior.gamma
         return temporal_gamma(sd, self.model.observation_model.energy_scale)
+
+    @property
+    def stature_weight(self) -> float:
+        """``1 / (2 stature_sd^2)``: the energy per squared metre of a track's height
+        change from one frame to the next, in log-probability units (0 without a
+        ``stature_sd`` or without heights in the state)."""
+        sd = self.config.stature_sd
+        return 0.5 / sd ** 2 if sd is not None and self.config.map.heights else 0.0
 
     @property
     def temporal_weight(self) -> float:
@@ -277,14 +299,17 @@ class BatchEngine:
         offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
         chains = _chains(estimates, offsets)
         coef = self.stencil
-        stencils = np.array([c[i:i + len(coef)] for c in chains
-                             for i in range(len(c) - len(coef) + 1)],
-                            dtype=int).reshape(-1, len(coef))
-        # with heights every person is x, y, h (the temporal prior is on x, y only)
+        stencils = _windows(chains, len(coef))
+        # with heights every person is x, y, h
         dim = 3 if self.config.map.heights else 2
         x0 = np.concatenate([e.state.ravel() for e in estimates]) if offsets[-1] else \
             np.zeros(0)
         wt = self.temporal_weight
+        # the temporal terms: (difference coefficients, their rows, the axes, weight)
+        differences = [(coef, stencils, [0, 1], wt)]
+        if dim == 3 and self.stature_weight > 0:
+            differences.append((np.array([-1.0, 1.0]), _windows(chains, 2), [2],
+                                self.stature_weight))
         obs_list = [o for _, o in observations]
         weights = self.data_weights(obs_list, estimates)
 
@@ -294,22 +319,28 @@ class BatchEngine:
                 yield t, obs, X[offsets[t]:offsets[t + 1]]
 
         def temporal(x):
+            """The temporal terms' energies (the tracks' positions, then their
+            statures) and their differences."""
             X = x.reshape(-1, dim)
-            d = sum(c * X[stencils[:, j], :2] for j, c in enumerate(coef))
-            return wt * float(np.sum(d * d)), d
+            energies, ds = [], []
+            for c, st, axes, w in differences:
+                d = sum(cj * X[st[:, j]][:, axes] for j, cj in enumerate(c))
+                energies.append(w * float(np.sum(d * d)))
+                ds.append(d)
+            return energies, ds
 
         def set_frame(obs, Xt):
             return self.model.show(self._frame_renderer(obs), Xt)
 
         def cost(x):
-            total = temporal(x)[0]
+            total = sum(temporal(x)[0])
             for t, obs, Xt in frame_terms(x):
                 total += weights[t] * (set_frame(obs, Xt) + self.model.prior_energy(Xt))
             return total
 
         def normal(x):
-            ct, d = temporal(x)
-            total = ct
+            energies, ds = temporal(x)
+            total = sum(energies)
             blocks, grads = [], []
             for t, obs, Xt in frame_terms(x):
                 c = set_frame(obs, Xt)
@@ -320,17 +351,18 @@ class BatchEngine:
                 total += weights[t] * (c + cp)
             H = sparse.block_diag(blocks, format="coo") if blocks else sparse.coo_matrix((0, 0))
             g = np.concatenate(grads) if grads else np.zeros(0)
-            # temporal residuals sqrt(wt) sum_j coef_j x_j: J^T J couples a stencil's rows
+            # temporal residuals sqrt(w) sum_j c_j x_j: J^T J couples a stencil's rows
             rows, cols, vals = [], [], []
-            for axis in range(2):
-                for i, ci in enumerate(coef):
-                    a = dim * stencils[:, i] + axis
-                    np.add.at(g, a, 2 * wt * ci * d[:, axis])
-                    for j, cj in enumerate(coef):
-                        rows.append(a)
-                        cols.append(dim * stencils[:, j] + axis)
-                        vals.append(np.full(len(a), 2 * wt * ci * cj))
-            if len(stencils):
+            for (c, st, axes, w), d in zip(differences, ds):
+                for k, axis in enumerate(axes):
+                    for i, ci in enumerate(c):
+                        a = dim * st[:, i] + axis
+                        np.add.at(g, a, 2 * w * ci * d[:, k])
+                        for j, cj in enumerate(c):
+                            rows.append(a)
+                            cols.append(dim * st[:, j] + axis)
+                            vals.append(np.full(len(a), 2 * w * ci * cj))
+            if rows:
                 T = sparse.coo_matrix((np.concatenate(vals),
                                        (np.concatenate(rows), np.concatenate(cols))),
                                       shape=H.shape)
@@ -351,8 +383,10 @@ class BatchEngine:
             est.ids = estimates[t].ids
             final.append(est)
         _smooth_covariances(final, chains, offsets, len(coef) - 1, 2 * wt)
-        ct = temporal(x)[0]
-        terms = {"temporal": ct}
+        energies = temporal(x)[0]
+        terms = {"temporal": energies[0]}
+        if len(energies) > 1:
+            terms["stature"] = energies[1]
         for name in ("likelihood", "box", "distance"):
             terms[name] = float(sum(w * e.terms[name] for w, e in zip(weights, final)))
         return SequenceResult(final, cost=float(sum(terms.values())), terms=terms)
@@ -419,6 +453,12 @@ class BatchEngine:
     def _frame_renderer(self, obs) -> SceneRenderer:
         self.model.set_observation(self._renderer, obs)
         return self._renderer
+
+
+def _windows(chains, width: int) -> np.ndarray:
+    """(m, width) rows of every run of ``width`` consecutive frames of each chain."""
+    return np.array([c[i:i + width] for c in chains for i in range(len(c) - width + 1)],
+                    dtype=int).reshape(-1, width)
 
 
 def _chains(estimates, offsets) -> list[list[int]]:
