@@ -209,9 +209,11 @@ class BatchEngine:
     def stature_weight(self) -> float:
         """``1 / (2 stature_sd^2)``: the energy per squared metre of a track's height
         change from one frame to the next, in log-probability units (0 without a
-        ``stature_sd`` or without heights in the state)."""
-        sd = self.config.stature_sd
-        return 0.5 / sd ** 2 if sd is not None and self.config.map.heights else 0.0
+        ``stature_sd``, without heights in the state, or with the person solver,
+        which solves one frame at a time)."""
+        cfg = self.config
+        on = cfg.stature_sd is not None and cfg.map.heights and cfg.solver == "dogleg"
+        return 0.5 / cfg.stature_sd ** 2 if on else 0.0
 
     @property
     def temporal_weight(self) -> float:
