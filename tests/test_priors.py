@@ -239,6 +239,8 @@ def test_height_proposal_draws_follow_its_density(prior, seed):
             return proposal.log_density(h, np.tile(point, (len(h), 1)))
 
         assert _ks_against(draws, density, lo, hi) > 1e-3, point
+        h, log_q = q.draw(rng, xy[:50])  # a birth's draw carries its density
+        np.testing.assert_allclose(log_q, q.log_density(h, xy[:50]), rtol=1e-12)
         if point == [0.5, 0.3]:
             wrong = HeightProposal(heights, prior, sd=0.08, data_weight=0.5)
             assert _ks_against(draws, lambda h: density(h, wrong), lo, hi) < 1e-3

@@ -286,6 +286,11 @@ class SceneRenderer:
         """(capacity,) height (top of the head) of every slot's shape."""
         return self.shapes[:, 1] + 2.0 * self.shapes[:, 2]
 
+    def height_of(self, slot: int) -> float:
+        """The height of one slot's shape (:attr:`heights` without building the
+        whole array: samplers ask for one person's per proposal)."""
+        return float(self.shapes[slot, 1] + 2.0 * self.shapes[slot, 2])
+
     @property
     def state(self) -> np.ndarray:
         """(n, 3) rows ``x, y, h`` of the active slots, in slot order."""

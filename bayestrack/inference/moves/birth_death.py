@@ -71,8 +71,8 @@ class BirthDeath(Move):
             log_q = float(q.log_density(u)[0])
             h = None
             if ctx.heights is not None:
-                h = ctx.heights.sample(rng, u)
-                log_q += float(ctx.heights.log_density(h, u)[0])
+                h, log_qh = ctx.heights.draw(rng, u)
+                log_q += float(log_qh[0])
             n = int(np.count_nonzero(r.active))
             return Proposal("birth", np.array([slot]), u, np.array([True]),
                             self.birth_log_ratio(n, log_q), new_h=h)
@@ -83,7 +83,7 @@ class BirthDeath(Move):
         # the reverse birth's density: given everyone else
         log_q = float(birth_given(ctx, k).log_density(xy)[0])
         if ctx.heights is not None:
-            log_q += float(ctx.heights.log_density(r.heights[k:k + 1], xy)[0])
+            log_q += float(ctx.heights.log_density(r.height_of(k), xy)[0])
         # A person the birth proposal could not have placed cannot die either.
         n = int(np.count_nonzero(r.active))
         ratio = -self.birth_log_ratio(n - 1, log_q) if log_q > -np.inf else -np.inf

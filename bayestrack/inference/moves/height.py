@@ -51,13 +51,33 @@ class HeightProposal:
 
     def sample(self, rng: np.random.Generator, xy: np.ndarray) -> np.ndarray:
         """One height (n,) per ground point of ``xy`` (n, 2)."""
+        return self.draw(rng, xy)[0]
+
+    def draw(self, rng: np.random.Generator, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Heights (n,) drawn at the ground points ``xy`` (n, 2), as :meth:`sample`,
+        and their :meth:`log_density` (n,): a birth needs both, and the plan-view
+        lookup is then made once.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            The draws' source.
+        xy : numpy.ndarray
+            (n, 2) ground points.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            The heights and their log densities.
+        """
         m = self._centres(xy)
         n = len(m)
-        out = np.empty(n)
+        h, log_q = np.empty(n), np.empty(n)
         if _proposal_heights(m, rng.random((3, n)), rng.standard_normal((2, n)), self.sd,
-                             self.data_weight, self._params, out):
-            self.prior.redraw_rejected(rng, out)
-        return out
+                             self.data_weight, self._params, h):
+            self.prior.redraw_rejected(rng, h)
+        _mixture_log_density(h, m, self.sd, self.data_weight, self._params, log_q)
+        return h, log_q
 
     def log_density(self, h: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """log density (n,) of heights ``h`` (n,) proposed at ``xy`` (n, 2)."""
@@ -124,6 +144,6 @@ class HeightWalk(Move):
         k = pick_person(r, ctx.rng)
         if k is None:
             return Proposal.impossible("height")
-        h = r.heights[k] + self.sd * ctx.rng.standard_normal()
+        h = r.height_of(k) + self.sd * ctx.rng.standard_normal()
         return Proposal("height", np.array([k]), r.positions[k:k + 1].copy(),
                         np.array([True]), 0.0, new_h=np.array([h]))

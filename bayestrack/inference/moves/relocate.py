@@ -34,7 +34,8 @@ class Relocate(Move):
         log_q = q.log_density(pts)
         h = None
         if ctx.heights is not None:
-            h = ctx.heights.sample(ctx.rng, new)
-            log_q = log_q + ctx.heights.log_density(np.array([r.heights[k], h[0]]), pts)
+            h, log_qh = ctx.heights.draw(ctx.rng, new)
+            log_q = log_q + np.array([ctx.heights.log_density(r.height_of(k), pts[:1])[0],
+                                      log_qh[0]])
         return Proposal("relocate", np.array([k]), new, np.array([True]),
                         float(log_q[0] - log_q[1]), new_h=h)

@@ -146,7 +146,8 @@ class SplitMerge(Move):
             new_h = None
             if ctx.heights is not None:
                 v = self.height_sd * rng.standard_normal()
-                new_h = np.array([r.heights[k] + v, r.heights[k] - v])
+                h = r.height_of(k)
+                new_h = np.array([h + v, h - v])
                 log_q += self._height_log_q(v)
             return Proposal("split", np.array([k, free]), new, np.array([True, True]),
                             self.split_log_ratio(n, n_pairs, log_q), new_h=new_h)
@@ -163,7 +164,7 @@ class SplitMerge(Move):
         log_q = self.kernel.log_q(u)
         new_h = None
         if ctx.heights is not None:
-            ha, hb = r.heights[a], r.heights[b]
+            ha, hb = r.height_of(a), r.height_of(b)
             new_h = np.array([0.5 * (ha + hb), 0.5 * (ha + hb)])
             log_q += self._height_log_q(0.5 * (ha - hb))
         return Proposal("merge", np.array([a, b]), np.vstack([mid, mid]),
