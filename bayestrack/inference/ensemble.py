@@ -283,13 +283,29 @@ def _rows(X, d: int | None = None) -> np.ndarray:
     return X.reshape(-1, d)
 
 
-def _autocorr(chain: np.ndarray) -> np.ndarray:
+def _autocorr(chain: np.ndarray, window: float = 5.0) -> np.ndarray:
     """emcee's integrated autocorrelation time (dim,) of a (steps, walkers, dim)
-    chain, without its length check (the caller applies its own)."""
+    chain (``emcee.autocorr.integrated_time``: the walkers' normalised
+    autocorrelation functions averaged, summed up to Sokal's window of ``window``
+    tau), without its length check (the caller applies its own), and the whole chain's
+    sum where it ends inside the window.  One FFT of every
+    walker and coordinate at once instead of emcee's loop over them (measured: emcee's
+    took a third of a blocked frame)."""
+    from bayestrack.inference.diagnostics import autocovariance
+
+    steps, walkers, dim = chain.shape
+    acov = autocovariance(np.asarray(chain, float).reshape(steps, -1).T)
     with np.errstate(invalid="ignore", divide="ignore"):  # a coordinate that never moved
-        tau = np.asarray(emcee.autocorr.integrated_time(chain, tol=0, quiet=True), float)
+        acf = (acov / acov[:, :1]).reshape(walkers, dim, steps).mean(axis=0)
+    taus = 2.0 * np.cumsum(acf, axis=1) - 1.0
+    inside = np.arange(steps)[None] < window * taus
+    # emcee's auto_window: the first lag past the window; where the chain ends inside
+    # it, the last lag (emcee takes lag 0 there, tau = 1: a chain too short to
+    # measure would claim independent draws)
+    cut = np.where(inside.all(axis=1), steps - 1, np.argmin(inside, axis=1))
+    tau = taus[np.arange(dim), cut]
     # never moved: as correlated as the chain is long
-    return np.where(np.isfinite(tau), tau, len(chain))
+    return np.where(np.isfinite(tau), tau, steps)
 
 
 def _convergence(chain: np.ndarray, burn: int, config: EnsembleConfig):
