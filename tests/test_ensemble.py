@@ -64,6 +64,30 @@ def test_stopping_rule_negative_control():
     assert np.all(res.ess < 400)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_autocorrelation_time_of_short_ensemble_chains(seed):
+    """16 walkers of an AR(1) chain of known tau (10) over 150 steps, as the stopping
+    rule sees them: the estimate about the ensemble's mean is within 15 % of tau
+    (median of 30 ensembles).  Negative control: emcee's estimator, each walker about
+    its own mean, is more than 25 % short (the bias that made the reported ESS of a
+    blocked frame 1.6 times the true one)."""
+    import emcee
+    from scipy.signal import lfilter
+
+    from bayestrack.inference.ensemble import _autocorr
+
+    rng = np.random.default_rng(seed)
+    rho, steps, walkers, reps = 9.0 / 11.0, 150, 16, 30  # tau = (1 + rho) / (1 - rho)
+    noise = rng.standard_normal((steps + 100, walkers * reps))
+    # the first 100 steps (10 tau) dropped: the start forgotten
+    x = lfilter([1.0], [1.0, -rho], noise, axis=0)[100:].reshape(steps, reps, walkers, 1)
+    ours = [_autocorr(x[:, r])[0] for r in range(reps)]
+    emcee_tau = [emcee.autocorr.integrated_time(x[:, r], tol=0, quiet=True)[0]
+                 for r in range(reps)]
+    assert abs(np.median(ours) / 10.0 - 1) < 0.15, np.median(ours)
+    assert np.median(emcee_tau) < 7.5, np.median(emcee_tau)
+
+
 def test_laplace_ball_has_the_covariance():
     rng = np.random.default_rng(0)
     C = np.array([[4.0, 1.0, 0.0, 0.0], [1.0, 1.0, 0.0, 0.0],

@@ -110,16 +110,19 @@ class EnsembleConfig:
     shortening the autocorrelation time in steps by as much).  ``move`` is one of
     ``MOVES``.
 
-    The run stops on convergence: every ``check_every`` steps emcee's integrated
-    autocorrelation time ``tau`` of every coordinate is estimated on the chain after
-    the burn-in (``max(burn_in, burn_tau * tau)`` steps, the start forgotten), and
-    the run ends once every coordinate has at least ``min_ess`` independent samples
-    (``walkers * kept steps / tau``, 200 by default: a 90 % interval's ends then
-    carry a Monte-Carlo error of a few per cent) and the kept chain is at least
-    ``min_tau_multiple * tau`` steps long (20: on shorter chains the estimate of
-    ``tau`` is biased low, Sokal 1997, and a 30-step run of a 4-d Gaussian claimed
-    its target; emcee's own check asks for 50 for a precise ``tau``, the sample size
-    needs it within ~10 %), or after ``n_steps`` kept steps at most.  With
+    The run stops on convergence: at each check the integrated autocorrelation time
+    ``tau`` of every coordinate (emcee's estimator about the ensemble's mean,
+    :func:`_autocorr`) is estimated on the chain after the burn-in
+    (``max(burn_in, burn_tau * tau)`` steps, the start forgotten), and the run ends
+    once every coordinate has at least ``min_ess`` independent samples (``walkers *
+    kept steps / tau``, 200 by default: a 90 % interval's ends then carry a
+    Monte-Carlo error of a few per cent) and the kept chain is at least
+    ``min_tau_multiple * tau`` steps long (10: on shorter chains the estimate of
+    ``tau`` is biased low, Sokal 1997; about the ensemble's mean it is within about
+    10 % from 10 tau on, where emcee's per-walker estimator, used before with 20,
+    was 40 % short at 20 tau), or after ``n_steps`` kept steps at most.  The next
+    check comes at the length the rule would be met at were ``tau`` what it is
+    (at least ``check_every`` steps on, at most doubling the chain).  With
     ``min_ess=None`` exactly ``burn_in + n_steps`` steps run.  Draws kept are every
     ``thin``-th.
 
@@ -148,7 +151,7 @@ class EnsembleConfig:
     burn_tau : float, optional
         Burn-in in multiples of ``tau`` (at least ``burn_in``).
     check_every : int, optional
-        Steps between convergence checks.
+        Least steps between convergence checks.
     move : str, optional
         emcee's proposal, one of ``MOVES`` (the joint sampler).
     block_move : str, optional
@@ -162,9 +165,9 @@ class EnsembleConfig:
     init_scale: float = 0.05
     laplace_scale: float = 0.5
     min_ess: float | None = 200.0
-    min_tau_multiple: float = 20.0
+    min_tau_multiple: float = 10.0
     burn_tau: float = 2.0
-    check_every: int = 25
+    check_every: int = 10
     move: str = "de-snooker"
     block_move: str = "de"
 
@@ -284,24 +287,28 @@ def _rows(X, d: int | None = None) -> np.ndarray:
 
 
 def _autocorr(chain: np.ndarray, window: float = 5.0) -> np.ndarray:
-    """emcee's integrated autocorrelation time (dim,) of a (steps, walkers, dim)
-    chain (``emcee.autocorr.integrated_time``: the walkers' normalised
-    autocorrelation functions averaged, summed up to Sokal's window of ``window``
-    tau), without its length check (the caller applies its own), and the whole chain's
-    sum where it ends inside the window.  One FFT of every
-    walker and coordinate at once instead of emcee's loop over them (measured: emcee's
-    took a third of a blocked frame)."""
-    from bayestrack.inference.diagnostics import autocovariance
-
+    """Integrated autocorrelation time (dim,) of a (steps, walkers, dim) chain: emcee's
+    estimator (``emcee.autocorr.integrated_time``: the walkers' autocorrelation
+    functions averaged, summed up to Sokal's window of ``window`` tau) about the
+    ensemble's mean instead of each walker's own.  The walkers sample one
+    distribution, so their own means, each of a short correlated chain, take the
+    between-walker part of the variance out and bias tau low (measured on a blocked
+    frame, 5 people, 188 x 120 seed 0, against a 3000-sweep chain: 0.62 of tau on 200
+    sweeps, 0.51 on 125; about the ensemble's mean 0.93 and 0.89).  No length check
+    (the caller applies its own); where the chain ends inside the window, its whole
+    sum (emcee takes lag 0 there, tau = 1: a chain too short to measure would claim
+    independent draws).  One FFT of every walker and coordinate at once (emcee's loop
+    over them took a third of a blocked frame)."""
     steps, walkers, dim = chain.shape
-    acov = autocovariance(np.asarray(chain, float).reshape(steps, -1).T)
+    chain = np.asarray(chain, float)
+    centred = chain - chain.mean(axis=(0, 1))
+    m = 1 << (2 * steps - 1).bit_length()  # zero padding: the linear, not circular, sums
+    f = np.fft.rfft(centred, n=m, axis=0)
+    acf = np.fft.irfft(f * np.conj(f), n=m, axis=0)[:steps].mean(axis=1).T
     with np.errstate(invalid="ignore", divide="ignore"):  # a coordinate that never moved
-        acf = (acov / acov[:, :1]).reshape(walkers, dim, steps).mean(axis=0)
+        acf = acf / acf[:, :1]
     taus = 2.0 * np.cumsum(acf, axis=1) - 1.0
     inside = np.arange(steps)[None] < window * taus
-    # emcee's auto_window: the first lag past the window; where the chain ends inside
-    # it, the last lag (emcee takes lag 0 there, tau = 1: a chain too short to
-    # measure would claim independent draws)
     cut = np.where(inside.all(axis=1), steps - 1, np.argmin(inside, axis=1))
     tau = taus[np.arange(dim), cut]
     # never moved: as correlated as the chain is long
@@ -309,8 +316,12 @@ def _autocorr(chain: np.ndarray, window: float = 5.0) -> np.ndarray:
 
 
 def _convergence(chain: np.ndarray, burn: int, config: EnsembleConfig):
-    """``(burn, tau, converged)`` of a (steps, walkers, dim) chain under the stopping
-    rule of :class:`EnsembleConfig`, ``burn`` the previous check's burn-in."""
+    """``(burn, tau, converged, more)`` of a (steps, walkers, dim) chain under the
+    stopping rule of :class:`EnsembleConfig`, ``burn`` the previous check's burn-in;
+    ``more`` is the steps to run before the next check: to the length at which the
+    rule would be met were tau what it is now, at least ``check_every``, and at most
+    the chain's length again (an early tau is noisy; a longer estimate brings
+    another check)."""
     steps, walkers = chain.shape[:2]
     # the burn-in is re-judged at every check: the first estimate of tau may be short,
     # and the chain's start must be forgotten by several tau
@@ -321,8 +332,12 @@ def _convergence(chain: np.ndarray, burn: int, config: EnsembleConfig):
         tau = _autocorr(chain[burn:])
         ess = walkers * kept / tau
         if np.all(kept >= config.min_tau_multiple * tau) and np.all(ess >= config.min_ess):
-            return burn, tau, True
-    return burn, tau, False
+            return burn, tau, True, 0
+    worst = float(np.nanmax(tau))
+    needed = burn + max(config.min_tau_multiple, config.min_ess / walkers) * worst
+    more = int(np.clip(np.ceil(needed) - steps, config.check_every,
+                       max(steps, config.check_every)))
+    return burn, tau, False, more
 
 
 def initial_walkers(init: np.ndarray, walkers: int, rng, cov: np.ndarray | None = None,
@@ -430,13 +445,12 @@ def sample_ensemble(log_prob: Callable[[np.ndarray], float], init: np.ndarray,
                                  progress=False)
         while True:
             steps = sampler.iteration
-            burn, tau, converged = _convergence(sampler.get_chain(), burn, config)
+            burn, tau, converged, more = _convergence(sampler.get_chain(), burn, config)
             if converged:
                 break
             if steps - config.burn_in >= config.n_steps:
                 break
-            state = sampler.run_mcmc(state, min(config.check_every,
-                                                total - steps), progress=False)
+            state = sampler.run_mcmc(state, min(more, total - steps), progress=False)
     if target is None or sampler.iteration - burn < 2:
         burn = config.burn_in
     chain = sampler.get_chain(discard=burn, thin=config.thin, flat=True)
@@ -678,10 +692,10 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
     else:
         run(max(config.burn_in, config.check_every))
         while True:
-            burn, tau, converged = _convergence(np.asarray(chain), burn, config)
+            burn, tau, converged, more = _convergence(np.asarray(chain), burn, config)
             if converged or len(chain) - config.burn_in >= config.n_steps:
                 break
-            run(min(config.check_every, total - len(chain)))
+            run(min(more, total - len(chain)))
     full = np.asarray(chain)
     if config.min_ess is None or len(full) - burn < 2:
         burn = config.burn_in
