@@ -10,6 +10,8 @@ keys shown:
   map's shape-bias factor, likelihood and prior);
 - **level 0** (``engine.level=0``): sampled at full resolution instead of the
   automatic pyramid level;
+- **n_eff_0.1** (``engine.effective_pixels=0.1``): the shape-bias tempering with an
+  ``n_eff`` calibrated on the ensemble's own coverage instead of map's 0.03;
 - **untempered** (``engine.effective_pixels=None``): the coverage's negative control
   (its ellipses must not cover);
 - **joint** (``engine.scheme=joint``): emcee on the whole configuration, the sampler
@@ -51,6 +53,7 @@ from bayestrack.sim import SimulationConfig, simulate
 
 #: each run's ``--set`` keys on top of the ensemble method's defaults
 RUNS = {"default": {}, "level 0": {"engine.level": 0},
+        "n_eff_0.1": {"engine.effective_pixels": 0.1},
         "untempered": {"engine.effective_pixels": None},
         "joint": {"engine.scheme": "joint"},
         "before": {"model.observation.loss": "robust", "model.prior.beta": 1.0}}

@@ -330,8 +330,9 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
     ellipses cover almost nobody.  The tempered posterior's mode is map's (prior and
     likelihood tempered alike), so its means are within a fraction of an sd of map's
     estimate.  Measured (benchmarks/bench_ensemble.py with the defaults, seeds 0-5, 30
-    people): 50 % 0.83, 90 % 0.97, NEES 0.77, |mean - map| at most 1.03 sd (a height);
-    untempered 0.00, 0.00, 4e6."""
+    people): 50 % 0.90, 90 % 0.97, NEES 0.44 (seeds 6-11: 0.93, 1.00, 0.34: wider than
+    the issue's 0.85-0.95, see the user guide's ensemble page), |mean - map| at most
+    0.94 sd (a height); untempered 0.07, 0.13, 1e4."""
     from scipy.optimize import linear_sum_assignment
 
     from bayestrack.eval import ellipse_coverage
