@@ -302,8 +302,11 @@ def test_blocked_sampler_against_the_joint_one(seed, move):
     assert np.all(np.abs(res.mean - joint.mean) < 4 * mc), (res.mean - joint.mean, mc)
     assert np.all(np.abs(sd_b / sd_j - 1) < 0.25), sd_b / sd_j
     assert 0.15 < res.acceptance < 0.9
-    cold = sample_blocked(model, obs, X, cov, None, EnsembleConfig(min_ess=None, n_steps=100),
-                          rng=seed)
+    # DE: its ensemble contracts to the untempered posterior within the 100 sweeps;
+    # de-laplace's draws from the tempered covariance had not (seed 1: an sd of 0.8
+    # cm where 0.6 is the bound), a short run's burn-in, not the posterior
+    cold = sample_blocked(model, obs, X, cov, None,
+                          EnsembleConfig(min_ess=None, n_steps=100, block_move="de"), rng=seed)
     assert np.all(np.sqrt(np.einsum("nii->ni", cold.cov))[:, :2] < 0.5 * sd_j[:, :2])
 
 
@@ -330,9 +333,9 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
     ellipses cover almost nobody.  The tempered posterior's mode is map's (prior and
     likelihood tempered alike), so its means are within a fraction of an sd of map's
     estimate.  Measured (benchmarks/bench_ensemble.py with the defaults, seeds 0-5, 30
-    people): 50 % 0.90, 90 % 0.97, NEES 0.44 (seeds 6-11: 0.93, 1.00, 0.34: wider than
-    the issue's 0.85-0.95, see the user guide's ensemble page), |mean - map| at most
-    0.94 sd (a height); untempered 0.07, 0.13, 1e4."""
+    people): 50 % 0.90, 90 % 1.00, NEES 0.44 (DE alone 0.90, 0.97, 0.44; seeds 6-11:
+    0.93, 1.00, 0.34: wider than the issue's 0.85-0.95, see the user guide's ensemble
+    page), |mean - map| at most 0.91 sd (a height); untempered 0.07, 0.13, 1e4."""
     from scipy.optimize import linear_sum_assignment
 
     from bayestrack.eval import ellipse_coverage

@@ -65,8 +65,10 @@ MOVES = ("stretch", "de", "de-snooker", "stretch-de")
 #: Weare's stretch, differential evolution (ter Braak 2006), a half-and-half mix
 #: (drawn per half-sweep), and DE half and half with independence proposals from a
 #: Student t around the reference (``laplace``: the covariance given, map's, is close
-#: to the posterior's, so its draws are often accepted and forget the chain's state).
-#: Their measured effective samples per second: the user guide's ensemble page.
+#: to the posterior's, so its draws are often accepted and forget the chain's state;
+#: the default: against DE alone 0.6-1.15 times the time per frame and 1.2 times the
+#: effective samples per second, median of seeds 0-11, the tau about the ensemble's
+#: mean).  Their measured effective samples per second: the user guide's ensemble page.
 BLOCK_MOVES = {"de": ("de",), "stretch": ("stretch",), "stretch-de": ("stretch", "de"),
                "de-laplace": ("de", "laplace")}
 
@@ -169,7 +171,7 @@ class EnsembleConfig:
     burn_tau: float = 2.0
     check_every: int = 10
     move: str = "de-snooker"
-    block_move: str = "de"
+    block_move: str = "de-laplace"
 
     def __post_init__(self):
         emcee_moves(self.move)
