@@ -109,13 +109,16 @@ def test_bad_counts_are_usage_errors():
         HitMissManager(coast_time=0.29, delete_time=0.31, fps=10)
     with pytest.raises(UsageError):
         HitMissManager(fps=0)
+    with pytest.raises(UsageError, match="confirm_detections"):
+        HitMissManager(confirm_detections=0)
 
 
 @pytest.mark.parametrize("fps", [5.0, 10.0, 30.0])
 def test_limits_are_seconds_counted_at_the_frame_rate(fps):
     m = HitMissManager(confirm_time=0.3, tentative_time=0.2, coast_time=0.3,
                        delete_time=3.0, gallery_time=15.0, fps=fps)
-    assert m.confirm_hits == max(1, round(0.3 * fps))
+    # Three detections validate a track (the paper's count) sooner than 0.3 s.
+    assert m.confirm_hits == min(max(1, round(0.3 * fps)), 3)
     assert m.tentative_misses == max(1, round(0.2 * fps))
     assert m.coast_misses == round(0.3 * fps)
     assert m.delete_misses == round(3.0 * fps)
@@ -138,7 +141,8 @@ def test_limits_are_seconds_counted_at_the_frame_rate(fps):
 def test_tracker_and_manager_must_share_the_rate():
     with pytest.raises(UsageError, match="fps"):
         DetectionTracker(manager=HitMissManager(fps=10), fps=30)
-    assert DetectionTracker(fps=30).manager.confirm_hits == 9
+    assert DetectionTracker(fps=30).manager.confirm_hits == 3
+    assert HitMissManager(fps=30, confirm_detections=10).confirm_hits == 9
 
 
 class Det:

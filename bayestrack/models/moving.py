@@ -32,7 +32,7 @@ import numpy as np
 
 from bayestrack.errors import FrameError
 
-__all__ = ["RigMotion", "MIN_VISIBLE_AREA", "surface_by_id", "visible_area"]
+__all__ = ["RigMotion", "MIN_VISIBLE_AREA", "pixel_surface", "surface_by_id", "visible_area"]
 
 #: Square metres of a person's surface that must be in view for the person to be seen:
 #: about half of an adult's silhouette (0.55-0.6 m^2), the usual "at least half
@@ -123,10 +123,31 @@ def viewing_pose(mounting, target_xy, distance: float = 3.0) -> np.ndarray:
     return np.array([base[0], base[1], yaw])
 
 
+def pixel_surface(camera, z2) -> np.ndarray:
+    """The surface (square metres) that pixels at squared z-depths ``z2`` cover: each
+    is a fronto-parallel patch of ``z^2 / (f_x f_y)``.  The one measure of how much of
+    a person is in view, summed over the true body's pixels (:func:`surface_by_id`)
+    or over a point-cloud cluster's (its voxels' sums of ``z^2``).
+
+    Parameters
+    ----------
+    camera : bayestrack.geometry.Camera
+        The camera.
+    z2 : array_like
+        Squared z-depths (or sums of them over a pixel set), square metres.
+
+    Returns
+    -------
+    numpy.ndarray
+        Square metres, the shape of ``z2``.
+    """
+    return np.asarray(z2, dtype=np.float64) / (camera.K[0, 0] * camera.K[1, 1])
+
+
 def surface_by_id(camera, depth: np.ndarray, ids: np.ndarray, max_depth: float):
     """The surface (square metres) of each person a camera sees: every pixel whose
     nearest surface is that person (``ids >= 0``) within ``max_depth`` metres is a
-    fronto-parallel patch of ``z^2 / (f_x f_y)`` square metres.
+    fronto-parallel patch of ``z^2 / (f_x f_y)`` square metres (:func:`pixel_surface`).
 
     Parameters
     ----------
@@ -150,7 +171,7 @@ def surface_by_id(camera, depth: np.ndarray, ids: np.ndarray, max_depth: float):
     ids = np.asarray(ids)
     with np.errstate(invalid="ignore"):
         person = (ids >= 0) & np.isfinite(depth) & (depth <= max_depth)
-    area = depth[person] ** 2 / (camera.K[0, 0] * camera.K[1, 1])
+    area = pixel_surface(camera, depth[person] ** 2)
     people, inverse = np.unique(ids[person], return_inverse=True)
     return people, np.bincount(inverse, weights=area, minlength=len(people))
 

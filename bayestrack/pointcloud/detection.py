@@ -29,6 +29,7 @@ from numba import njit
 
 from bayestrack.errors import FrameError, UsageError
 from bayestrack.geometry import Camera
+from bayestrack.models.moving import pixel_surface
 from bayestrack.pointcloud.cloud import cloud_to_depth, read_pcd
 from bayestrack.pointcloud.clustering import MeanShiftResult, mean_shift
 from bayestrack.pointcloud.filters import (VoxelGrid, depth_voxel_grid, pixels_of_voxel_groups,
@@ -52,8 +53,11 @@ class PersonDetection:
     person-like), ``height`` the top of the cluster above the ground, ``camera`` the
     camera that saw it (for fused detections the best-scoring one), ``pixels`` the
     (N, 2) int32 rows ``(v, u)`` of the image pixels of its points in that camera,
-    ``depths`` their (N,) camera-frame z-depths and ``cov`` the (2, 2) measurement
-    covariance of ``xy`` when known.
+    ``depths`` their (N,) camera-frame z-depths, ``cov`` the (2, 2) measurement
+    covariance of ``xy`` when known and ``area`` the surface of the person in view of
+    ``camera`` (the cluster's pixels by
+    :func:`~bayestrack.models.moving.pixel_surface`, the measure a moving rig's
+    annotation sees people by; for fused detections the largest of the cameras').
 
     Parameters
     ----------
@@ -71,6 +75,8 @@ class PersonDetection:
         Their z-depths, metres.
     cov : numpy.ndarray, shape (2, 2), optional
         Covariance of ``xy``.
+    area : float, optional
+        Surface in view, square metres (``None``: unknown).
     """
 
     xy: np.ndarray
@@ -80,6 +86,7 @@ class PersonDetection:
     pixels: np.ndarray
     depths: np.ndarray
     cov: np.ndarray | None = None
+    area: float | None = None
 
 
 @dataclass
@@ -227,7 +234,8 @@ class DetectorConfig:
 @dataclass
 class ClusterStage:
     """One mean-shift cluster: its mode, voxels (indices into the stage's voxels),
-    plan-view maps, features, score and the verdict (``reason`` why not a person).
+    plan-view maps, features, surface in view, score and the verdict (``reason`` why
+    not a person).
 
     Parameters
     ----------
@@ -239,6 +247,8 @@ class ClusterStage:
         Its plan-view maps.
     features : bayestrack.pointcloud.planview.ClusterFeatures, optional
         Its features.
+    area : float, optional
+        Surface of its pixels in view, square metres.
     score : float, optional
         The person score.
     accepted : bool, optional
@@ -251,6 +261,7 @@ class ClusterStage:
     voxels: np.ndarray
     maps: PlanViewMaps | None = None
     features: ClusterFeatures | None = None
+    area: float = 0.0
     score: float = 0.0
     accepted: bool = False
     reason: str | None = None
@@ -396,7 +407,7 @@ class PointCloudDetector:
         st.clustering = ms
         clock("mean_shift")
 
-        areas = vg.z2_sum / (cam.K[0, 0] * cam.K[1, 1])
+        areas = pixel_surface(cam, vg.z2_sum)
         accepted = []
         # Members of every cluster at once: a stable sort keeps each cluster's points
         # ascending, as np.nonzero(labels == k) lists them.
@@ -500,8 +511,8 @@ class PointCloudDetector:
         dist = _length(sight)
         elevation = np.arctan2(cam.center[2] - 0.5 * top, dist)
         mu_o = expected_occupancy(elevation, cfg.mu_o, cfg.mu_o_top)
-        cl.score = gaussian_score(float(areas.sum()), top, mu_o, cfg.sigma_o, cfg.mu_h,
-                                  cfg.sigma_h)
+        cl.area = float(areas.sum())
+        cl.score = gaussian_score(cl.area, top, mu_o, cfg.sigma_o, cfg.mu_h, cfg.sigma_h)
         if cl.score < cfg.min_score:
             cl.reason = "score"
             return
@@ -551,7 +562,7 @@ class PointCloudDetector:
             cov = (s_along ** 2 * np.outer(along, along)
                    + cfg.position_sigma ** 2 * np.outer(across, across))
             out.append(PersonDetection(xy, float(cl.score), float(cl.features.height),
-                                       cam.name, pixels, z, cov))
+                                       cam.name, pixels, z, cov, cl.area))
         return out
 
 

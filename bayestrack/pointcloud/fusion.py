@@ -20,8 +20,9 @@ def fuse_detections(detections: list[PersonDetection], radius: float = 0.4
     within ``radius`` metres of the best remaining one joins it (one camera never
     sees the same person twice, so its own detections stay apart).  A fused
     detection has the score-weighted mean position, the covariance of the
-    information-weighted combination when every member has one, and the score,
-    height, camera, pixels and depths of its best member.  Output is sorted by score.
+    information-weighted combination when every member has one, the largest surface
+    in view of any member (a person is seen when one camera sees enough of them) and
+    the score, height, camera, pixels and depths of its best member.  Output is sorted by score.
 
     Parameters
     ----------
@@ -65,5 +66,6 @@ def fuse_detections(detections: list[PersonDetection], radius: float = 0.4
         if all(m.cov is not None for m in members):
             info = sum(np.linalg.inv(m.cov) for m in members)
             cov = np.linalg.inv(info)
-        out.append(replace(best, xy=pos, cov=cov))
+        areas = [m.area for m in members if m.area is not None]
+        out.append(replace(best, xy=pos, cov=cov, area=max(areas) if areas else None))
     return out

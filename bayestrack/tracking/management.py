@@ -74,6 +74,8 @@ class Track:
         Running appearance descriptor.
     height : float, optional
         Tallest top of its detections, metres.
+    area : float, optional
+        Surface in view of its last detection, square metres.
     """
 
     key: int
@@ -88,6 +90,9 @@ class Track:
     appearance: np.ndarray | None = None
     height: float | None = None
     """Tallest top of the person's detections so far (metres), when they carry one."""
+    area: float | None = None
+    """Surface of the person in view at their last detection (square metres), when
+    detections carry one: a moving rig reports the people it sees by it."""
 
     @property
     def alive(self) -> bool:
@@ -198,9 +203,15 @@ class HitMissManager(TrackManager):
     Every limit is a duration in seconds, turned into frames with ``fps`` (the
     recording's frame rate), so the same tracker behaves the same at 10 and 30 fps.
     Defaults follow the paper's implementation (tuned at 10 frames per second):
-    ``confirm_time`` 0.3 s (its ``detections_to_validate`` 3 frames),
-    ``delete_time`` 3 s (``sec_before_old``), a tentative track dropped after
-    ``tentative_time`` 0.2 s of misses (``sec_before_fake``), a confirmed one reported
+    ``confirm_time`` 0.3 s or ``confirm_detections`` 3, whichever comes first (its
+    ``detections_to_validate`` is 3 frames: what validates a track is that many
+    agreeing detections, which a 30 fps sensor gives in 0.1 s; measured 9 -> 3
+    frames at 30 fps, the room simulator's enter/leave scene, seeds 3-5, made no
+    false alarm either way, MOTA 0.972 -> 0.991, and the simulated robots, corridor
+    and loop, seeds 0-2, 1800 frames, 2 more false positives, 11 -> 13, for 179
+    fewer misses, 461 -> 282), ``delete_time`` 3 s
+    (``sec_before_old``), a tentative track dropped after ``tentative_time`` 0.2 s of
+    misses (``sec_before_fake``), a confirmed one reported
     while coasting for ``coast_time`` 0.3 s; gallery entries kept ``gallery_time``
     15 s with ``reid_threshold`` 0.4; unassociated detections start tracks when their
     score is at least ``min_init_score`` 0.  The frame counts are the properties
@@ -211,6 +222,8 @@ class HitMissManager(TrackManager):
     ----------
     confirm_time, tentative_time, coast_time, delete_time, gallery_time : float, optional
         Durations, seconds (above).
+    confirm_detections : int, optional
+        Consecutive detections that confirm a track sooner than ``confirm_time``.
     min_init_score : float, optional
         Lowest detection score that starts a track.
     reid_threshold : float, optional
@@ -220,6 +233,7 @@ class HitMissManager(TrackManager):
     """
 
     confirm_time: float = 0.3
+    confirm_detections: int = 3
     tentative_time: float = 0.2
     coast_time: float = 0.3
     delete_time: float = 3.0
@@ -240,6 +254,10 @@ class HitMissManager(TrackManager):
             if not (isinstance(value, (int, float)) and value > 0):
                 raise UsageError(f"{name} must be a positive number of seconds, got "
                                  f"{value!r}", field=name)
+        if not (isinstance(self.confirm_detections, (int, np.integer))
+                and self.confirm_detections >= 1):
+            raise UsageError(f"confirm_detections must be a whole number >= 1, got "
+                             f"{self.confirm_detections!r}", field="confirm_detections")
         if not 0 <= self.coast_time < self.delete_time:
             raise UsageError("coast_time must lie in [0, delete_time)", field="coast_time")
         if self.coast_misses >= self.delete_misses:
@@ -250,7 +268,7 @@ class HitMissManager(TrackManager):
 
     @property
     def confirm_hits(self) -> int:
-        return frames_for(self.confirm_time, self.fps)
+        return min(frames_for(self.confirm_time, self.fps), int(self.confirm_detections))
 
     @property
     def tentative_misses(self) -> int:

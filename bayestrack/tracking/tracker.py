@@ -60,12 +60,15 @@ def track_rows(tracks: Iterable[Track], max_tracks: int | None = None) -> list[d
     return rows
 
 
-def _note_height(track: Track, cand: Candidate) -> None:
+def _note_detection(track: Track, cand: Candidate) -> None:
     # The tallest top seen: a body cut by the image border or hidden behind someone
-    # only ever looks shorter than it is.
+    # only ever looks shorter than it is.  The surface in view is this frame's.
     h = getattr(cand.detection, "height", None)
     if h is not None and np.isfinite(h):
         track.height = float(h) if track.height is None else max(track.height, float(h))
+    area = getattr(cand.detection, "area", None)
+    if area is not None:
+        track.area = float(area)
 
 
 class DetectionTracker:
@@ -188,7 +191,7 @@ class DetectionTracker:
                     track.filter.update(cand.xy, cand.R)
                 if appearance is not None:
                     track.appearance = appearance.blend(track.appearance, cand.descriptor)
-                _note_height(track, cand)
+                _note_detection(track, cand)
                 self.manager.hit(track, frame, cand.score)
             missed.extend(tier[i] for i in result.unassigned_tracks)
             free = [free[j] for j in result.unassigned_detections]
@@ -201,7 +204,7 @@ class DetectionTracker:
             child = spawn(self.rng, 1)[0]
             track = self.manager.new_track(self.filter_factory(cand.xy, cand.R, child),
                                            frame, cand.score, cand.descriptor)
-            _note_height(track, cand)
+            _note_detection(track, cand)
             self.tracks.append(track)
         distance = appearance.distance if appearance is not None else None
         self.tracks = self.manager.maintain(self._without_duplicates(), frame, distance)
