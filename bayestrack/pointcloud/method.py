@@ -236,7 +236,8 @@ def _in_view_rows(rec, frame: int, rows: list[dict], tracker) -> list[dict]:
     # on the track's cluster of this frame.  A track coasting without one has no
     # surface in view: what hides a person from the detector (someone in front, the
     # image border) mostly hides them from the annotation too (corridor and loop,
-    # seeds 0-2: reporting coasting tracks made 86 false alarms and saved 42 misses).
+    # seeds 0-2, 1800 frames: reporting coasting tracks made 97 more false positives
+    # and 66 fewer misses).
     # A track not seen stays in the tracker, for re-identification, but is not
     # reported.
     if not rows or not getattr(rec, "moving", False):

@@ -5,7 +5,8 @@ A :class:`Track` goes through :class:`TrackState`:
 Limits are declared in seconds and counted in frames of the recording's rate.
 
 ``TENTATIVE`` -- started from an unassociated detection; not reported.  After
-``confirm_time`` of associated detections it becomes ``CONFIRMED``; after
+``confirm_time`` of associated detections, or ``confirm_detections`` of them if
+that is sooner, it becomes ``CONFIRMED``; after
 ``tentative_time`` of consecutive misses first it is discarded as a false alarm
 (Munaro & Menegatti's "fake" tracks).
 
