@@ -17,8 +17,8 @@ of the parts, by name:
   (:class:`~bayestrack.tracking.JointLikelihood`); ``confirm_time``,
   ``tentative_time``, ``coast_time``, ``delete_time``, ``min_init_score``,
   ``reid_threshold``, ``gallery_time`` (seconds, counted in frames at the recording's
-  rate), ``confirm_detections`` (:class:`~bayestrack.tracking.HitMissManager`); ``bins``, ``colour_space``,
-  ``spatial_bandwidth``, ``depth_bandwidth``, ``learning_rate``, ``min_pixels``
+  rate), ``confirm_detections`` (:class:`~bayestrack.tracking.HitMissManager`);
+  ``bins``, ``colour_space``, ``spatial_bandwidth``, ``depth_bandwidth``, ``learning_rate``, ``min_pixels``
   (:class:`~bayestrack.tracking.DepthWeightedHistogram`); ``appearance=False`` tracks
   on motion alone; ``filter="kalman"`` uses Kalman filters instead of particles;
 - anything else is a field of the detector's ``DetectorConfig``.
