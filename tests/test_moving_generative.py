@@ -16,7 +16,7 @@ from bayestrack.io import load_recording
 from bayestrack.io.odometry import camera_at_pose, rig_at_pose
 from bayestrack.models import PersonShape
 from bayestrack.methods import get_method
-from bayestrack.models.moving import MIN_VISIBLE_AREA, visible_area, viewing_pose
+from bayestrack.models.moving import MIN_VISIBLE_AREA, crown_cut, visible_area, viewing_pose
 from bayestrack.pointcloud.method import in_view
 from bayestrack.render.pack import CameraPack, SceneRenderer
 from bayestrack.render.posing import pose_pack
@@ -113,6 +113,105 @@ def test_a_measured_surface_in_front_hides_a_person():
     assert seen == pytest.approx(visible_area([cam], shapes[1:], xy[1:], 8.0)[0, 0])
 
 
+def test_a_person_running_off_the_top_of_the_image_is_cut():
+    """Close to the camera a tall person's crown is above the image: the model's body,
+    even at a sunk height whose head top projects inside the image, is cut; the same
+    person farther away is not, nor is a short one there (the top row then measures
+    the wall behind).  At a side edge the crown is out when less than half the
+    measured head is in view."""
+    cam = camera_at_pose(robot_mounting("cam0", (160, 120), 131.0, 1.2, np.radians(6.0)),
+                         (0.0, 0.0, 0.0))
+    shape = PersonShape()
+    tall, sunk = shape.for_heights([1.85]), shape.for_heights([1.55])
+    from bayestrack.render.pack import render_depth
+
+    def measured(xy, person=tall):  # the true person in front of a wall 6 m away
+        d = render_depth([cam], person, xy)[0]
+        return np.where(d > 0, d, 6.0)
+
+    near, far = np.array([[1.3, 0.0]]), np.array([[3.0, 0.0]])
+    uv, _ = cam.project(np.array([[*near[0], 1.55]]))
+    assert uv[0, 1] > 0  # the sunk head top alone says "in the image"
+    assert crown_cut([cam], sunk, near, [measured(near)])[0, 0]
+    assert not crown_cut([cam], sunk, far, [measured(far)])[0, 0]
+    assert not crown_cut([cam], sunk, near, [measured(near, shape.for_heights([1.3]))])[0, 0]
+    assert not crown_cut([cam], sunk, near, [None])[0, 0]  # no image, nobody cut
+    # at the left edge, 4 m away: the crown just outside, or just inside, the image
+    # (u = -2 and +3 px), the estimate drawn 0.1 m inward in both cases
+    person = shape.for_heights([1.7])
+    def crown_u(y):
+        return cam.project(np.array([[4.0, y, 1.7]]))[0][0, 0]
+
+    for u, cut in ((-2.0, True), (3.0, False)):
+        y = 2.0
+        for _ in range(3):  # the crown's column is nearly linear in y
+            y += (u - crown_u(y)) / (crown_u(y + 0.01) - crown_u(y)) * 0.01
+        assert crown_u(y) == pytest.approx(u, abs=0.1)
+        xy = np.array([[4.0, y]])
+        seen = measured(xy, person)
+        assert crown_cut([cam], person, xy - [[0.0, 0.1]], [seen])[0, 0] == cut, u
+
+
+def _range_error(spec, radius, distance=4.0):
+    """map's cold-start range error (metres, + too far) on one frame of a robot's camera:
+    a cylinder person of body ``radius`` ``distance`` metres ahead in front of a wall
+    6 m away, the frame's static structure known everywhere but behind the person (as a
+    moving rig's single frame knows it)."""
+    from bayestrack.inference.map_engine import MapEngine
+    from bayestrack.models import SceneModel
+    from bayestrack.render.pack import render_depth
+
+    cam = camera_at_pose(robot_mounting("cam0", (160, 120), 131.0, 1.2, np.radians(6.0)),
+                         (0.0, 0.0, 0.0))
+    truth = np.array([[distance, 0.3]])
+    body = render_depth([cam], np.array([[radius, 1.55, 0.12]]), truth)[0].astype(float)
+    ground = cam.ground_depth()
+    wall = np.where(np.isfinite(ground), ground, 6.0)
+    static = np.where(body > 0, 0.0, wall)
+    model = SceneModel(Rig((cam,), Area(0.0, 8.0, -3.0, 3.0), 30.0), spec.shape,
+                       spec.observation, spec.prior, [static])
+    est = MapEngine(model).fit(model.observe([np.where(body > 0, body, wall)]))
+    assert est.n == 1
+    return float(np.hypot(*est.positions[0]) - np.hypot(*truth[0]))
+
+
+def test_map_ranges_people_by_their_depth_on_a_moving_rig():
+    """map's model on a moving rig (the robust loss) places a broad and a narrow person
+    where their pixels' depth says; the static default (Gaussian) trades range for
+    width (a broad body drawn ~0.9 m too near at 4 m, the loop's misranged people),
+    which is why the moving rig's default differs."""
+    method = get_method("map")
+    moving = method.default_settings(moving=True).model
+    assert moving.observation.loss == "robust"
+    for radius in (0.17, 0.24):
+        assert abs(_range_error(moving, radius)) < 0.1, radius
+    assert _range_error(method.default_settings().model, 0.24) < -0.5
+
+
+def test_moving_model_defaults_are_resolved_for_the_recording(corridor):
+    """The recording decides map's default loss, the command line still overrides it."""
+    import argparse
+
+    from bayestrack.cli.options import resolve_settings
+
+    method = get_method("map")
+    assert method.default_settings().model.observation.loss == "gaussian"
+    assert method.settings([("model.observation.loss", "gaussian")], moving=True
+                           ).model.observation.loss == "gaussian"
+    args = argparse.Namespace(recording=str(corridor), odometry=None, config=None, settings=[])
+    assert resolve_settings(args, method).model.observation.loss == "robust"
+    args.settings = ["model.observation.loss=gaussian"]
+    assert resolve_settings(args, method).model.observation.loss == "gaussian"
+    static = argparse.Namespace(recording=None, config=None, settings=[])
+    assert resolve_settings(static, method).model.observation.loss == "gaussian"
+    # and a comparison resolves each recording's settings the same way
+    from bayestrack.eval.comparison import method_settings
+
+    both = {"map": method, "pf": get_method("pf")}
+    assert method_settings(both, moving=True)["map"].model.observation.loss == "robust"
+    assert method_settings(both)["map"].model.observation.loss == "gaussian"
+
+
 @pytest.fixture(scope="module")
 def corridor(tmp_path_factory):
     path = tmp_path_factory.mktemp("moving-generative") / "corridor"
@@ -146,18 +245,19 @@ def test_generative_tracks_in_the_world_frame(corridor, method):
     assert extra <= len(out)  # at most one false alarm a frame on average
 
 
-def _realistic_corridor_mota(path, method, seed):
-    """Tracking metrics of `method` on a realistic corridor robot (5 walkers, 160x120, 30 fps,
-    20 frames, drifting odometry) of seed `seed`, scored against gt.csv (the people
-    the camera sees)."""
+def _realistic_corridor_mota(path, method, seed, robot="corridor", **options):
+    """Tracking metrics of `method` (with settings `options`) on a realistic `robot`
+    recording (5 walkers, 160x120, 30 fps, 20 frames, drifting odometry) of seed `seed`,
+    scored against gt.csv (the people the camera sees)."""
     from bayestrack.eval.mot import evaluate_tracks
 
-    simulate_robot(path, RobotConfig(path="corridor", frames=20, size=(160, 120),
+    simulate_robot(path, RobotConfig(path=robot, frames=20, size=(160, 120),
                                      speed=0.6), rng=seed)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         rec = load_recording(path, odometry="odometry_noisy.csv")
-        rows = [{"frame": f, **r} for f, rs in get_method(method).track(rec, rec.frames, rng=0)
+        rows = [{"frame": f, **r} for f, rs in get_method(method).track(rec, rec.frames, rng=0,
+                                                                         **options)
                 for r in rs]
     gt = rec.ground_truth()
     assert gt.id.nunique() >= 2
@@ -165,12 +265,14 @@ def _realistic_corridor_mota(path, method, seed):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [3, 4])
-def test_map_mota_on_a_realistic_corridor(tmp_path, seed):
-    """Issue 16's target where the cameras see the people.  Measured MOTA 0.97 and
-    1.0; before the reported people had to be seen (the view test alone) map scored
-    0.28/0.94/0.92 on 320x240 corridors, seeds 0-2 (0.94/0.98/0.99 since)."""
-    m = _realistic_corridor_mota(tmp_path / "rec", "map", seed)
+@pytest.mark.parametrize("robot, seed", [("corridor", 3), ("loop", 1)])
+def test_map_mota_on_a_realistic_robot(tmp_path, robot, seed):
+    """Issue 16's target where the cameras see the people, down a corridor and round
+    the loop.  Measured MOTA 1.0 and 1.0; the loop's was 0.5 with the Gaussian loss
+    (a broad person drawn 0.5 m too near, see ``map_engine.MOVING_MODEL``).  Before the
+    reported people had to be seen (the view test alone) map scored 0.28/0.94/0.92 on
+    320x240 corridors, seeds 0-2 (0.94/0.98/0.99 since)."""
+    m = _realistic_corridor_mota(tmp_path / "rec", "map", seed, robot)
     assert m["mota"] >= 0.9, m
 
 
@@ -179,9 +281,10 @@ def test_map_mota_on_a_realistic_corridor(tmp_path, seed):
 def test_pf_mota_on_a_realistic_corridor(tmp_path, seed):
     """Issue 16's target for the particle filter, on the same corridors as map.
     Measured MOTA 1.0 and 1.0 (IDF1 1.0, no misses, false alarms or switches).  On
-    larger recordings (320x240, frames 0-59, seeds 0-2) pf is short of it:
-    0.88/0.81/0.96 down the corridor, 0.92/0.82/0.81 round the loop, from false alarms
-    of people the annotation leaves out because the image cuts their head (README)."""
+    larger recordings (320x240, frames 0-59, seeds 0-2) it scores 0.88/0.95/0.96 down
+    the corridor and 0.97/0.97/0.88 round the loop since people whose crown is out of
+    the image are not reported (``crown_cut``; 0.88/0.81/0.96 and 0.92/0.82/0.81
+    before, README)."""
     m = _realistic_corridor_mota(tmp_path / "rec", "pf", seed)
     assert m["mota"] >= 0.9, m
 
