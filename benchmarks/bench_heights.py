@@ -1,10 +1,12 @@
 """What per-person heights cost the renderer and RJMCMC (issue 19).
 
 Prints single-person incremental updates per second (``SceneRenderer.propose`` of one
-slot by ~5 cm) on the reference scene with everyone of the one default shape, and with
-everyone of their own height (each proposal also changing the person's height by
-~1 cm, so its shape row is rebuilt), measured in the same run, and their ratio (the
-issue's budget: at most 20 % dearer).  Then RJMCMC proposals per second at the mode
+slot by ~5 cm) on the reference scene with everyone of the one default shape, with
+everyone of the default height but each proposal also changing the person's height by
+~1 cm (its shape row rebuilt: what the per-person shapes cost, like for like), and
+with everyone of their own height (1.1-2.0 m: fewer pixels than 1.74 m people, so
+cheaper), in alternating rounds of the same run, and their ratios (the issue's
+budget: at most 20 % dearer).  Then RJMCMC proposals per second at the mode
 of ``bench_rjmcmc``'s reference scene (10 people, robust loss), heights in the state
 against a fixed shape (``RJMCMCConfig(heights=False)``), alternating runs of the
 same seed.  Rates are the best of several windows.
@@ -36,28 +38,40 @@ def main() -> None:
     renderer.set_observation(obs, empty, np.full(pack.n_pixels, 1 / 0.05 ** 2))
     moves = rng.normal(0, 0.05, (256, 2))
     steps = rng.normal(0, 0.01, 256)
+    default_height = PersonShape().height
 
-    def fixed():
-        fixed.i = (fixed.i + 1) % len(moves)
-        k = fixed.i % 10
-        renderer.propose([k], renderer.positions[k] + moves[fixed.i])
-    fixed.i = 0
+    def proposer(step_heights: bool, base_heights: np.ndarray):
+        state = {"i": 0}
 
-    def with_heights():
-        with_heights.i = (with_heights.i + 1) % len(moves)
-        k = with_heights.i % 10
-        renderer.propose([k], renderer.positions[k] + moves[with_heights.i],
-                         new_heights=[heights[k] + steps[with_heights.i]])
-    with_heights.i = 0
+        def one():
+            i = state["i"] = (state["i"] + 1) % len(moves)
+            k = i % 10
+            new_h = [base_heights[k] + steps[i]] if step_heights else None
+            renderer.propose([k], renderer.positions[k] + moves[i], new_heights=new_h)
+        return one
 
-    renderer.set_people(truth)  # everyone of the default shape
-    renderer.shapes[:] = PersonShape().as_array(renderer.capacity)
-    renderer.set_people(truth)
-    r_fixed = rate(fixed, 2.0, repeats=8)
-    renderer.set_people(truth, heights)
-    r_heights = rate(with_heights, 2.0, repeats=8)
-    print(f"incremental updates/s (one person): one shape {r_fixed:8.0f}   own heights "
-          f"{r_heights:8.0f}   cost ratio {r_fixed / r_heights:5.2f}  (budget <= 1.20)")
+    # three scenes, measured in alternating rounds (a change of the machine's load then
+    # hits all alike): everyone of the one default shape; everyone of the default
+    # height but each proposal changing the height by ~1 cm (the shape row rebuilt:
+    # the per-person machinery alone, like for like); everyone of their own height
+    runs = {"one shape": (None, proposer(False, heights)),
+            "default heights, stepped": (np.full(len(truth), default_height),
+                                         proposer(True, np.full(len(truth), default_height))),
+            "own heights, stepped": (heights, proposer(True, heights))}
+    best = dict.fromkeys(runs, 0.0)
+    for _ in range(6):
+        for name, (h, fn) in runs.items():
+            if h is None:
+                renderer.shapes[:] = PersonShape().as_array(renderer.capacity)
+                renderer.set_people(truth)
+            else:
+                renderer.set_people(truth, h)
+            best[name] = max(best[name], rate(fn, 0.5, repeats=2))
+    base = best["one shape"]
+    print("incremental updates/s (one person), best of 6 alternating rounds:")
+    for name, r in best.items():
+        print(f"  {name:26s} {r:8.0f}   cost ratio {base / r:5.2f}"
+              + ("  (budget <= 1.20)" if name != "one shape" else ""))
     rjmcmc_cost()
 
 
