@@ -212,13 +212,8 @@ def visible_area(cameras, shapes: np.ndarray, positions: np.ndarray, max_depth: 
     numpy.ndarray, shape (cameras, n)
         Square metres of each person in view of each camera.
     """
-    from bayestrack.render.pack import render_depth
-
-    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    out = np.zeros((len(cameras), len(positions)))
-    if not len(positions):
-        return out
-    images, owners = render_depth(cameras, shapes, positions, return_ids=True)
+    out = np.zeros((len(cameras), _count(positions)))
+    images, owners = _rendered_bodies(cameras, shapes, positions)
     depths = [None] * len(images) if depths is None else depths
     for c, (cam, image, ids, measured) in enumerate(zip(cameras, images, owners, depths)):
         ids = ids.copy()
@@ -263,18 +258,14 @@ def crown_cut(cameras, shapes: np.ndarray, positions: np.ndarray, depths,
     numpy.ndarray of bool, shape (cameras, n)
         Whether each person is cut by the top edge of each camera's image.
     """
-    from bayestrack.render.pack import render_depth
-
-    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    out = np.zeros((len(cameras), len(positions)), dtype=bool)
-    if not len(positions):
-        return out
-    images, owners = render_depth(cameras, shapes, positions, return_ids=True)
+    n = _count(positions)
+    out = np.zeros((len(cameras), n), dtype=bool)
+    images, owners = _rendered_bodies(cameras, shapes, positions)
     for c, (image, ids, measured) in enumerate(zip(images, owners, depths)):
         if measured is None:
             continue
         top = np.asarray(measured, dtype=np.float64)[0]
-        for k in range(len(positions)):
+        for k in range(n):
             mine = ids == k
             columns = mine.any(axis=0)
             if not columns.any():
@@ -285,6 +276,22 @@ def crown_cut(cameras, shapes: np.ndarray, positions: np.ndarray, depths,
             out[c, k] = np.count_nonzero(person) >= min_pixels or \
                 _beyond_side(cameras[c], measured, image[mine], columns, shapes[k, 2], margin)
     return out
+
+
+def _count(positions) -> int:
+    return len(np.asarray(positions).reshape(-1, 2))
+
+
+def _rendered_bodies(cameras, shapes, positions):
+    """Each camera's depth image and owner ids of the model's bodies at ``positions``
+    (n, 2), rendered together so that people hide each other (empty lists without
+    people)."""
+    from bayestrack.render.pack import render_depth
+
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    if not len(positions):
+        return [], []
+    return render_depth(cameras, shapes, positions, return_ids=True)
 
 
 def _beyond_side(camera, measured, body, columns, head_radius, margin) -> bool:
