@@ -46,7 +46,8 @@ frame's height and range trade off against each other in an oblique camera, so
 frames that agree on the height also pin the position.  With it, on the seeds below:
 0.88, 0.60, 0.71, 0.89 of map's MOTP on seeds 0-3 (pooled 0.75, from 0.77 without)
 and 0.96, 0.76, 0.82, 0.82 on seeds 4-7 (pooled 0.89, from 0.91); a stiffer 3 mm
-gave 0.75 and 0.89 too.
+gave 0.74 and 0.88, within 0.01 of it: the default is the gentler one, since the top
+of a walking person's head bobs by a few centimetres over a stride.
 
 The temporal prior's scale: ``gamma / (2 sigma^2) |D X|^2`` is a random walk of the
 difference, whose sd per axis and frame is :attr:`BatchEngine.step_sd`
