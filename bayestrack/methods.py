@@ -245,7 +245,8 @@ def in_view_estimate(rec, est, shape=None):
     bayestrack.inference.base.FrameEstimate
         The estimate of the people seen.
     """
-    from bayestrack.models.moving import MIN_VISIBLE_AREA, crown_cut, visible_area
+    from bayestrack.models.moving import (MIN_VISIBLE_AREA, crown_cut, render_bodies,
+                                          visible_area)
     from bayestrack.pointcloud.detection import DetectorConfig
     from bayestrack.pointcloud.method import in_view
 
@@ -263,8 +264,11 @@ def in_view_estimate(rec, est, shape=None):
         fitted = est.model_heights if est.model_heights is not None else est.heights
         shapes = shape.for_heights(fitted) if fitted is not None else shape.as_array(est.n)
         depths = rec.depth_frame(est.frame)
-        area = visible_area(cameras, shapes, est.positions, cfg.max_depth, depths)
-        seen &= (area >= MIN_VISIBLE_AREA) & ~crown_cut(cameras, shapes, est.positions, depths)
+        bodies = render_bodies(cameras, shapes, est.positions)
+        area = visible_area(cameras, shapes, est.positions, cfg.max_depth, depths,
+                            bodies=bodies)
+        seen &= (area >= MIN_VISIBLE_AREA) & ~crown_cut(cameras, shapes, est.positions,
+                                                         depths, bodies=bodies)
     keep = seen.any(axis=0)
     if keep.all():
         return est

@@ -34,7 +34,7 @@ import numpy as np
 from bayestrack.errors import FrameError
 
 __all__ = ["RigMotion", "MIN_VISIBLE_AREA", "pixel_surface", "surface_by_id", "visible_area",
-           "crown_cut"]
+           "crown_cut", "render_bodies"]
 
 #: Square metres of a person's surface that must be in view for the person to be seen:
 #: about half of an adult's silhouette (0.55-0.6 m^2), the usual "at least half
@@ -179,7 +179,7 @@ def surface_by_id(camera, depth: np.ndarray, ids: np.ndarray, max_depth: float):
 
 
 def visible_area(cameras, shapes: np.ndarray, positions: np.ndarray, max_depth: float,
-                 depths=None, occluder_margin: float = 0.6) -> np.ndarray:
+                 depths=None, occluder_margin: float = 0.6, bodies=None) -> np.ndarray:
     """Each estimated person's surface in view of each camera (square metres): the
     model's bodies rendered together, so that people hide each other, and with
     measured ``depths`` also hidden where the camera measured a surface more than
@@ -206,6 +206,9 @@ def visible_area(cameras, shapes: np.ndarray, positions: np.ndarray, max_depth: 
         by their own body (map was up to 0.5 m off at 4 m on the simulated loop with the
         Gaussian loss; at 0.3 m its loop MOTA fell from 0.83 to 0.70, seed 0), and less than the depth between
         two people one behind the other.
+    bodies : tuple, optional
+        :func:`render_bodies` of these cameras, shapes and positions, when the caller
+        has it (one rendering serves :func:`visible_area` and :func:`crown_cut`).
 
     Returns
     -------
@@ -213,7 +216,7 @@ def visible_area(cameras, shapes: np.ndarray, positions: np.ndarray, max_depth: 
         Square metres of each person in view of each camera.
     """
     out = np.zeros((len(cameras), _count(positions)))
-    images, owners = _rendered_bodies(cameras, shapes, positions)
+    images, owners = render_bodies(cameras, shapes, positions) if bodies is None else bodies
     depths = [None] * len(images) if depths is None else depths
     for c, (cam, image, ids, measured) in enumerate(zip(cameras, images, owners, depths)):
         ids = ids.copy()
@@ -225,7 +228,7 @@ def visible_area(cameras, shapes: np.ndarray, positions: np.ndarray, max_depth: 
 
 
 def crown_cut(cameras, shapes: np.ndarray, positions: np.ndarray, depths,
-              margin: float = 0.3, min_pixels: int = 2) -> np.ndarray:
+              margin: float = 0.3, min_pixels: int = 2, bodies=None) -> np.ndarray:
     """Whether each estimated person's crown is outside each camera's image: above it
     (the image's top row measures, above the model's body, a surface within
     ``margin`` of the body's own depth) or beyond a side edge (less than half the
@@ -252,6 +255,9 @@ def crown_cut(cameras, shapes: np.ndarray, positions: np.ndarray, depths,
         metres: more than an estimate's range error, less than the gap to a wall.
     min_pixels : int, optional
         Top-row pixels it takes (one could be noise).
+    bodies : tuple, optional
+        :func:`render_bodies` of these cameras, shapes and positions, when the caller
+        has it (one rendering serves :func:`visible_area` and :func:`crown_cut`).
 
     Returns
     -------
@@ -260,7 +266,7 @@ def crown_cut(cameras, shapes: np.ndarray, positions: np.ndarray, depths,
     """
     n = _count(positions)
     out = np.zeros((len(cameras), n), dtype=bool)
-    images, owners = _rendered_bodies(cameras, shapes, positions)
+    images, owners = render_bodies(cameras, shapes, positions) if bodies is None else bodies
     for c, (image, ids, measured) in enumerate(zip(images, owners, depths)):
         if measured is None:
             continue
@@ -282,10 +288,24 @@ def _count(positions) -> int:
     return len(np.asarray(positions).reshape(-1, 2))
 
 
-def _rendered_bodies(cameras, shapes, positions):
-    """Each camera's depth image and owner ids of the model's bodies at ``positions``
-    (n, 2), rendered together so that people hide each other (empty lists without
-    people)."""
+def render_bodies(cameras, shapes: np.ndarray, positions: np.ndarray) -> tuple[list, list]:
+    """Each camera's depth image and owner ids of the model's bodies at ``positions``,
+    rendered together so that people hide each other.
+
+    Parameters
+    ----------
+    cameras : sequence of bayestrack.geometry.Camera
+        The frame's cameras (world to camera).
+    shapes : numpy.ndarray, shape (n, 3)
+        The people's model shape rows.
+    positions : numpy.ndarray, shape (n, 2)
+        Their ground positions, metres.
+
+    Returns
+    -------
+    tuple of list
+        The images and the owner ids per camera (empty lists without people).
+    """
     from bayestrack.render.pack import render_depth
 
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
