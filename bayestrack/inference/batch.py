@@ -311,7 +311,7 @@ class BatchEngine:
         # the temporal terms: (difference coefficients, their rows, the axes, weight)
         differences = [(coef, stencils, [0, 1], wt)]
         if dim == 3 and self.stature_weight > 0:
-            differences.append((np.array([-1.0, 1.0]), _windows(chains, 2), [2],
+            differences.append((_difference(1), _windows(chains, 2), [2],
                                 self.stature_weight))
         obs_list = [o for _, o in observations]
         weights = self.data_weights(obs_list, estimates)
@@ -398,7 +398,7 @@ class BatchEngine:
     def stencil(self) -> np.ndarray:
         """The coefficients of the temporal prior's difference on consecutive positions
         (``[-1, 1]``: velocity; ``[1, -2, 1]``: acceleration)."""
-        return np.diff(np.eye(self.config.order + 1), n=self.config.order, axis=0)[0]
+        return _difference(self.config.order)
 
     def _sweeps(self, x0, observations, offsets, stencils, wt, dim=2, weights=None):
         """Block coordinate descent on the sequence objective: frame by frame, the
@@ -456,6 +456,11 @@ class BatchEngine:
     def _frame_renderer(self, obs) -> SceneRenderer:
         self.model.set_observation(self._renderer, obs)
         return self._renderer
+
+
+def _difference(order: int) -> np.ndarray:
+    """The coefficients of the ``order``-th difference of consecutive values."""
+    return np.diff(np.eye(order + 1), n=order, axis=0)[0]
 
 
 def _windows(chains, width: int) -> np.ndarray:
