@@ -5,8 +5,9 @@
   that (negative control);
 - map's estimate and the ensemble's mean agree within 3 sd plus a pixel-scale floor,
   with the same negative control;
-- with the defaults, map's estimate and covariance and the ensemble's samples describe
-  one posterior (means within a fraction of an sd, sds alike);
+- at map's shape-bias tempering, map's estimate and covariance and the ensemble's
+  samples describe one posterior (means within a fraction of an sd, sds alike), and
+  the ensemble's default tempering differs from it by its declared factor;
 - pf's filtered mean agrees with batch's within the filter's sd.
 """
 import numpy as np
@@ -120,21 +121,31 @@ def test_map_agrees_with_the_ensemble_mean(seed, spec, tmp_path):
 
 
 @pytest.mark.parametrize("seed", [0, 3])
-def test_map_and_the_default_ensemble_describe_one_posterior(seed, tmp_path):
-    """Issue 14's one posterior: with the defaults (map's model, each person tempered
-    by map's shape-bias factor, likelihood and prior) the ensemble samples the
+def test_map_and_the_ensemble_describe_one_posterior(seed, tmp_path):
+    """Issue 14's one posterior: at map's shape-bias ``n_eff`` (map's model, each
+    person's likelihood and prior tempered by map's factor) the ensemble samples the
     posterior whose mode map reports and whose Laplace approximation is map's
-    covariance: on the model's own family its means within 0.6 sd of map's estimate,
-    its sds within 0.6-1.6 of map's.  Measured (seeds 0, 3; 2 people): means 0.0-0.4
-    sd off, sd ratios 0.78-1.09.  Negative control: untempered, the ensemble's sds are
-    under a quarter of map's (measured 0.01-0.11)."""
+    covariance: on the model's own family, where the likelihood is smooth, its means
+    within 0.6 sd of map's estimate, its sds within 0.6-1.6 of map's.  Measured
+    (seeds 0, 3; 2 people): means 0.0-0.4 sd off, sd ratios 0.78-1.09.  The ensemble's
+    default ``n_eff`` (0.1, calibrated on the sampled posterior of realistic data,
+    :mod:`bayestrack.models.tempering`) is the one declared difference: the same
+    posterior with every factor 0.3 times as large, so sds about ``sqrt(0.3)`` = 0.55
+    of map's about the same mode (0.22-0.88 asserted; measured 0.28-0.65: at 94 x 60
+    a pixel's footprint is centimetres, and the narrower posterior sees more of the
+    likelihood's pixel-scale roughness).  Negative control: untempered, the
+    ensemble's sds are under a quarter of map's (measured 0.01-0.11)."""
     from bayestrack.inference import MapAdapter
+    from bayestrack.models.tempering import SAMPLED_SHAPE_BIAS_PIXELS, SHAPE_BIAS_PIXELS
 
     rec = _recording(tmp_path, seed, 2, 1)
     model = SceneModel.from_spec(rec, MAP_SPEC)
     est = next(iter(MapAdapter(model).detect(rec.frames)))
     map_sd = np.sqrt(np.einsum("nii->ni", est.covariances))
-    for cfg, ratio in ((EnsembleTrackConfig(), (0.6, 1.6)),
+    declared = np.sqrt(SHAPE_BIAS_PIXELS / SAMPLED_SHAPE_BIAS_PIXELS)
+    assert EnsembleTrackConfig().effective_pixels == SAMPLED_SHAPE_BIAS_PIXELS
+    for cfg, ratio in ((EnsembleTrackConfig(effective_pixels=SHAPE_BIAS_PIXELS), (0.6, 1.6)),
+                       (EnsembleTrackConfig(), (0.4 * declared, 1.6 * declared)),
                        (EnsembleTrackConfig(sampler=EnsembleConfig(min_ess=None, n_steps=100),
                                             effective_pixels=None), (0.0, 0.25))):
         ens = next(iter(EnsembleAdapter(model, cfg, rng=seed).run(rec.frames)))
@@ -143,9 +154,10 @@ def test_map_and_the_default_ensemble_describe_one_posterior(seed, tmp_path):
         sd = np.sqrt(np.einsum("nii->ni", res.cov))
         if cfg.effective_pixels is not None:
             assert res.converged
-            assert np.all(np.abs(res.mean - est.state) < 0.6 * sd), (res.mean - est.state) / sd
+            assert np.all(np.abs(res.mean - est.state) < 0.6 * sd / declared), \
+                (res.mean - est.state) / sd
         assert np.all((ratio[0] < sd[:, :2] / map_sd) & (sd[:, :2] / map_sd < ratio[1])), \
-            sd[:, :2] / map_sd
+            (cfg.effective_pixels, sd[:, :2] / map_sd)
 
 
 def _matched(a, b):

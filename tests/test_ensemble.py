@@ -325,17 +325,21 @@ def test_person_tempering_divides_the_reachable_pixels():
         assert np.all(out.weight[r.ids >= 0] < obs.weight[r.ids >= 0])
 
 
-@pytest.mark.slow  # three realistic frames, each sampled twice: ~40 s
+@pytest.mark.slow  # three realistic frames, each sampled three times: ~30 s
 def test_blocked_ellipses_cover_realistic_errors(tmp_path):
     """Issue 21: on realistic simulations (5 people, 3 cameras, map's model) the
     ensemble's 90 % ellipses hold about 90 % of the true positions: each person's
-    likelihood tempered by map's shape-bias factor.  Negative control: untempered, the
-    ellipses cover almost nobody.  The tempered posterior's mode is map's (prior and
-    likelihood tempered alike), so its means are within a fraction of an sd of map's
-    estimate.  Measured (benchmarks/bench_ensemble.py with the defaults, seeds 0-5, 30
-    people): 50 % 0.90, 90 % 1.00, NEES 0.44 (DE alone 0.90, 0.97, 0.44; seeds 6-11:
-    0.93, 1.00, 0.34: wider than the issue's 0.85-0.95, see the user guide's ensemble
-    page), |mean - map| at most 0.91 sd (a height); untempered 0.07, 0.13, 1e4."""
+    likelihood and prior tempered by the shape-bias factor of the sampled posterior
+    (``n_eff`` 0.1, :mod:`bayestrack.models.tempering`).  Two negative controls: at
+    map's ``n_eff`` (0.03, calibrated on its Laplace covariance, not on a sampled
+    posterior) the ellipses are too wide (mean NEES well under 1), and untempered they
+    cover almost nobody.  The tempered posterior's mode is map's (prior and likelihood
+    tempered alike), so its means are within a fraction of an sd of map's estimate.
+    Measured (benchmarks/bench_ensemble.py, 30 people per 6 seeds): 90 % ellipses
+    0.90 (seeds 0-5, where 0.1 was chosen), 0.93 and 0.93 (held-out seeds 6-11 and
+    12-17), 50 % 0.77-0.87, NEES 1.5 (seeds 12-17); at 0.03 1.00 and NEES 0.34-0.44;
+    untempered 0.13, NEES 1e4.  Here (seeds 10-12, 15 people): 90 % 0.87, 50 % 0.73,
+    NEES 2.3; at 0.03 NEES 0.51 (1.00, 0.87); untempered 0.27, NEES 1e3."""
     from scipy.optimize import linear_sum_assignment
 
     from bayestrack.eval import ellipse_coverage
@@ -343,7 +347,14 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
     from bayestrack.io import load_recording
     from bayestrack.sim import SimulationConfig, simulate
 
-    pooled = {"tempered": ([], []), "untempered": ([], [])}
+    from bayestrack.models.tempering import SHAPE_BIAS_PIXELS
+
+    runs = {"tempered": EnsembleTrackConfig(),
+            "laplace n_eff": EnsembleTrackConfig(effective_pixels=SHAPE_BIAS_PIXELS),
+            "untempered": EnsembleTrackConfig(sampler=EnsembleConfig(min_ess=None,
+                                                                     n_steps=150),
+                                              effective_pixels=None)}
+    pooled = {name: ([], []) for name in runs}
     for seed in (10, 11, 12):
         simulate(tmp_path / f"rec{seed}", SimulationConfig(people=5, frames=1, size=(188, 120),
                                                            rgb=False), rng=seed)
@@ -351,10 +362,7 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
         model = SceneModel.from_recording(rec)
         gt = rec.ground_truth()
         truth = gt[gt.frame == rec.frames[0]][["x", "y"]].to_numpy()
-        for name, cfg in (("tempered", EnsembleTrackConfig()),
-                          ("untempered", EnsembleTrackConfig(
-                              sampler=EnsembleConfig(min_ess=None, n_steps=150),
-                              effective_pixels=None))):
+        for name, cfg in runs.items():
             est = next(iter(EnsembleAdapter(model, cfg, rng=seed).run(rec.frames, people=5)))
             res = est.posterior.result
             if name == "tempered":  # the mode is map's: its mean within about an sd
@@ -364,11 +372,12 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
                                                         axis=2))
             pooled[name][0].append(truth[i] - est.positions[j])
             pooled[name][1].append(est.covariances[j])
-    cov, neg = (ellipse_coverage(np.concatenate(e), np.concatenate(c))
-                for e, c in pooled.values())
+    cov, wide, neg = (ellipse_coverage(np.concatenate(e), np.concatenate(c))
+                      for e, c in pooled.values())
     assert cov["num_calibration_pairs"] == 15
     assert 0.7 <= cov["ellipse_coverage_90"] and cov["ellipse_coverage_50"] >= 0.4, cov
-    assert 0.3 < cov["mean_nees"] < 5, cov
+    assert 0.6 < cov["mean_nees"] < 5, cov
+    assert wide["mean_nees"] < 0.6, wide
     assert neg["ellipse_coverage_90"] < 0.35 and neg["mean_nees"] > 50, neg
 
 

@@ -4,9 +4,11 @@
 Two schemes (:attr:`EnsembleTrackConfig.scheme`).  The blocked one
 (:func:`sample_blocked`) updates one person at a time in every walker (Metropolis
 within Gibbs with emcee-style ensemble moves on that person's coordinates), each
-person's likelihood (:func:`person_tempering`) and prior terms tempered by map's
-shape-bias factor, so that the sampled posterior is the one whose mode and Laplace
-approximation map reports.  The joint one, described below, is emcee on the whole
+person's likelihood (:func:`person_tempering`) and prior terms tempered by a
+shape-bias factor, so that the sampled posterior has map's mode and a width
+calibrated on realistic data (``effective_pixels``, 0.1: map's 0.03 calibrates its
+Laplace covariance, which is narrower than the sampled posterior of a pixel-rough
+likelihood; :mod:`bayestrack.models.tempering`).  The joint one, described below, is emcee on the whole
 configuration.  The method's model is map's (the common defaults): one posterior,
 map's estimate and covariance and the ensemble's samples of it.
 
@@ -40,7 +42,7 @@ from bayestrack.methods import Method, register
 from bayestrack.models.observation import Observation
 from bayestrack.models.priors import scene_prior_energies
 from bayestrack.models.scene import auto_level
-from bayestrack.models.tempering import SHAPE_BIAS_PIXELS, shape_bias_factor
+from bayestrack.models.tempering import SAMPLED_SHAPE_BIAS_PIXELS, shape_bias_factor
 from bayestrack.random import as_generator
 from bayestrack.tracking.motion import ConstantVelocityModel
 
@@ -573,8 +575,8 @@ def sample_blocked(model, obs, init: np.ndarray, cov: np.ndarray,
     terms (a pair's distance term by the larger factor of the two), so that the
     posterior sampled is the untempered one to the power ``1 / factor`` where the
     people are apart: its mode stays the untempered posterior's (map's estimate), and
-    its Laplace covariance is map's shape-bias one, whose Hessian holds the prior's
-    curvature as well as the pixels'.
+    with map's ``n_eff`` its Laplace covariance is map's shape-bias one, whose Hessian
+    holds the prior's curvature as well as the pixels'.
 
     Each person stays within ``reach`` of its standard deviations (``cov``) of
     ``init`` (a prior truncated far in the tails: it bounds the pixels a person can
@@ -833,8 +835,13 @@ class EnsembleTrackConfig:
     effective_pixels : float or None, optional
         The blocked scheme's shape-bias tempering: each person's likelihood and prior
         terms divided by :func:`~bayestrack.models.tempering.shape_bias_factor` of its
-        pixels with this ``n_eff`` (default map's, so that the sampled posterior is the
-        one whose Laplace approximation map reports; None: untempered).
+        pixels with this ``n_eff``.  The default,
+        :data:`~bayestrack.models.tempering.SAMPLED_SHAPE_BIAS_PIXELS` (0.1), is not
+        map's 0.03: map's is calibrated on its Laplace covariance, which is narrower
+        than the sampled posterior of a pixel-rough likelihood, and this one on the
+        sampled posterior's own coverage (see :mod:`bayestrack.models.tempering`).
+        ``SHAPE_BIAS_PIXELS`` samples the posterior whose Laplace approximation map
+        reports; None: untempered.
     reach : float, optional
         The blocked scheme's truncation, in standard deviations of map's covariance.
     """
@@ -848,7 +855,7 @@ class EnsembleTrackConfig:
     motion: ConstantVelocityModel = field(default_factory=ConstantVelocityModel)
     warm: bool = True
     scheme: str = "auto"
-    effective_pixels: float | None = SHAPE_BIAS_PIXELS
+    effective_pixels: float | None = SAMPLED_SHAPE_BIAS_PIXELS
     reach: float = 5.0
 
     def __post_init__(self):
@@ -945,9 +952,12 @@ class EnsembleAdapter:
 
     The model is :class:`~bayestrack.models.spec.ModelSpec`'s defaults, map's (the
     Gaussian loss): one posterior, of which map reports the mode and its calibrated
-    covariance and the ensemble the samples (the blocked scheme, tempered by map's
+    covariance and the ensemble the samples (the blocked scheme, tempered by a
     shape-bias factor, its means within a fraction of a posterior sd of map's
-    estimate: the user guide's ensemble page).
+    estimate: the user guide's ensemble page).  The one declared difference is that
+    factor's ``effective_pixels`` (0.1 against map's 0.03), calibrated on the
+    sampled posterior's coverage: at map's the ellipses cover 1.00 where map's cover
+    0.9 (:mod:`bayestrack.models.tempering`).
     On the counting methods' robust loss the shape-bias factor is not calibrated and
     ``"auto"`` falls back to the joint sampler (the user guide's ensemble page).
 

@@ -51,6 +51,22 @@ ellipses cover 0.64, 90 % ellipses 0.87; 376 x 240, seeds 6-7, 30 people: 0.67 a
 0.87, where a tau fixed at 188 x 120 covers 0.23 and 0.47) it is 0.03.  The errors
 are heavier-tailed than a Gaussian (their 90 % radius is 3.5 times the median, a
 Gaussian's 1.8), so calibrating the 90 % ellipse over-covers the 50 % one.
+
+Sampled, not approximated.  A sampler that draws from the posterior tempered by the
+same factor (the ensemble engine) does not see the Laplace approximation's width.
+The likelihood of a rendered body is rough on the scale of a pixel's footprint: the
+curvature at map's mode is that of the pocket the mode sits in, larger than the
+curvature of the posterior at the scale of its spread (centimetres), which is what a
+sampler explores.  On realistic simulation (5 people, 3 cameras at 188 x 120) the
+posterior sampled at ``n_eff`` = 0.03 is about 1.7 times as wide in sd as map's
+covariance at the same ``n_eff``: its 90 % ellipses cover 1.00 of the true positions
+(mean NEES 0.34-0.44, seeds 0-17), where map's cover 0.87-0.93.  Calibrated on the
+sampled posterior's own coverage instead, ``n_eff`` is 0.1
+(:data:`SAMPLED_SHAPE_BIAS_PIXELS`): 90 % ellipses 0.90 on seeds 0-5, where it was
+chosen, and 0.93 and 0.93 on held-out seeds 6-11 and 12-17 (mean NEES 1.5 on the
+latter), 50 % ellipses 0.77-0.87.  On the model's own family (cylinder people), where
+the likelihood is smooth and the two widths agree, the sampled sds are then about
+``sqrt(0.03 / 0.1)`` = 0.55 of map's.
 """
 from __future__ import annotations
 
@@ -58,11 +74,16 @@ import numpy as np
 
 __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
            "nees_tempering", "shape_bias_factor", "shape_bias_covariance",
-           "SHAPE_BIAS_PIXELS"]
+           "SHAPE_BIAS_PIXELS", "SAMPLED_SHAPE_BIAS_PIXELS"]
 
 #: ``n_eff`` of :func:`shape_bias_covariance` calibrated on realistic simulation
 #: (module notes).
 SHAPE_BIAS_PIXELS = 0.03
+
+#: ``n_eff`` of a posterior sampled with the shape-bias tempering (the ensemble
+#: engine), calibrated on the sampled posterior's own coverage on realistic
+#: simulation (module notes: "Sampled, not approximated").
+SAMPLED_SHAPE_BIAS_PIXELS = 0.1
 
 
 def residual_correlation(residuals, masks) -> tuple[float, float]:
