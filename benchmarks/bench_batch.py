@@ -19,6 +19,16 @@ on the acceleration prior, the initialisation with map's girth fit): ms per fram
 refinement alone 117, 118, 110, 49 (1.00, 1.00, 0.94, 0.42).
 
     python benchmarks/bench_batch.py [--lengths 5 10 20 40] [--people 4] [--repeats 2]
+
+Accuracy (issue 14.5: batch's MOTP at least 15 % under per-frame MAP's, no more
+identity switches), ``--accuracy SEED [SEED ...]``: per seed, a realistic sequence of
+``--frames`` frames (20) with ``--people`` people, tracked by per-frame MAP and by
+batch started from it, the count known; MOTA, MOTP and identity switches of both,
+batch's MOTP as a fraction of map's, and pooled over the seeds.  The test
+(``tests/test_batch_engine.py``) asserts it on seeds 0-3 with 4 people, the seeds the
+acceleration prior was chosen on; held out, 5 people:
+
+    python benchmarks/bench_batch.py --accuracy 4 5 6 7 8 9 10 11 --people 5
 """
 from __future__ import annotations
 
@@ -26,6 +36,7 @@ import argparse
 import time
 
 import numpy as np
+import pandas as pd
 
 from bayestrack.inference.batch import BatchEngine
 from bayestrack.models import SceneModel
@@ -53,13 +64,50 @@ def timed_fit(model, obs, people: int) -> tuple[float, float]:
     return time.perf_counter() - start, init
 
 
+def accuracy(seeds, people: int, frames: int) -> None:
+    """Print per-frame MAP's and batch's CLEAR MOT figures per seed and pooled."""
+    from bayestrack.eval.mot import evaluate_tracks
+    from bayestrack.inference.map_engine import MapEngine
+
+    def mot(scene, estimates):
+        rows = [{"frame": t, **r} for t, e in enumerate(estimates) for r in e.track_rows()]
+        return evaluate_tracks(scene.ground_truth(), pd.DataFrame(rows), frames=range(frames))
+
+    print(f"batch against per-frame map, {people} people, {frames} frames, 3 cameras at "
+          "188x120, realistic simulation, the count known")
+    print(f"{'seed':>4} {'map MOTA':>8} {'MOTP cm':>7} {'sw':>3} {'batch MOTA':>10} "
+          f"{'MOTP cm':>7} {'sw':>3} {'batch/map':>9}")
+    sums = np.zeros(2)
+    for seed in seeds:
+        scene = build_scene(SimulationConfig(people=people, frames=frames, size=(188, 120),
+                                             rgb=False), rng=seed)
+        model = SceneModel(scene.rig, backgrounds=[scene.background_measurement(i)
+                                                   for i in range(len(scene.rig))])
+        obs = [model.observe([d.astype(float) for d in scene.render(t).depth])
+               for t in range(frames)]
+        per_frame = list(MapEngine(model).track(obs, people))
+        batch = BatchEngine(model).fit(obs, people, initial=per_frame).estimates
+        a, b = mot(scene, per_frame), mot(scene, batch)
+        sums += a["motp"], b["motp"]
+        print(f"{seed:>4} {a['mota']:>8.3f} {100 * a['motp']:>7.2f} {a['num_switches']:>3} "
+              f"{b['mota']:>10.3f} {100 * b['motp']:>7.2f} {b['num_switches']:>3} "
+              f"{b['motp'] / a['motp']:>9.2f}", flush=True)
+    print(f"pooled MOTP: batch {sums[1] / sums[0]:.2f} of map's (target <= 0.85)")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lengths", type=int, nargs="+", default=[5, 10, 20, 40])
     parser.add_argument("--people", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--accuracy", type=int, nargs="+", metavar="SEED",
+                        help="compare batch's accuracy with per-frame map's on these seeds")
+    parser.add_argument("--frames", type=int, default=20)
     args = parser.parse_args(argv)
+    if args.accuracy:
+        accuracy(args.accuracy, args.people, args.frames)
+        return
     lengths = sorted(args.lengths)
     model, obs = observations(args.people, lengths[-1], seed=args.seed)
     timed_fit(model, obs[:2], args.people)  # compile

@@ -277,8 +277,9 @@ def test_batch_beats_per_frame_map_on_realistic_simulations():
     shape-bias weight) is more accurate than per-frame MAP, pooled over seeds by at
     least 15 %, on no seed more than 2 % worse, and with no more identity switches.
     Measured (seeds 0-3, 4 people, 20 frames): MOTP 0.0199 -> 0.0149 m pooled
-    (0.75), per seed 0.88, 0.60, 0.71, 0.89; on seeds 4-7 with 5 people, not used to
-    choose the acceleration prior, 0.89 pooled (0.96, 0.76, 0.82, 0.82)."""
+    (0.75), per seed 0.88, 0.60, 0.71, 0.89.  Held out (seeds 4-15 with 5 people, not
+    used to choose the acceleration prior; ``benchmarks/bench_batch.py --accuracy``):
+    0.80 pooled, 0.47-0.96 per seed, no identity switch on either side."""
     target = 0.85
     results = [_realistic(seed) for seed in REALISTIC_SEEDS]
     motp = np.array([[m["motp"] for m in r] for r in results])
