@@ -7,27 +7,44 @@ body shapes far from the model's (model mismatch), the mode is right in at least
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from bayestrack.inference.rjmcmc import COUNTING_PRIOR, RJMCMC, RJMCMCConfig, TraceObserver
+from bayestrack.inference.rjmcmc import (COUNTING_PRIOR, RJMCMC, RJMCMC_MODEL, RJMCMCConfig,
+                                         TraceObserver)
 from bayestrack.eval import confident_mode_accuracy
-from bayestrack.models import ObservationModel, PersonShape, SceneModel
+from bayestrack.models import ModelSpec, ObservationModel, PersonShape, SceneModel
+from bayestrack.settings import apply_settings
 from bayestrack.sim import SimulationConfig, build_scene
 
 FAST = RJMCMCConfig(n_chains=2, burn_in=1500, warm_burn_in=300, n_draws=60, thin=8,
                     walk_sd=0.03)
 
 
-def simulated(seed, mismatch=False, people=3, frames=8, ideal=False, shape=None):
+#: The rjmcmc method's model (what ``count --method rjmcmc`` samples): the counting
+#: loss and prior, short people's bodies narrower, the hard core.
+METHOD_SPEC = apply_settings(ModelSpec(), RJMCMC_MODEL.items())
+
+
+def simulated(seed, mismatch=False, people=3, frames=8, ideal=False, shape=None,
+              spec=None):
+    """``(model, observations, true counts)`` of a simulated recording; the model is
+    the counting loss and prior on the base shape, or ``spec``'s (its shape replaced
+    by ``shape`` when given)."""
     cfg = SimulationConfig(people=people, frames=frames, cameras=3, size=(188, 120),
                            rgb=False, mismatch=mismatch, ideal=ideal)
     scene = build_scene(cfg, rng=seed)
     # the noise fitted from the recording, as every engine uses by default
-    model = SceneModel(scene.rig, shape=shape or PersonShape(),
-                       observation=ObservationModel(loss="robust",
-                                                    sensor=scene.fitted_noise()),
-                       prior=COUNTING_PRIOR,
+    if spec is None:
+        spec = ModelSpec(PersonShape(), ObservationModel(loss="robust"), COUNTING_PRIOR)
+    if shape is not None:
+        spec = dataclasses.replace(spec, shape=shape)
+    model = SceneModel(scene.rig, shape=spec.shape,
+                       observation=dataclasses.replace(spec.observation,
+                                                       sensor=scene.fitted_noise()),
+                       prior=spec.prior,
                        backgrounds=[scene.background_measurement(i)
                                     for i in range(len(scene.rig))])
     truth = scene.trajectories.counts(scene.rig.area)
@@ -79,7 +96,7 @@ def _confident_accuracy(specs, ideal, shape=None, frames=3):
     probs, truths = [], []
     for seed, people in specs:
         model, obs, truth = simulated(seed, people=people, frames=frames, ideal=ideal,
-                                      shape=shape)
+                                      shape=shape, spec=METHOD_SPEC)
         for r, k in zip(RJMCMC(model, FAST, rng=seed).run(obs), truth):
             probs.append(np.pad(r.count_probs, (0, 32 - len(r.count_probs))))
             truths.append(k)
@@ -87,17 +104,20 @@ def _confident_accuracy(specs, ideal, shape=None, frames=3):
 
 
 @pytest.mark.slow  # two scenes of 3 frames and the control's: ~40 s
-@pytest.mark.parametrize("ideal", [True, pytest.param(False, marks=pytest.mark.xfail(
-    strict=False, reason="issue 13: on realistic data frames with P(mode) >= 0.9 are "
-    "right 6 of 22 times (seeds 20-24, 3-7 people, 6 frames), here 4 of 8 (seeds "
-    "32-33, 4 frames): children and people next to another are missed with P = 1"))])
+@pytest.mark.parametrize("ideal", [True, False])
 def test_confident_counts_are_right(ideal):
     """Issue 13: where the count posterior's mode has probability >= 0.9, it is the
-    true count at least 90 % of the time.  Negative control: a model of thinner people
-    (body radius 0.1 m, half the bodies') splits a person in two with P ~ 1, and the
-    check fails (measured on seed 33: 5 counted for 4 with P 0.975 and 1.0)."""
+    true count at least 90 % of the time, with the method's model (``RJMCMC_MODEL``).
+    Measured on realistic data (seeds 20-24 with 3-7 people, 6 frames each): 29 of 29
+    confident frames right, the 30th unsure (P(5) = 0.5 for 6 people); here seeds
+    32-33, 6 of 6.  On the base shape (no narrower short people, no hard core) it was
+    6 of 22 and 4 of 8: children and people next to another missed with P = 1.
+    Negative control: a model of thinner people (body radius 0.1 m, half the
+    bodies') splits a person in two with P ~ 1, and the check fails (measured on
+    the ideal seeds 32-33: 3 of 4 confident frames right)."""
     n, acc = _confident_accuracy([(32, 5), (33, 4)], ideal)
     assert n >= 4 and acc >= 0.9, (n, acc)
     if ideal:
-        n, acc = _confident_accuracy([(33, 4)], ideal, shape=PersonShape(body_radius=0.1))
+        n, acc = _confident_accuracy([(32, 5), (33, 4)], ideal,
+                                     shape=PersonShape(body_radius=0.1))
         assert n >= 2 and acc < 0.9, (n, acc)
