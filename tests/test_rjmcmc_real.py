@@ -35,6 +35,11 @@ OAK_OBSERVATION = ObservationModel(loss="robust", noise_z2=0.03, fg_threshold=0.
 # 700-3100 nats above the best one-person state); main's model (no hard core, adults'
 # girth) gives the same 0.5 ties on the trimmed copy.  Neither a hard core of 0.35 or
 # 0.4 m nor tempering (tau 0.3, 0.1, 0.03: 11 of 13) makes it pass on both copies.
+# The command line itself (`count --method rjmcmc --frames 200:300`, its default
+# budget, the full recording) is right on 0.77 of the 79 frames at least 5 from a
+# change, not the 12 of 13 of this subsample: 232-237 and 243-246 count one person as
+# two, and 275-282 count a person at the edge of view that the ground truth no longer
+# counts; 0.81 of its 73 frames with P(mode) >= 0.9 are right.
 CLI_DEFAULTS_SHORTFALL = (
     "issue 13: with the noise fitted from the recording, one real person of "
     "oak-topview is two cylinders in the count posterior at frames 235/243 (the trimmed "
