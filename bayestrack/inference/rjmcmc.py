@@ -348,12 +348,29 @@ class UnexplainedBirth:
         ev = occ.evidence / max(float(occ.evidence.max()), 1e-300)
         self._counts = np.ascontiguousarray(ev ** sharpness, dtype=np.float64)
         self._log_cell_area = 2.0 * math.log(occ.cell)
+        # The proposal given each set of people asked for lately, keyed by their
+        # positions' bytes.  A chain near the mode rejects almost every move, so its
+        # births, deaths and relocations ask again and again for the same few sets
+        # (everyone, everyone but one), and the grid pass (~100 us) was most of a
+        # move's Python.  A key is the positions themselves, so a hit is the very
+        # density the move's ratio would have computed: nothing to invalidate.
+        self._given: dict[bytes, _GivenPeople] = {}
+
+    #: most conditioned proposals kept (each holds a CDF over the grid)
+    GIVEN_CACHE = 256
 
     def given(self, people: np.ndarray) -> "_GivenPeople":
         """The proposal given the people ``people`` (n, 2) (or (n, 3) states)."""
         people = np.asarray(people, dtype=np.float64)
-        people = people[:, :2] if people.ndim == 2 else people.reshape(-1, 2)
-        return _GivenPeople(self, np.ascontiguousarray(people))
+        people = np.ascontiguousarray(people[:, :2] if people.ndim == 2
+                                      else people.reshape(-1, 2))
+        key = people.tobytes()
+        hit = self._given.get(key)
+        if hit is None:
+            if len(self._given) >= self.GIVEN_CACHE:
+                self._given.clear()
+            hit = self._given[key] = _GivenPeople(self, people)
+        return hit
 
     # the state-free interface (initial states, peaks): the fixed part
     def sample(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
@@ -383,15 +400,15 @@ class _GivenPeople:
                                       people, parent.radius, self.cdf) \
             if parent.weight > 0 else 0.0
         self.weight = parent.weight if self.total > 0 else 0.0
+        self._unit_cdf = self.cdf / self.total if self.weight > 0 else None
 
     def sample(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
         out = self.parent.fixed.sample(rng, n)
         if self.weight > 0:
             pick = rng.random(n) < self.weight
             if pick.any():
-                out[pick] = _cell_points(rng.random((int(pick.sum()), 3)),
-                                         self.cdf / self.total, self._xmin, self._ymin,
-                                         self._cell, self._nx)
+                out[pick] = _cell_points(rng.random((int(pick.sum()), 3)), self._unit_cdf,
+                                         self._xmin, self._ymin, self._cell, self._nx)
         return out
 
     def log_density(self, xy: np.ndarray) -> np.ndarray:
