@@ -248,6 +248,17 @@ class DataDrivenProposal:
         return pick + self.peak_sd * rng.standard_normal((n, 2))
 
     def sample(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
+        if n == 1:
+            # every birth and relocation: the same draws as below, without the masks
+            part = rng.random()
+            u = rng.random((1, 3))
+            if part < self.prior_weight:
+                return self._sample_prior(rng, 1)
+            if part < self.prior_weight + self.peak_weight:
+                return self._sample_peaks(rng, 1)
+            occ = self.occupancy
+            return _cell_points(u, self._cdf, occ.area.xmin, occ.area.ymin, occ.cell,
+                                occ.shape[1])
         part = rng.random(n)
         out = self._sample_occupancy(rng, n)
         prior = part < self.prior_weight
@@ -260,10 +271,14 @@ class DataDrivenProposal:
 
     def log_density(self, xy: np.ndarray) -> np.ndarray:
         xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
-        return _mixture_log_density(xy, self._log_cells, self.area.xmin, self.area.ymin,
-                                    self.occupancy.cell, self._peaks, self._log_peak,
-                                    self.peak_sd, self._sides_array, self._a, self._log_z,
-                                    self._log_prior_weight)
+        return _mixture_log_density(xy, *self.density_args())
+
+    def density_args(self) -> tuple:
+        """The arguments after ``xy`` of :func:`_mixture_log_density`, this mixture's
+        density (for kernels that add to it, see :class:`UnexplainedBirth`)."""
+        return (self._log_cells, float(self.area.xmin), float(self.area.ymin),
+                float(self.occupancy.cell), self._peaks, self._log_peak, self.peak_sd,
+                self._sides_array, self._a, self._log_z, self._log_prior_weight)
 
     def peaks(self, *args, **kwargs) -> np.ndarray:
         return self.occupancy.peaks(*args, **kwargs)
@@ -292,6 +307,38 @@ def _unexplained_cdf(counts, xmin, ymin, cell, people, radius, out):
             total += c
             out[iy * nx + ix] = total
     return total
+
+
+@njit(cache=True)
+def _logaddexp(x, y):
+    """``np.logaddexp`` of two floats, the same operations as numpy's (so the same
+    bits)."""
+    if x == y:
+        return x + math.log(2.0)
+    t = x - y
+    if t > 0:
+        return x + math.log1p(math.exp(-t))
+    if t <= 0:
+        return y + math.log1p(math.exp(t))
+    return t
+
+
+@njit(cache=True)
+def _given_log_density(xy, log_keep, log_part, nx, ny, xmin, ymin, cell, log_cells, fxmin,
+                       fymin, fcell, peaks, log_peak, peak_sd, sides, a, log_z,
+                       log_prior_weight):
+    """:meth:`_GivenPeople.log_density` in one call: the fixed mixture
+    (:func:`_mixture_log_density`, weight ``exp(log_keep)``) and the unexplained
+    part, per cell ``log_part`` (ny * nx,) (log of its density, weight included;
+    ``-inf`` outside the grid)."""
+    out = _mixture_log_density(xy, log_cells, fxmin, fymin, fcell, peaks, log_peak, peak_sd,
+                               sides, a, log_z, log_prior_weight)
+    for k in range(xy.shape[0]):
+        ix = math.floor((xy[k, 0] - xmin) / cell)
+        iy = math.floor((xy[k, 1] - ymin) / cell)
+        part = log_part[iy * nx + ix] if 0 <= ix < nx and 0 <= iy < ny else -np.inf
+        out[k] = _logaddexp(log_keep + out[k], part)
+    return out
 
 
 class UnexplainedBirth:
@@ -400,10 +447,29 @@ class _GivenPeople:
                                       people, parent.radius, self.cdf) \
             if parent.weight > 0 else 0.0
         self.weight = parent.weight if self.total > 0 else 0.0
-        self._unit_cdf = self.cdf / self.total if self.weight > 0 else None
+        self._unit_cdf = self._log_part = None
+        if self.weight > 0:
+            self._unit_cdf = self.cdf / self.total
+            # per cell, the log of the unexplained part's density (numpy's log, as the
+            # per-point formula of log_density's docstring would take it)
+            mass = np.empty_like(self.cdf)
+            mass[0] = self.cdf[0]
+            mass[1:] = self.cdf[1:] - self.cdf[:-1]
+            with np.errstate(divide="ignore"):
+                self._log_part = np.log(self.weight * mass / self.total) \
+                    - parent._log_cell_area
+            self._log_keep = float(np.log1p(-self.weight))
+            self._args = (self._log_keep, self._log_part, self._nx, self.cdf.size // self._nx,
+                          float(self._xmin), float(self._ymin), float(self._cell),
+                          *parent.fixed.density_args())
 
     def sample(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
         out = self.parent.fixed.sample(rng, n)
+        if self.weight > 0 and n == 1:  # the same draws as below, without the masks
+            if rng.random() < self.weight:
+                out = _cell_points(rng.random((1, 3)), self._unit_cdf, self._xmin,
+                                   self._ymin, self._cell, self._nx)
+            return out
         if self.weight > 0:
             pick = rng.random(n) < self.weight
             if pick.any():
@@ -412,22 +478,15 @@ class _GivenPeople:
         return out
 
     def log_density(self, xy: np.ndarray) -> np.ndarray:
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        fixed = self.parent.fixed.log_density(xy)
+        """log of ``(1 - w) q_fixed(xy) + w mass(cell) / (total cell_area)``, ``w`` the
+        weight and ``mass(cell)`` the unexplained evidence of the cell of ``xy`` (0
+        outside the grid)."""
+        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
         if self.weight == 0:
-            return fixed
-        ny = self.cdf.size // self._nx
-        mass = np.zeros(len(xy))
-        # one or two points per move: plain floats beat array ops
-        for k in range(len(xy)):
-            ix = math.floor((xy[k, 0] - self._xmin) / self._cell)
-            iy = math.floor((xy[k, 1] - self._ymin) / self._cell)
-            if 0 <= ix < self._nx and 0 <= iy < ny:
-                flat = iy * self._nx + ix
-                mass[k] = self.cdf[flat] - (self.cdf[flat - 1] if flat > 0 else 0.0)
-        with np.errstate(divide="ignore"):
-            part = np.log(self.weight * mass / self.total) - self.parent._log_cell_area
-        return np.logaddexp(np.log1p(-self.weight) + fixed, part)
+            return self.parent.fixed.log_density(xy)
+        # one or two points per move: one jitted call (numba and numpy dispatch were
+        # ~100 us of a birth's or death's Python)
+        return _given_log_density(xy, *self._args)
 
 
 @dataclass(frozen=True)
