@@ -28,12 +28,14 @@ the docstrings of the individual moves for the factors this leaves.
 """
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 
 from bayestrack.render.pack import SceneRenderer
 
@@ -158,6 +160,47 @@ def birth_given(ctx: MoveContext, leaving_out: int | None = None) -> BirthPropos
     return given(r.positions[keep])
 
 
+_NO_HEIGHTS = np.zeros(0)
+
+
+@njit(cache=True)
+def _changed_state(positions, shapes, active, slots, new_xy, new_h, new_active, out):
+    """Into ``out`` (capacity, 2), or (capacity, 3) with heights, the rows of the
+    configuration after the change of ``slots`` (see :class:`Proposal`; ``new_h``
+    empty: they keep their heights), in slot order; returns their number, or -1 if a
+    new position or height is not finite.  One call instead of the dozen numpy calls
+    of building that state (a slot's height is its shape's, as
+    ``SceneRenderer.heights`` computes it)."""
+    for j in range(new_xy.shape[0]):
+        if not (math.isfinite(new_xy[j, 0]) and math.isfinite(new_xy[j, 1])):
+            return -1
+    for j in range(new_h.shape[0]):
+        if not math.isfinite(new_h[j]):
+            return -1
+    heights = out.shape[1] == 3
+    n = 0
+    for i in range(positions.shape[0]):
+        c = -1
+        for j in range(slots.shape[0]):
+            if slots[j] == i:
+                c = j
+        if not (new_active[c] if c >= 0 else active[i]):
+            continue
+        if c >= 0:
+            out[n, 0] = new_xy[c, 0]
+            out[n, 1] = new_xy[c, 1]
+        else:
+            out[n, 0] = positions[i, 0]
+            out[n, 1] = positions[i, 1]
+        if heights:
+            if c >= 0 and new_h.shape[0] > 0:
+                out[n, 2] = new_h[c]
+            else:
+                out[n, 2] = shapes[i, 1] + 2.0 * shapes[i, 2]
+        n += 1
+    return n
+
+
 def active_slots(renderer: SceneRenderer) -> np.ndarray:
     """Indices of the occupied slots."""
     return np.flatnonzero(renderer.active)
@@ -187,33 +230,31 @@ class Move(ABC):
         accept with probability ``min(1, exp(d log prior + d log lik + log_ratio))``.
         Returns the sub-move's kind and whether it was accepted."""
         p = self.get_proposal(ctx)
-        # A non-finite position (a degenerate split, an overflowing step) is rejected
-        # here rather than rendered: it would poison the z-buffer and the cost.
-        if not p.log_ratio > -np.inf or not np.isfinite(p.new_xy).all():
-            return p.kind, False
-        if p.new_h is not None and not np.isfinite(p.new_h).all():
+        if not p.log_ratio > -np.inf:
             return p.kind, False
         r = ctx.renderer
-        if ctx.heights is None:
-            positions = r.positions.copy()
-            positions[p.slots] = p.new_xy
-        else:
-            positions = np.empty((len(r.positions), 3))
-            positions[:, :2] = r.positions
-            positions[:, 2] = r.heights
-            positions[p.slots, :2] = p.new_xy
-            if p.new_h is not None:
-                positions[p.slots, 2] = p.new_h
-        active = r.active.copy()
-        active[p.slots] = p.new_active
-        lp = ctx.log_prior(positions[active])
+        slots = np.asarray(p.slots, dtype=np.int64).reshape(-1)
+        new_xy = np.asarray(p.new_xy, dtype=np.float64).reshape(-1, 2)
+        new_active = np.asarray(p.new_active, dtype=np.bool_).reshape(-1)
+        if len(new_active) != len(slots):
+            new_active = np.ascontiguousarray(np.broadcast_to(new_active, slots.shape))
+        new_h = _NO_HEIGHTS if p.new_h is None else \
+            np.asarray(p.new_h, dtype=np.float64).reshape(-1)
+        after = np.empty((r.capacity, 2 if ctx.heights is None else 3))
+        n = _changed_state(r.positions, r.shapes, r.active, slots, new_xy, new_h, new_active,
+                           after)
+        # A non-finite position (a degenerate split, an overflowing step) is rejected
+        # here rather than rendered: it would poison the z-buffer and the cost.
+        if n < 0:
+            return p.kind, False
+        lp = ctx.log_prior(after[:n])
         if not lp > -np.inf:
             return p.kind, False
         log_u = np.log(ctx.rng.random())
         # The largest rise in cost this draw accepts: the renderer stops pricing as
         # soon as the rise is certain to be larger (exact early rejection).
         limit = lp - state.log_prior + p.log_ratio - log_u
-        d_loglik = -r.propose(p.slots, p.new_xy, p.new_active, limit=limit,
+        d_loglik = -r.propose(slots, new_xy, new_active, limit=limit,
                               new_heights=p.new_h)
         if log_u < lp - state.log_prior + d_loglik + p.log_ratio:
             r.accept()
