@@ -244,7 +244,11 @@ class DataDrivenProposal:
         return out
 
     def _sample_peaks(self, rng, n):
-        pick = self._peaks[rng.integers(len(self._peaks), size=n)]
+        if n == 1:  # rng.integers(k) draws what rng.integers(k, size=1) does, 5x faster
+            i = rng.integers(len(self._peaks))
+            pick = self._peaks[i:i + 1]
+        else:
+            pick = self._peaks[rng.integers(len(self._peaks), size=n)]
         return pick + self.peak_sd * rng.standard_normal((n, 2))
 
     def sample(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:

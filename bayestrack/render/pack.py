@@ -220,13 +220,19 @@ class SceneRenderer:
         it and ``inf`` is returned (exact early rejection for samplers that know the
         largest change they would accept, see ``kernels.propose``); such a proposal
         cannot be accepted."""
-        slots = np.atleast_1d(np.asarray(slots, dtype=np.int64))
-        new_xy, new_heights = self._split(new_xy, new_heights)
+        if not (_is_array(slots, np.int64, 1) and _is_array(new_xy, np.float64, 2)
+                and new_xy.shape[1] == 2 and _is_array(new_active, np.bool_, 1)
+                and (new_heights is None or (_is_array(new_heights, np.float64, 1)
+                                             and len(new_heights) == len(new_xy)))):
+            # a sampler's every move passes these ready-made: ~10 us of numpy calls
+            # saved per proposal
+            slots = np.atleast_1d(np.asarray(slots, dtype=np.int64))
+            new_xy, new_heights = self._split(new_xy, new_heights)
+            if new_active is None:
+                new_active = np.ones(len(slots), dtype=np.bool_)
+            else:
+                new_active = np.atleast_1d(np.asarray(new_active, dtype=np.bool_))
         new_shapes = self.shapes[slots] if new_heights is None else self.shapes_for(new_heights)
-        if new_active is None:
-            new_active = np.ones(len(slots), dtype=np.bool_)
-        else:
-            new_active = np.atleast_1d(np.asarray(new_active, dtype=np.bool_))
         p = self.pack
         delta = kernels.propose(p.ray_xyz, p.basis, p.row_planes, p.centers, p.proj, p.dims,
                                 self.positions, self.shapes, self.active, self.bboxes, slots,
@@ -299,6 +305,12 @@ class SceneRenderer:
     def images(self) -> list[np.ndarray]:
         """Per-camera synthetic depth (the empty scene where no person is seen)."""
         return self.pack.split(self.depth)
+
+
+def _is_array(a, dtype, ndim: int) -> bool:
+    """Whether ``a`` is a C-contiguous ndarray of ``dtype`` with ``ndim`` dimensions."""
+    return type(a) is np.ndarray and a.dtype == dtype and a.ndim == ndim \
+        and a.flags.c_contiguous
 
 
 def render_depth(rig: "Rig | Sequence[Camera] | CameraPack", shape, positions: np.ndarray,

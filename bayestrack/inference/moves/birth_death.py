@@ -57,8 +57,10 @@ class BirthDeath(Move):
     def birth_log_ratio(self, n: int, log_q: float) -> float:
         """log proposal ratio of a birth from n to n + 1 people at a point of
         proposal log-density ``log_q`` (a death from n + 1 uses its negative)."""
-        return float(np.log1p(-self.birth_probability) - np.log(self.birth_probability)
-                     - log_q)
+        p = self.birth_probability
+        if getattr(self, "_odds_of", None) != p:  # two numpy calls per move otherwise
+            self._log_odds, self._odds_of = np.log1p(-p) - np.log(p), p
+        return float(self._log_odds - log_q)
 
     def get_proposal(self, ctx: MoveContext) -> Proposal:
         r, rng = ctx.renderer, ctx.rng
