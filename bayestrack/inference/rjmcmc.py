@@ -997,9 +997,29 @@ class RJMCMC:
         state can hold a person who explains nothing (measured on the PCL frame: a
         sixth cylinder against the back wall, likelihood gain 0, prior -3) when its
         other people sit a little better than in any state visited without it; the
-        MAP is then one death away."""
+        MAP is then one death away.
+
+        Each round first prices every removal incrementally (a death of one slot,
+        cut short once it cannot come within ``margin`` of ``lp``): usually no
+        removal comes near, and the round ends after one render instead of one per
+        person.  Otherwise the round renders each removal from scratch as before, so
+        the result is the same to the bit (the incremental sums differ from a full
+        render's only by rounding, far below ``margin``)."""
         r = self.model.renderer(obs, capacity=self.capacity)
         while len(X):
+            cost = self.model.show(r, X)
+            margin = 1e-6 * (1.0 + abs(cost) + abs(r.empty_cost))
+            near = False
+            for k in range(len(X)):
+                base = self.log_prior(np.delete(X, k, axis=0)) - cost - r.empty_cost
+                # a rise of the cost beyond this leaves the removal below lp - margin
+                limit = base - lp + margin
+                if limit > -np.inf and r.propose([k], X[k:k + 1, :2], [False],
+                                                 limit=limit) < limit:
+                    near = True
+                    break
+            if not near:
+                break
             lps = []
             for k in range(len(X)):
                 Y = np.delete(X, k, axis=0)
