@@ -927,9 +927,12 @@ class RJMCMC:
         n_seen = np.zeros((cfg.n_chains, cfg.n_draws))
         best_lp, best_x = -np.inf, np.zeros((0, d))
         new_states = []
+        # every chain's renderer a copy of one set to the frame (a new one per chain
+        # was ~25 ms of pixel passes each, on the reference scene)
+        fresh = self.model.renderer(obs, capacity=self.capacity, shared=False)
         for c in range(cfg.n_chains):
             rng = self.chain_rngs[c]
-            r = self.model.renderer(obs, capacity=self.capacity, shared=False)
+            r = fresh.copy() if c < cfg.n_chains - 1 else fresh
             x0 = self._as_state(starts[c] if starts is not None else self._initial(q, c, rng),
                                 hq)
             lp0 = self.log_prior(x0) if len(x0) <= self.capacity else -np.inf

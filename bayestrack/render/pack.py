@@ -135,6 +135,27 @@ class SceneRenderer:
         self.set_observation(np.zeros(P), np.full(P, np.inf), np.zeros(P))
         self.cost = 0.0
 
+    #: the observation a renderer reads and never writes (see :meth:`copy`)
+    _INPUTS = frozenset({"obs", "empty", "weight"})
+
+    def copy(self) -> "SceneRenderer":
+        """An independent renderer in the same state (people, buffers, observation):
+        cheaper than a new one set to the same observation, whose empty-scene costs
+        and buffer resets are a full pass over every pixel.  The observation's arrays
+        are shared (read only); everything the renderer writes is copied.
+
+        Returns
+        -------
+        SceneRenderer
+            The copy.
+        """
+        new = object.__new__(SceneRenderer)
+        for name, value in vars(self).items():
+            copy = isinstance(value, np.ndarray) and name not in self._INPUTS
+            setattr(new, name, value.copy() if copy else value)
+        new._pending = None
+        return new
+
     def set_base(self, shape) -> None:
         """Draw every slot from the body family ``shape`` (see the class docstring):
         each slot's row reset to ``shape``'s, to take effect at the next render.
