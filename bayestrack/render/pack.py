@@ -300,8 +300,10 @@ class SceneRenderer:
 
     def free_slot(self) -> int:
         """An inactive slot for a birth; ``-1`` when full."""
-        free = np.flatnonzero(~self.active)
-        return int(free[0]) if len(free) else -1
+        if not len(self.active):
+            return -1
+        first = int(self.active.argmin())  # the first inactive one, if any
+        return -1 if self.active[first] else first
 
     @property
     def people(self) -> np.ndarray:

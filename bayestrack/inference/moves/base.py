@@ -203,7 +203,7 @@ def _changed_state(positions, shapes, active, slots, new_xy, new_h, new_active, 
 
 def active_slots(renderer: SceneRenderer) -> np.ndarray:
     """Indices of the occupied slots."""
-    return np.flatnonzero(renderer.active)
+    return renderer.active.nonzero()[0]  # np.flatnonzero is two Python calls more
 
 
 def pick_person(renderer: SceneRenderer, rng: np.random.Generator) -> int | None:

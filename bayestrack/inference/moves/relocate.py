@@ -30,7 +30,7 @@ class Relocate(Move):
             return Proposal.impossible("relocate")
         q = birth_given(ctx, k)  # given the others, who stay put both ways
         new = q.sample(ctx.rng, 1)
-        pts = np.vstack([r.positions[k], new[0]])
+        pts = np.concatenate((r.positions[k:k + 1], new))
         log_q = q.log_density(pts)
         h = None
         if ctx.heights is not None:

@@ -140,8 +140,8 @@ class SplitMerge(Move):
             k = slots[rng.integers(n)]
             u, log_q = self.kernel.draw(rng)
             x = r.positions[k]
-            new = np.vstack([x + u, x - u])
-            after = np.vstack([r.positions[slots[slots != k]], new])
+            new = np.array([x + u, x - u])
+            after = np.concatenate((r.positions[slots[slots != k]], new))
             n_pairs = len(_mergeable_pairs(after, self.kernel)[0])
             new_h = None
             if ctx.heights is not None:
@@ -167,6 +167,6 @@ class SplitMerge(Move):
             ha, hb = r.height_of(a), r.height_of(b)
             new_h = np.array([0.5 * (ha + hb), 0.5 * (ha + hb)])
             log_q += self._height_log_q(0.5 * (ha - hb))
-        return Proposal("merge", np.array([a, b]), np.vstack([mid, mid]),
+        return Proposal("merge", np.array([a, b]), np.array([mid, mid]),
                         np.array([True, False]),
                         -self.split_log_ratio(n - 1, len(i), log_q), new_h=new_h)
