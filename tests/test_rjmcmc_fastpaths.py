@@ -1,0 +1,108 @@
+"""The sampler's shortcuts against the plain computations they replace: the
+conditioned birth proposal's cache and one-call density, the renderer copy the
+chains start from, and the incremental screening of the MAP's idle people."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bayestrack.inference.rjmcmc import RJMCMC, RJMCMCConfig, scene_model
+from bayestrack.io import load_recording
+from bayestrack.sim import SimulationConfig, simulate
+
+CONFIG = RJMCMCConfig(n_chains=1, burn_in=10, n_draws=2, thin=1)
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rec") / "three"
+    simulate(out, SimulationConfig(people=3, frames=1, cameras=2, size=(94, 60), rgb=False),
+             rng=7)
+    rec = load_recording(out)
+    model = scene_model(rec)
+    obs = model.frame(rec.frames[0])
+    gt = rec.ground_truth()
+    return model, obs, gt[["x", "y"]].to_numpy()
+
+
+def _reference_log_density(g, xy):
+    """The unexplained proposal's density written out point by point (numpy's
+    functions, as before the one-call kernel)."""
+    fixed = g.parent.fixed.log_density(xy)
+    out = []
+    for k, (x, y) in enumerate(xy):
+        ix = math.floor((x - g._xmin) / g._cell)
+        iy = math.floor((y - g._ymin) / g._cell)
+        mass = 0.0
+        if 0 <= ix < g._nx and 0 <= iy < g.cdf.size // g._nx:
+            flat = iy * g._nx + ix
+            mass = g.cdf[flat] - (g.cdf[flat - 1] if flat > 0 else 0.0)
+        with np.errstate(divide="ignore"):
+            part = np.log(np.array([g.weight * mass / g.total])) - g.parent._log_cell_area
+        out.append(np.logaddexp(np.log1p(-g.weight) + fixed[k:k + 1], part)[0])
+    return np.array(out)
+
+
+def test_conditioned_birth_cached_and_exact(scene):
+    model, obs, truth = scene
+    q = RJMCMC(model, CONFIG, rng=0).birth(obs)
+    a = q.given(truth)
+    assert q.given(truth.copy()) is a  # same people, same proposal
+    b = q.given(truth[1:])
+    assert b is not a and b.total != a.total  # one person fewer explains less
+    rng = np.random.default_rng(1)
+    area = model.area
+    xy = np.vstack([truth, rng.uniform([area.xmin - 1, area.ymin - 1],
+                                       [area.xmax + 1, area.ymax + 1], (200, 2)),
+                    b.sample(rng, 50)])
+    for g in (a, b):
+        assert np.array_equal(g.log_density(xy), _reference_log_density(g, xy))
+        # one point at a time (as the moves ask) gives the same bits as a batch
+        assert np.array_equal(np.concatenate([g.log_density(p) for p in xy[:20]]),
+                              g.log_density(xy[:20]))
+
+
+def test_renderer_copy_is_independent(scene):
+    model, obs, truth = scene
+    r = model.renderer(obs, shared=False)
+    r.set_people(truth)
+    c = r.copy()
+    assert c.cost == r.cost and np.array_equal(c.depth, r.depth)
+    d = c.propose([0], truth[:1] + 0.1)
+    assert d == r.propose([0], truth[:1] + 0.1)
+    c.accept()
+    assert not np.array_equal(c.positions, r.positions)
+    assert r.set_people(truth) == c.set_people(truth)  # the original still prices alike
+    assert c.obs is r.obs  # the observation is shared, not copied
+
+
+def test_without_idle_matches_full_renders(scene):
+    model, obs, truth = scene
+    s = RJMCMC(model, CONFIG, rng=0)
+    hq = s.height_proposal(obs)
+    r = model.renderer(obs, capacity=s.capacity, shared=False)
+
+    def log_post(X):
+        return s.log_prior(X) - model.show(r, X) - r.empty_cost
+
+    def reference(X, lp):  # every removal rendered from scratch
+        while len(X):
+            lps = [log_post(np.delete(X, k, axis=0)) for k in range(len(X))]
+            k = int(np.argmax(lps))
+            if not lps[k] > lp:
+                break
+            X, lp = np.delete(X, k, axis=0), float(lps[k])
+        return X, lp
+
+    rng = np.random.default_rng(3)
+    removed = 0
+    for extra in ([], [[model.area.xmax + 1.5, model.area.ymax + 1.5]],
+                  rng.uniform(0, 1, (2, 2)) * 3, truth[:1] + 0.03):
+        X = s._as_state(np.vstack([truth, np.reshape(extra, (-1, 2))]), hq)
+        for lp in (log_post(X), log_post(X) - 20.0):
+            got, want = s._without_idle(obs, X, lp), reference(X, lp)
+            assert np.array_equal(got[0], want[0]) and got[1] == want[1]
+            removed += len(X) - len(got[0])
+    assert removed > 0  # the cases exercise removals, not only the screening
