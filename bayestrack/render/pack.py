@@ -149,7 +149,7 @@ class SceneRenderer:
         SceneRenderer
             The copy.
         """
-        new = object.__new__(SceneRenderer)
+        new = object.__new__(type(self))
         for name, value in vars(self).items():
             copy = isinstance(value, np.ndarray) and name not in self._INPUTS
             setattr(new, name, value.copy() if copy else value)
