@@ -244,10 +244,25 @@ class DataDrivenProposal:
         return out
 
     def _sample_peaks(self, rng, n):
-        pick = self._peaks[rng.integers(len(self._peaks), size=n)]
+        if n == 1:  # rng.integers(k) draws what rng.integers(k, size=1) does, 5x faster
+            i = rng.integers(len(self._peaks))
+            pick = self._peaks[i:i + 1]
+        else:
+            pick = self._peaks[rng.integers(len(self._peaks), size=n)]
         return pick + self.peak_sd * rng.standard_normal((n, 2))
 
     def sample(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
+        if n == 1:
+            # every birth and relocation: the same draws as below, without the masks
+            part = rng.random()
+            u = rng.random((1, 3))
+            if part < self.prior_weight:
+                return self._sample_prior(rng, 1)
+            if part < self.prior_weight + self.peak_weight:
+                return self._sample_peaks(rng, 1)
+            occ = self.occupancy
+            return _cell_points(u, self._cdf, occ.area.xmin, occ.area.ymin, occ.cell,
+                                occ.shape[1])
         part = rng.random(n)
         out = self._sample_occupancy(rng, n)
         prior = part < self.prior_weight
@@ -260,10 +275,14 @@ class DataDrivenProposal:
 
     def log_density(self, xy: np.ndarray) -> np.ndarray:
         xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
-        return _mixture_log_density(xy, self._log_cells, self.area.xmin, self.area.ymin,
-                                    self.occupancy.cell, self._peaks, self._log_peak,
-                                    self.peak_sd, self._sides_array, self._a, self._log_z,
-                                    self._log_prior_weight)
+        return _mixture_log_density(xy, *self.density_args())
+
+    def density_args(self) -> tuple:
+        """The arguments after ``xy`` of :func:`_mixture_log_density`, this mixture's
+        density (for kernels that add to it, see :class:`UnexplainedBirth`)."""
+        return (self._log_cells, float(self.area.xmin), float(self.area.ymin),
+                float(self.occupancy.cell), self._peaks, self._log_peak, self.peak_sd,
+                self._sides_array, self._a, self._log_z, self._log_prior_weight)
 
     def peaks(self, *args, **kwargs) -> np.ndarray:
         return self.occupancy.peaks(*args, **kwargs)
@@ -292,6 +311,38 @@ def _unexplained_cdf(counts, xmin, ymin, cell, people, radius, out):
             total += c
             out[iy * nx + ix] = total
     return total
+
+
+@njit(cache=True)
+def _logaddexp(x, y):
+    """``np.logaddexp`` of two floats, the same operations as numpy's (so the same
+    bits)."""
+    if x == y:
+        return x + math.log(2.0)
+    t = x - y
+    if t > 0:
+        return x + math.log1p(math.exp(-t))
+    if t <= 0:
+        return y + math.log1p(math.exp(t))
+    return t
+
+
+@njit(cache=True)
+def _given_log_density(xy, log_keep, log_part, nx, ny, xmin, ymin, cell, log_cells, fxmin,
+                       fymin, fcell, peaks, log_peak, peak_sd, sides, a, log_z,
+                       log_prior_weight):
+    """:meth:`_GivenPeople.log_density` in one call: the fixed mixture
+    (:func:`_mixture_log_density`, weight ``exp(log_keep)``) and the unexplained
+    part, per cell ``log_part`` (ny * nx,) (log of its density, weight included;
+    ``-inf`` outside the grid)."""
+    out = _mixture_log_density(xy, log_cells, fxmin, fymin, fcell, peaks, log_peak, peak_sd,
+                               sides, a, log_z, log_prior_weight)
+    for k in range(xy.shape[0]):
+        ix = math.floor((xy[k, 0] - xmin) / cell)
+        iy = math.floor((xy[k, 1] - ymin) / cell)
+        part = log_part[iy * nx + ix] if 0 <= ix < nx and 0 <= iy < ny else -np.inf
+        out[k] = _logaddexp(log_keep + out[k], part)
+    return out
 
 
 class UnexplainedBirth:
@@ -348,12 +399,29 @@ class UnexplainedBirth:
         ev = occ.evidence / max(float(occ.evidence.max()), 1e-300)
         self._counts = np.ascontiguousarray(ev ** sharpness, dtype=np.float64)
         self._log_cell_area = 2.0 * math.log(occ.cell)
+        # The proposal given each set of people asked for lately, keyed by their
+        # positions' bytes.  A chain near the mode rejects almost every move, so its
+        # births, deaths and relocations ask again and again for the same few sets
+        # (everyone, everyone but one), and the grid pass (~100 us) was most of a
+        # move's Python.  A key is the positions themselves, so a hit is the very
+        # density the move's ratio would have computed: nothing to invalidate.
+        self._given: dict[bytes, _GivenPeople] = {}
+
+    #: most conditioned proposals kept (each holds a CDF over the grid)
+    GIVEN_CACHE = 256
 
     def given(self, people: np.ndarray) -> "_GivenPeople":
         """The proposal given the people ``people`` (n, 2) (or (n, 3) states)."""
         people = np.asarray(people, dtype=np.float64)
-        people = people[:, :2] if people.ndim == 2 else people.reshape(-1, 2)
-        return _GivenPeople(self, np.ascontiguousarray(people))
+        people = np.ascontiguousarray(people[:, :2] if people.ndim == 2
+                                      else people.reshape(-1, 2))
+        key = people.tobytes()
+        hit = self._given.get(key)
+        if hit is None:
+            if len(self._given) >= self.GIVEN_CACHE:
+                self._given.clear()
+            hit = self._given[key] = _GivenPeople(self, people)
+        return hit
 
     # the state-free interface (initial states, peaks): the fixed part
     def sample(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
@@ -383,34 +451,46 @@ class _GivenPeople:
                                       people, parent.radius, self.cdf) \
             if parent.weight > 0 else 0.0
         self.weight = parent.weight if self.total > 0 else 0.0
+        self._unit_cdf = self._log_part = None
+        if self.weight > 0:
+            self._unit_cdf = self.cdf / self.total
+            # per cell, the log of the unexplained part's density (numpy's log, as the
+            # per-point formula of log_density's docstring would take it)
+            mass = np.empty_like(self.cdf)
+            mass[0] = self.cdf[0]
+            mass[1:] = self.cdf[1:] - self.cdf[:-1]
+            with np.errstate(divide="ignore"):
+                self._log_part = np.log(self.weight * mass / self.total) \
+                    - parent._log_cell_area
+            self._log_keep = float(np.log1p(-self.weight))
+            self._args = (self._log_keep, self._log_part, self._nx, self.cdf.size // self._nx,
+                          float(self._xmin), float(self._ymin), float(self._cell),
+                          *parent.fixed.density_args())
 
     def sample(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
         out = self.parent.fixed.sample(rng, n)
+        if self.weight > 0 and n == 1:  # the same draws as below, without the masks
+            if rng.random() < self.weight:
+                out = _cell_points(rng.random((1, 3)), self._unit_cdf, self._xmin,
+                                   self._ymin, self._cell, self._nx)
+            return out
         if self.weight > 0:
             pick = rng.random(n) < self.weight
             if pick.any():
-                out[pick] = _cell_points(rng.random((int(pick.sum()), 3)),
-                                         self.cdf / self.total, self._xmin, self._ymin,
-                                         self._cell, self._nx)
+                out[pick] = _cell_points(rng.random((int(pick.sum()), 3)), self._unit_cdf,
+                                         self._xmin, self._ymin, self._cell, self._nx)
         return out
 
     def log_density(self, xy: np.ndarray) -> np.ndarray:
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        fixed = self.parent.fixed.log_density(xy)
+        """log of ``(1 - w) q_fixed(xy) + w mass(cell) / (total cell_area)``, ``w`` the
+        weight and ``mass(cell)`` the unexplained evidence of the cell of ``xy`` (0
+        outside the grid)."""
+        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
         if self.weight == 0:
-            return fixed
-        ny = self.cdf.size // self._nx
-        mass = np.zeros(len(xy))
-        # one or two points per move: plain floats beat array ops
-        for k in range(len(xy)):
-            ix = math.floor((xy[k, 0] - self._xmin) / self._cell)
-            iy = math.floor((xy[k, 1] - self._ymin) / self._cell)
-            if 0 <= ix < self._nx and 0 <= iy < ny:
-                flat = iy * self._nx + ix
-                mass[k] = self.cdf[flat] - (self.cdf[flat - 1] if flat > 0 else 0.0)
-        with np.errstate(divide="ignore"):
-            part = np.log(self.weight * mass / self.total) - self.parent._log_cell_area
-        return np.logaddexp(np.log1p(-self.weight) + fixed, part)
+            return self.parent.fixed.log_density(xy)
+        # one or two points per move: one jitted call (numba and numpy dispatch were
+        # ~100 us of a birth's or death's Python)
+        return _given_log_density(xy, *self._args)
 
 
 @dataclass(frozen=True)
@@ -847,9 +927,12 @@ class RJMCMC:
         n_seen = np.zeros((cfg.n_chains, cfg.n_draws))
         best_lp, best_x = -np.inf, np.zeros((0, d))
         new_states = []
+        # every chain's renderer a copy of one set to the frame (a new one per chain
+        # was ~25 ms of pixel passes each, on the reference scene)
+        fresh = self.model.renderer(obs, capacity=self.capacity, shared=False)
         for c in range(cfg.n_chains):
             rng = self.chain_rngs[c]
-            r = self.model.renderer(obs, capacity=self.capacity, shared=False)
+            r = fresh.copy() if c < cfg.n_chains - 1 else fresh
             x0 = self._as_state(starts[c] if starts is not None else self._initial(q, c, rng),
                                 hq)
             lp0 = self.log_prior(x0) if len(x0) <= self.capacity else -np.inf
@@ -917,9 +1000,29 @@ class RJMCMC:
         state can hold a person who explains nothing (measured on the PCL frame: a
         sixth cylinder against the back wall, likelihood gain 0, prior -3) when its
         other people sit a little better than in any state visited without it; the
-        MAP is then one death away."""
+        MAP is then one death away.
+
+        Each round first prices every removal incrementally (a death of one slot,
+        cut short once it cannot come within ``margin`` of ``lp``): usually no
+        removal comes near, and the round ends after one render instead of one per
+        person.  Otherwise the round renders each removal from scratch as before, so
+        the result is the same to the bit (the incremental sums differ from a full
+        render's only by rounding, far below ``margin``)."""
         r = self.model.renderer(obs, capacity=self.capacity)
         while len(X):
+            cost = self.model.show(r, X)
+            margin = 1e-6 * (1.0 + abs(cost) + abs(r.empty_cost))
+            near = False
+            for k in range(len(X)):
+                base = self.log_prior(np.delete(X, k, axis=0)) - cost - r.empty_cost
+                # a rise of the cost beyond this leaves the removal below lp - margin
+                limit = base - lp + margin
+                if limit > -np.inf and r.propose([k], X[k:k + 1, :2], [False],
+                                                 limit=limit) < limit:
+                    near = True
+                    break
+            if not near:
+                break
             lps = []
             for k in range(len(X)):
                 Y = np.delete(X, k, axis=0)
