@@ -290,10 +290,11 @@ class RenderedLikelihood(FactoredLikelihood):
         else:
             heights = np.asarray(heights, dtype=np.float64).reshape(len(xy))
             shapes = self.shapes(heights, girths)
-        price_candidates(p.rays, p.basis, p.centers, p.proj, p.dims, r.positions, r.shapes,
-                         r.active, r.bboxes, r.ids, r.depth, r.obs, r.empty, r.weight, r.loss,
-                         r.kappa, int(slot), xy, np.ascontiguousarray(shapes), self._without,
-                         self._base_cost, cost, visible, seeable)
+        price_candidates(p.rays, p.ray_xyz, p.basis, p.row_planes, p.centers, p.proj, p.dims,
+                         r.positions, r.shapes, r.active, r.bboxes, r.ids, r.depth, r.obs,
+                         r.empty, r.weight, r.loss, r.kappa, int(slot), xy,
+                         np.ascontiguousarray(shapes), self._without, self._base_cost, cost,
+                         visible, seeable)
         self.visible = visible
         self._seeable = seeable > 0
         return -(cost + self._prior_energy(slot, xy, heights)), 0.0
