@@ -311,13 +311,10 @@ class RenderedLikelihood(FactoredLikelihood):
         if girth is None:
             r.propose([slot], xy, [True], new_heights=None if height is None else
                       [float(height)])
-            r.accept()
-            return
-        # The renderer sets shapes from heights only: take the person out, give the
-        # slot its shape, and put it back.
-        self.remove(slot)
-        r.shapes[slot] = self.shapes([float(height)], [float(girth)])[0]
-        r.propose([slot], xy, [True])
+        else:  # one move to the new position and shape (the renderer's shapes follow
+            # heights alone): the same buffers as taking the person out and back
+            r.propose([slot], xy, [True], new_shapes=self.shapes([float(height)],
+                                                                 [float(girth)]))
         r.accept()
 
     def birth_height(self, xy):

@@ -210,11 +210,11 @@ class SceneRenderer:
         return self.cost
 
     def propose(self, slots, new_xy, new_active=None, limit: float = np.inf,
-                new_heights=None) -> float:
+                new_heights=None, new_shapes=None) -> float:
         """Change in cost if ``slots`` took positions ``new_xy`` (k, 2) and activity
         ``new_active`` (default: all active), and heights ``new_heights`` (k,) or the
-        third column of ``new_xy`` (k, 3) (default: the slots keep their shapes).
-        Nothing is committed.
+        third column of ``new_xy`` (k, 3), or shape rows ``new_shapes`` (k, 3) (default:
+        the slots keep their shapes).  Nothing is committed.
 
         With a ``limit``, the pricing stops as soon as the change is certain to exceed
         it and ``inf`` is returned (exact early rejection for samplers that know the
@@ -222,7 +222,12 @@ class SceneRenderer:
         cannot be accepted."""
         slots = np.atleast_1d(np.asarray(slots, dtype=np.int64))
         new_xy, new_heights = self._split(new_xy, new_heights)
-        new_shapes = self.shapes[slots] if new_heights is None else self.shapes_for(new_heights)
+        if new_shapes is not None:
+            new_shapes = np.ascontiguousarray(new_shapes, dtype=np.float64).reshape(len(slots), 3)
+        elif new_heights is None:
+            new_shapes = self.shapes[slots]
+        else:
+            new_shapes = self.shapes_for(new_heights)
         if new_active is None:
             new_active = np.ones(len(slots), dtype=np.bool_)
         else:
