@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -74,13 +75,22 @@ class ConstantVelocityModel(MotionModel):
     def propagate(self, states: np.ndarray, dt: float, rng: np.random.Generator) -> np.ndarray:
         out = states @ self.transition_matrix(dt).T
         if dt > 0 and self.acceleration_density > 0:
-            # Q is only positive semi-definite at dt = 0, hence the guard; cholesky of
-            # the 2x2 block per axis is exact and cheaper than a 4x4 factorisation.
-            L = np.linalg.cholesky(self.noise_covariance(dt)[np.ix_((0, 2), (0, 2))])
+            L = _axis_noise_factor(self, float(dt))
             noise = rng.standard_normal((states.shape[0], 2, 2)) @ L.T  # (N, axis, [p, v])
             out[:, 0:2] += noise[:, :, 0]
             out[:, 2:4] += noise[:, :, 1]
         return out
+
+
+@lru_cache(maxsize=64)
+def _axis_noise_factor(model: ConstantVelocityModel, dt: float) -> np.ndarray:
+    """The Cholesky factor of one axis's (position, velocity) block of ``Q``, cached:
+    a tracker asks for the same time step every frame, for every person."""
+    # Q is only positive semi-definite at dt = 0, hence the caller's guard; cholesky of
+    # the 2x2 block per axis is exact and cheaper than a 4x4 factorisation.
+    L = np.linalg.cholesky(model.noise_covariance(dt)[np.ix_((0, 2), (0, 2))])
+    L.flags.writeable = False
+    return L
 
 
 class MeasurementModel(ABC):
