@@ -223,6 +223,20 @@ def _price_candidate(ray_xyz, basis, row_planes, centers, dims, cb, px, py, r, h
     return total, vis, seeable
 
 
+@njit(cache=True, error_model="numpy", **_NO_REFCOUNT)
+def _base_costs(i0, n, obs, weight, without, robust, log_kappa, out):
+    """``out[i] = pixel_cost(obs[i] - without[i])`` on measured pixels, 0 elsewhere, for
+    the ``n`` pixels from ``i0``: branch-free, so that it vectorises; no fast-math flags,
+    so the scalar formula's numbers."""
+    for j in range(np.uint64(n)):
+        i = np.uint64(i0) + j
+        w = weight[i]
+        res = obs[i] - without[i]
+        q = 0.5 * w * res * res
+        c = robust_cost(q, log_kappa) if robust else q
+        out[i] = c if w > 0.0 else 0.0
+
+
 @njit(cache=True)
 def _price_setup(rays, centers, proj, dims, positions, shapes, active, bboxes, ids, depth,
                  obs, empty, weight, loss, kappa, slot, cand_xy, cand_shapes, without,
@@ -235,6 +249,8 @@ def _price_setup(rays, centers, proj, dims, positions, shapes, active, bboxes, i
     n = cand_xy.shape[0]
     C = dims.shape[0]
     m = positions.shape[0]
+    robust = loss != LOSS_GAUSSIAN
+    log_kappa = math.log(kappa) if robust else 0.0
     current = 0.0
     reg = np.empty(4, dtype=np.int64)
     others = np.empty(m, dtype=np.int64)
@@ -261,6 +277,7 @@ def _price_setup(rays, centers, proj, dims, positions, shapes, active, bboxes, i
             continue
         # The people who can show through where ``slot`` is taken away.
         n_others = boxes_meeting(bboxes, ci, active, skip, reg, others)
+        n_cols = reg[1] - reg[0] + 1
         for v in range(reg[2], reg[3] + 1):
             row = off + v * width
             for u in range(reg[0], reg[1] + 1):
@@ -279,13 +296,14 @@ def _price_setup(rays, centers, proj, dims, positions, shapes, active, bboxes, i
                         if t < d:
                             d = t
                 without[i] = d
-                if weight[i] > 0.0:
-                    c = pixel_cost(obs[i] - d, weight[i], loss, kappa)
-                    base_cost[i] = c
-                    if own and ids[i] == slot:
-                        current += pixel_cost(obs[i] - depth[i], weight[i], loss, kappa) - c
-                else:
-                    base_cost[i] = 0.0
+            _base_costs(row + reg[0], n_cols, obs, weight, without, robust, log_kappa,
+                        base_cost)
+            if own:
+                for u in range(reg[0], reg[1] + 1):
+                    i = row + u
+                    if ids[i] == slot and weight[i] > 0.0:
+                        current += pixel_cost(obs[i] - depth[i], weight[i], loss,
+                                              kappa) - base_cost[i]
     return current
 
 
