@@ -355,17 +355,24 @@ class TargetParticles(ParticleFilter):
         untempered likelihood with the person present, averaged over the predicted
         particles, against absent.  ``None`` (weights untouched) when no particle has
         a finite log-likelihood."""
-        loglik = np.asarray(loglik, dtype=float)
-        ok = np.isfinite(loglik) & np.isfinite(self.log_weights)
-        if not ok.any():
-            return None
-        beta = 1.0
-        if survival_rate is not None:
-            beta = tempering_exponent(np.ascontiguousarray(self.log_weights[ok]),
-                                      np.ascontiguousarray(loglik[ok]), survival_rate)
-        ll = np.where(ok, loglik, 0.0)
-        evidence = logsumexp(np.where(ok, self.log_weights + ll, -np.inf)) - log_null
-        logw = np.where(ok, self.log_weights + beta * ll, -np.inf)
+        loglik = np.ascontiguousarray(loglik, dtype=float)
+        logw0 = np.ascontiguousarray(self.log_weights)
+        ok = np.isfinite(loglik) & np.isfinite(logw0)
+        if ok.all():  # the common case, without the masks (the same numbers)
+            beta = 1.0 if survival_rate is None else \
+                tempering_exponent(logw0, loglik, survival_rate)
+            evidence = logsumexp(logw0 + loglik) - log_null
+            logw = logw0 + beta * loglik
+        else:
+            if not ok.any():
+                return None
+            beta = 1.0
+            if survival_rate is not None:
+                beta = tempering_exponent(np.ascontiguousarray(logw0[ok]),
+                                          np.ascontiguousarray(loglik[ok]), survival_rate)
+            ll = np.where(ok, loglik, 0.0)
+            evidence = logsumexp(np.where(ok, logw0 + ll, -np.inf)) - log_null
+            logw = np.where(ok, logw0 + beta * ll, -np.inf)
         total = logsumexp(logw)
         if not np.isfinite(total):
             return None

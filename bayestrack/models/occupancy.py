@@ -236,13 +236,31 @@ def point_heights(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, xy:
     if not pts:
         return out
     P = np.concatenate(pts)
-    P = P[(P[:, 2] > 0.0) & (P[:, 2] <= max_height)]
-    for k, (x, y) in enumerate(xy):
-        z = P[(P[:, 0] - x) ** 2 + (P[:, 1] - y) ** 2 <= radius * radius, 2]
-        if len(z):
-            j = max(len(z) - rank, 0)
-            out[k] = float(np.partition(z, j)[j])
+    P = np.ascontiguousarray(P[(P[:, 2] > 0.0) & (P[:, 2] <= max_height)])
+    _ranked_heights(P, np.ascontiguousarray(xy), radius * radius, int(rank), out)
     return out
+
+
+@njit(cache=True)
+def _ranked_heights(P, xy, r2, rank, out):
+    """For each ground point ``xy[k]``, the ``rank``-th highest z of the points ``P``
+    (n, 3) within ``sqrt(r2)`` horizontally (the lowest where there are fewer) into
+    ``out[k]``, which is left as it is where there are none (see
+    :func:`point_heights`; one pass over the points per ground point, no temporaries)."""
+    z = np.empty(P.shape[0])
+    for k in range(xy.shape[0]):
+        x = xy[k, 0]
+        y = xy[k, 1]
+        n = 0
+        for i in range(P.shape[0]):
+            dx = P[i, 0] - x
+            dy = P[i, 1] - y
+            if dx * dx + dy * dy <= r2:
+                z[n] = P[i, 2]
+                n += 1
+        if n:
+            zs = np.sort(z[:n])
+            out[k] = zs[max(n - rank, 0)]
 
 
 @dataclass
