@@ -1,5 +1,6 @@
 """Every core (issue 17): the kernels that run on numba's threads give the same
-figures, bit for bit, whatever the number of threads.
+figures, bit for bit, whatever the number of threads (full renders, pf's pricing of
+particles, point-cloud outlier removal).
 
 numba fixes the size of its thread pool when it starts (``NUMBA_NUM_THREADS``), so
 when this process has fewer threads than the test needs, the check runs in a child
@@ -74,6 +75,7 @@ def check_identical():
     child process's body): full renders (and the serial kernel's), and point-cloud
     outlier removal."""
     check_outliers_identical()
+    check_pf_pricing_identical()
     rigs = [overhead_rig(3, 96, 72), overhead_rig(1, 40, 30)]  # more, and fewer rows than blocks
     for seed in range(3):
         for rig in rigs:
@@ -122,6 +124,42 @@ def check_outliers_identical():
         assert masks[0][3000:].mean() < 0.1 and masks[0][:3000].mean() > 0.99
         for m in masks[1:]:
             assert np.array_equal(m, masks[0])
+
+
+def check_pf_pricing_identical():
+    """pf's pricing of one person's particles (each on one of numba's threads): the same
+    log-likelihoods and pixel counts, robust and Gaussian loss, an occluded person and
+    a free slot, with each particle's height and girth; and they are not all equal."""
+    from bayestrack.inference.particle_likelihood import RenderedLikelihood
+    from bayestrack.models import ObservationModel, SceneModel
+
+    rig = overhead_rig(3, 80, 60)
+    people = np.array([[2.5, 2.0], [3.1, 2.1], [3.6, 1.6]])
+    truth = np.array([[2.55, 1.95], [3.05, 2.2], [3.6, 1.6], [1.5, 1.0]])
+    before = numba.get_num_threads()
+    for loss in ("gaussian", "robust"):
+        model = SceneModel(rig, observation=ObservationModel(loss=loss))
+        obs = model.observe(render_depth(rig, model.shape, truth))
+        L = RenderedLikelihood(model, capacity=8)
+        L.begin(obs, people, np.full(3, 1.75), np.ones(3))
+        for seed, slot in enumerate((0, 1, 5)):
+            rng = np.random.default_rng(seed)
+            base = people[slot] if slot < 3 else np.array([1.5, 1.0])
+            cand = base + 0.2 * rng.standard_normal((40, 2))
+            heights = rng.uniform(1.5, 1.9, 40)
+            girths = rng.uniform(0.5, 1.2, 40)
+            out = []
+            try:
+                for t in THREADS:
+                    numba.set_num_threads(t)
+                    ll, _ = L.weigh(slot, cand, heights, girths)
+                    out.append((ll, L.visible.copy(), L.seeable().copy()))
+            finally:
+                numba.set_num_threads(before)
+            assert len(np.unique(out[0][0])) > 20, (loss, slot)
+            for o in out[1:]:
+                for a, b in zip(o, out[0]):
+                    assert np.array_equal(a, b), (loss, slot)
 
 
 def test_thread_count_changes_the_work_split():
