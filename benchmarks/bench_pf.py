@@ -5,6 +5,10 @@ seen by 3 cameras at 376x240, on one core, against the per-frame ``map`` engine
 Frames are simulated and held in memory, so PNG decoding is not timed for either
 engine; each engine is warmed up (numba compilation) on a separate instance first.
 The particle counts are those of the accuracy figures (tests/test_particle_sim.py).
+With a thread pool of 2 or more (``NUMBA_NUM_THREADS=2``) the figures above are still
+on one thread, and the filter then also runs on 1 and 2 threads in turn (each
+particle set is priced on numba's threads, issue 17): the speed-up, and whether the
+tracks are identical.
 
     NUMBA_NUM_THREADS=1 /work/venv/bin/python benchmarks/bench_pf.py
 """
@@ -16,6 +20,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import time  # noqa: E402
 
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from bayestrack.eval import evaluate_tracks  # noqa: E402
@@ -43,21 +49,38 @@ def score(scene, rows):
     return evaluate_tracks(gt, df, frames=sorted(gt.frame.unique()))
 
 
-def run_pf(scene, frames, bgs, level=None, n=PARTICLES):
-    warm = ParticleTracker(scene.rig, bgs, ParticleFilterConfig(n_particles=n), level=level,
-                           rng=1)
-    for t in range(3):
-        warm.step(t, frames[t])
+def run_pf(scene, frames, bgs, level=None, n=PARTICLES, warm_up=True, rows_out=None):
+    if warm_up:
+        warm = ParticleTracker(scene.rig, bgs, ParticleFilterConfig(n_particles=n),
+                               level=level, rng=1)
+        for t in range(3):
+            warm.step(t, frames[t])
     tracker = ParticleTracker(scene.rig, bgs, ParticleFilterConfig(n_particles=n),
                               level=level, rng=1)
     for t in range(5):  # births happen here; the timed frames are steady tracking
         tracker.step(t, frames[t])
-    rows = []
+    rows = [] if rows_out is None else rows_out
     start = time.perf_counter()
     for t in range(5, FRAMES + 5):
         rows += [{"frame": t, **r} for r in tracker.step(t, frames[t])]
     elapsed = time.perf_counter() - start
     return FRAMES / elapsed, score(scene, rows), tracker.level
+
+
+def thread_speedup(scene, frames, bgs, rounds=3):
+    """Median fps of pf on 1 and 2 numba threads, alternated round by round (the
+    machine may be shared), and whether every round gave the same tracks."""
+    fps = {1: [], 2: []}
+    tracks = []
+    for _ in range(rounds):
+        for t in (1, 2):
+            numba.set_num_threads(t)
+            rows = []
+            fps[t].append(run_pf(scene, frames, bgs, warm_up=not tracks, rows_out=rows)[0])
+            tracks.append(rows)
+    numba.set_num_threads(1)
+    return {t: float(np.median(v)) for t, v in fps.items()}, \
+        all(r == tracks[0] for r in tracks)
 
 
 def run_map(scene, frames, bgs):
@@ -77,6 +100,7 @@ def run_map(scene, frames, bgs):
 
 
 def main():
+    numba.set_num_threads(1)
     scene, frames, bgs = simulate()
     print(f"{PEOPLE} people, {CAMERAS} cameras at {SIZE[0]}x{SIZE[1]}, {FRAMES} timed frames, "
           f"NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}")
@@ -104,6 +128,11 @@ def main():
         print(f"pf  N={PARTICLES} per person, likelihood level {used} ({w} px wide): "
               f"{fps:7.1f} fps  ({fps / map_fps:5.2f} x baseline)  MOTA {m['mota']:.3f} "
               f"IDF1 {m['idf1']:.3f} MOTP {m['motp'] * 100:.1f} cm")
+    if numba.config.NUMBA_NUM_THREADS >= 2:
+        fps, same = thread_speedup(scene, frames, bgs)
+        print(f"pf on numba threads (auto level; load average {os.getloadavg()[0]:.1f}): "
+              f"1 thread {fps[1]:6.1f} fps, 2 threads {fps[2]:6.1f} fps, speed-up "
+              f"{fps[2] / fps[1]:4.2f}x, identical tracks: {same}")
 
 
 if __name__ == "__main__":
