@@ -7,8 +7,8 @@ engine; each engine is warmed up (numba compilation) on a separate instance firs
 The particle counts are those of the accuracy figures (tests/test_particle_sim.py).
 With a thread pool of 2 or more (``NUMBA_NUM_THREADS=2``) the figures above are still
 on one thread, and the filter then also runs on 1 and 2 threads in turn (each
-particle set is priced on numba's threads, issue 17): the speed-up, and whether the
-tracks are identical.
+particle set priced on numba's threads, ``RenderedLikelihood(threads=2)``, issue 17):
+the speed-up, and whether the tracks are identical.
 
     NUMBA_NUM_THREADS=1 /work/venv/bin/python benchmarks/bench_pf.py
 """
@@ -49,14 +49,16 @@ def score(scene, rows):
     return evaluate_tracks(gt, df, frames=sorted(gt.frame.unique()))
 
 
-def run_pf(scene, frames, bgs, level=None, n=PARTICLES, warm_up=True, rows_out=None):
+def run_pf(scene, frames, bgs, level=None, n=PARTICLES, warm_up=True, rows_out=None,
+           threads=1):
+    options = {"threads": threads}
     if warm_up:
         warm = ParticleTracker(scene.rig, bgs, ParticleFilterConfig(n_particles=n),
-                               level=level, rng=1)
+                               level=level, rng=1, likelihood_options=options)
         for t in range(3):
             warm.step(t, frames[t])
     tracker = ParticleTracker(scene.rig, bgs, ParticleFilterConfig(n_particles=n),
-                              level=level, rng=1)
+                              level=level, rng=1, likelihood_options=options)
     for t in range(5):  # births happen here; the timed frames are steady tracking
         tracker.step(t, frames[t])
     rows = [] if rows_out is None else rows_out
@@ -74,11 +76,10 @@ def thread_speedup(scene, frames, bgs, rounds=3):
     tracks = []
     for _ in range(rounds):
         for t in (1, 2):
-            numba.set_num_threads(t)
             rows = []
-            fps[t].append(run_pf(scene, frames, bgs, warm_up=not tracks, rows_out=rows)[0])
+            fps[t].append(run_pf(scene, frames, bgs, warm_up=not tracks, rows_out=rows,
+                                 threads=t)[0])
             tracks.append(rows)
-    numba.set_num_threads(1)
     return {t: float(np.median(v)) for t, v in fps.items()}, \
         all(r == tracks[0] for r in tracks)
 
@@ -100,7 +101,7 @@ def run_map(scene, frames, bgs):
 
 
 def main():
-    numba.set_num_threads(1)
+    numba.set_num_threads(1)  # the baseline too: pf's threads are its own option
     scene, frames, bgs = simulate()
     print(f"{PEOPLE} people, {CAMERAS} cameras at {SIZE[0]}x{SIZE[1]}, {FRAMES} timed frames, "
           f"NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}")

@@ -151,11 +151,16 @@ def check_pf_pricing_identical():
             out = []
             try:
                 for t in THREADS:
-                    numba.set_num_threads(t)
+                    L.threads = t
                     ll, _ = L.weigh(slot, cand, heights, girths)
                     out.append((ll, L.visible.copy(), L.seeable().copy()))
+                L.threads = None  # numba's count
+                numba.set_num_threads(2)
+                ll, _ = L.weigh(slot, cand, heights, girths)
+                out.append((ll, L.visible.copy(), L.seeable().copy()))
             finally:
                 numba.set_num_threads(before)
+            assert numba.get_num_threads() == before
             assert len(np.unique(out[0][0])) > 20, (loss, slot)
             for o in out[1:]:
                 for a, b in zip(o, out[0]):

@@ -28,8 +28,10 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
+import numba
 import numpy as np
 
+from bayestrack.errors import UsageError
 from bayestrack.geometry import Area
 from bayestrack.models.occupancy import OccupancyMap, occupancy_map
 from bayestrack.models.priors import candidate_prior_energies
@@ -196,12 +198,18 @@ class RenderedLikelihood(FactoredLikelihood):
         Radius of a re-initialisation, metres.
     margin : float, optional
         Growth of the area covered by the grid, metres.
+    threads : int or None, optional
+        numba threads pricing each person's particles (at most the pool's
+        ``NUMBA_NUM_THREADS``); ``None``: numba's current count.  The figures are the
+        same whatever the count.  Default 1: a pricing is a millisecond or two, and on
+        a shared machine waking a second thread for each cost more than it gained
+        (measured: 2 threads 2.5x slower at a load of 4 on 2 cores).
     """
 
     def __init__(self, model: SceneModel, capacity: int | None = None, cell: float = 0.1,
                  smoothing: float = 0.15, birth_evidence: float = 0.1,
                  min_separation: float = 0.45, reinit_radius: float = 1.0,
-                 margin: float = 0.5):
+                 margin: float = 0.5, threads: int | None = 1):
         self.model = model
         a = model.area
         self.grid = Area(a.xmin - margin, a.xmax + margin, a.ymin - margin, a.ymax + margin)
@@ -210,6 +218,9 @@ class RenderedLikelihood(FactoredLikelihood):
         self.smoothing = smoothing
         self.min_separation = min_separation
         self.reinit_radius = reinit_radius
+        if threads is not None and threads < 1:
+            raise UsageError(f"threads must be at least 1, got {threads}", field="threads")
+        self.threads = threads
         P = model.pack.n_pixels
         self._without = np.zeros(P)
         self._base_cost = np.zeros(P)
@@ -290,11 +301,20 @@ class RenderedLikelihood(FactoredLikelihood):
         else:
             heights = np.asarray(heights, dtype=np.float64).reshape(len(xy))
             shapes = self.shapes(heights, girths)
-        price_candidates(p.rays, p.ray_xyz, p.basis, p.row_planes, p.centers, p.proj, p.dims,
-                         r.positions, r.shapes, r.active, r.bboxes, r.ids, r.depth, r.obs,
-                         r.empty, r.weight, r.loss, r.kappa, int(slot), xy,
-                         np.ascontiguousarray(shapes), self._without, self._base_cost, cost,
-                         visible, seeable)
+        before = numba.get_num_threads()
+        threads = before if self.threads is None else \
+            max(1, min(int(self.threads), numba.config.NUMBA_NUM_THREADS))
+        if threads != before:
+            numba.set_num_threads(threads)
+        try:
+            price_candidates(p.rays, p.ray_xyz, p.basis, p.row_planes, p.centers, p.proj,
+                             p.dims, r.positions, r.shapes, r.active, r.bboxes, r.ids, r.depth,
+                             r.obs, r.empty, r.weight, r.loss, r.kappa, int(slot), xy,
+                             np.ascontiguousarray(shapes), self._without, self._base_cost,
+                             cost, visible, seeable)
+        finally:
+            if threads != before:
+                numba.set_num_threads(before)
         self.visible = visible
         self._seeable = seeable > 0
         return -(cost + self._prior_energy(slot, xy, heights)), 0.0
