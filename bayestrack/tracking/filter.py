@@ -232,10 +232,20 @@ class ParticleFilter(TrackFilter):
     def n_particles(self) -> int:
         return self.particles.shape[0]
 
+    #: the ``log_weights`` array :attr:`weights` was last computed from
+    _weights_of: np.ndarray | None = None
+
     @property
     def weights(self) -> np.ndarray:
-        """Normalised weights ``W``."""
-        return np.exp(self.log_weights)
+        """Normalised weights ``W`` (read-only).  Computed once per ``log_weights``
+        array (which is always replaced, never changed in place): the mean, the
+        covariance, the ESS and a person's height each ask for them."""
+        lw = self.log_weights
+        if self._weights_of is not lw:
+            w = np.exp(lw)
+            w.flags.writeable = False
+            self._weights, self._weights_of = w, lw
+        return self._weights
 
     @property
     def ess(self) -> float:
