@@ -9,6 +9,14 @@ scene *without* that person over the union of all candidate boxes.  Each candida
 then only casts the rays of its own silhouette, and its cost relative to "person
 absent" is a sum over the pixels it is nearer than that depth.  Deterministic, no
 random numbers (STYLE.md, rule 6).
+
+Speed (issue 17): per row of a candidate's box, the ray tests of its band of pixels
+run branch-free in a vector loop (:func:`_hit_lanes`, the scalar
+:func:`~bayestrack.render.kernels.ray_hit`'s operations), and the pixels it is the
+nearest surface on are priced per camera in one vector loop; no fast-math flags and
+the sums in pixel order, so every figure is the scalar kernel's bit for bit (1.7-2x
+faster on the reference scene).  The candidates run on numba's threads, one whole
+candidate per thread, so the figures are the same whatever the number of threads.
 """
 from __future__ import annotations
 
@@ -107,8 +115,9 @@ def _span_hits(ray_xyz, i0, n, cx, cy, cz, px, py, r, hb, rh, head, disc, obs, e
     fast-math flags, so every number is the scalar formula's bit for bit.  Spans are a
     dozen pixels, so that loop runs to a multiple of 4 pixels (the vector width) when
     the arrays go that far, every lane its own pixel and the extra ones ignored, to
-    keep short spans out of the slow scalar remainder.  Compiled apart with
-    ``_nrt=False`` (see :mod:`bayestrack.render.kernels`)."""
+    keep short spans out of the slow scalar remainder.  Inlined into
+    :func:`_price_candidate` (compiled with ``_nrt=False``): a call per row cost
+    more than a dozen pixels' tests."""
     ox = cx - px
     oy = cy - py
     oo = ox * ox + oy * oy
