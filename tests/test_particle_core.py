@@ -214,3 +214,35 @@ def test_price_candidates_agrees_with_renderer_proposals():
         prior = L._prior_energy(slot, cand)
         np.testing.assert_allclose(-ll - prior, ref - off, rtol=1e-9, atol=1e-6)
         assert null == 0.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_commit_with_a_girth_draws_what_a_full_render_draws(seed):
+    """A commit moves the person to the new position and shape in one renderer move
+    (``SceneRenderer.propose(new_shapes=...)``): the depth and owners are those of
+    rendering everyone from scratch; negative controls: neither the frame's start
+    nor the new position without the girth draws them."""
+    rng = np.random.default_rng(seed)
+    rig = overhead_rig(3, 80, 60)
+    people = np.column_stack([rng.uniform(1.5, 4.0, 3), rng.uniform(1.0, 3.0, 3)])
+    model = SceneModel(rig)
+    obs = model.observe(render_depth(rig, model.shape, people))
+    L = RenderedLikelihood(model, capacity=8)
+    L.begin(obs, people, np.full(3, 1.75), np.ones(3))
+    r = L.renderer
+    old_depth = r.depth.copy()
+    xy, height, girth = people[1] + rng.normal(0, 0.1, 2), 1.6, 0.6
+    L.commit(1, xy, height, girth)
+    depth, ids = r.depth.copy(), r.ids.copy()
+    shapes = r.shapes[:3].copy()
+    assert shapes[1, 0] == pytest.approx(0.6 * L.shapes([1.6])[0, 0])
+    positions = people.copy()
+    positions[1] = xy
+    r.shapes[:3] = shapes
+    r.set_people(positions)
+    np.testing.assert_array_equal(depth, r.depth)
+    np.testing.assert_array_equal(ids, r.ids)
+    assert not np.array_equal(depth, old_depth)
+    r.shapes[1] = L.shapes([1.6])[0]  # the girth left out: another image
+    r.set_people(positions)
+    assert not np.array_equal(depth, r.depth)
