@@ -487,8 +487,12 @@ def _finish(zd, zid, o, n, i0, obs, empty, weight, keep, log_kappa, ecost, depth
 @njit(cache=True, **_NO_REFCOUNT)
 def _clean(i0, n, empty, ecost, depth, ids, pcost):
     """Put the empty scene back on the pixels of ``i0 .. i0 + n - 1`` that show a person
-    (every other pixel already holds it: a pixel with id -1 has the empty depth)."""
-    for i in range(i0, i0 + n):
+    (every other pixel already holds it: a pixel with id -1 has the empty depth).
+    Unsigned indices: a signed one costs a wraparound test per load, and the loop
+    runs over the gaps between a row's people at every full render."""
+    s = np.uint64(i0)
+    for j in range(np.uint64(n)):
+        i = s + j
         if ids[i] >= 0:
             depth[i] = empty[i]
             ids[i] = -1
@@ -782,16 +786,19 @@ def _lost_pixels(zd, n, i0, depth, ids, changed_flag, moved):
     """First and last ``j < n`` where a changed person owned pixel ``i0 + j`` and its
     new hit ``zd[j]`` is not nearer than the committed depth (``n, -1`` if none):
     the only pixels where the others must be drawn again.  ``moved[j]``: whether a
-    changed person owned the pixel.  Branch-free min/max, so it vectorises."""
+    changed person owned the pixel.  Branch-free min/max and unsigned indices (a
+    signed one costs a wraparound branch per load), so it vectorises."""
     lo = n
     hi = -1
-    for j in range(n):
-        i = i0 + j
-        mv = changed_flag[ids[i] + 1]
+    s = np.uint64(i0)
+    for j in range(np.uint64(n)):
+        i = s + j
+        mv = changed_flag[np.uint64(ids[i] + 1)]
         moved[j] = mv
         lost = (mv != 0) & (not zd[j] < depth[i])
-        lo = min(lo, j if lost else n)
-        hi = max(hi, j if lost else -1)
+        jj = np.int64(j)
+        lo = min(lo, jj if lost else n)
+        hi = max(hi, jj if lost else -1)
     return lo, hi
 
 
