@@ -53,7 +53,7 @@ import math
 import numpy as np
 from numba import njit
 
-from bayestrack.render.kernels import LOSS_GAUSSIAN, row_span
+from bayestrack.render.kernels import LOSS_GAUSSIAN, PREFETCH_ROWS, prefetch, row_span
 
 # Implicit differentiation blows up at grazing rays (q . d -> 0); the depth of such a
 # pixel really does move fast, but on a single sample it is noise, so it is capped.
@@ -151,6 +151,20 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                     if lo <= hi:
                         span_lo = min(span_lo, lo)
                         span_hi = max(span_hi, hi)
+                # the pixels of the row PREFETCH_ROWS below, about this row's span,
+                # asked for now: the loop is bound by memory latency (see
+                # kernels.prefetch; normal equations 1.1-1.2x faster)
+                if v + PREFETCH_ROWS < height:
+                    ahead = off + (v + PREFETCH_ROWS) * width
+                    for u in range(max(0, span_lo - 1), min(width, span_hi + 2), 8):
+                        prefetch(weight, ahead + u)
+                        prefetch(depth, ahead + u)
+                        prefetch(obs, ahead + u)
+                        for q in range(3):  # rays (P, 3): three lines per 8 pixels
+                            prefetch(rays, 3 * (ahead + u) + 8 * q)
+                    for u in range(max(0, span_lo - 1), min(width, span_hi + 2), 16):
+                        prefetch(ids, ahead + u)
+                        prefetch(stamp, ahead + u)
                 for u in range(max(0, span_lo - 1), min(width, span_hi + 2)):
                     i = off + v * width + u
                     if stamp[i] == gen:
