@@ -25,8 +25,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from bayestrack.render.kernels import (_NO_REFCOUNT, LOSS_GAUSSIAN, boxes_meeting, grow_region,
-                                       person_bbox, pixel_cost, ray_hit, robust_cost, row_span)
+from bayestrack.render.kernels import (LOSS_GAUSSIAN, NO_REFCOUNT, boxes_meeting, grow_region,
+                                       person_bbox, pixel_cost, ray_hit, robust_cost, row_parts,
+                                       row_span)
 
 __all__ = ["price_candidates", "tempering_exponent"]
 
@@ -73,31 +74,6 @@ def _hit_lanes(cx, cy, cz, dx, dy, dz, ox, oy, so, sr, sh, r2, hb, rh, head, dis
     best = td if from_above & on_top else best
     best = th if from_above & on_head else best
     return np.inf if reject else best
-
-
-@njit(cache=True, inline="always")
-def _row_parts(row_planes, ci, v, cx, cy, cz, px, py, r, hb, rh):
-    """Whether the rays of row ``v`` of undistorted camera ``ci`` can meet the head,
-    the top disc and the side of the person at (px, py): the plane of the row's rays
-    passes within reach of each (with a safety margin), the test of
-    :func:`~bayestrack.render.kernels.row_hits`.  All True for a distorted camera."""
-    head = True
-    disc = True
-    side = True
-    nx = row_planes[ci, v, 0]
-    ny = row_planes[ci, v, 1]
-    sn = row_planes[ci, v, 2]
-    if nx != 0.0 or ny != 0.0 or sn != 0.0:
-        base = nx * (px - cx) + ny * (py - cy)
-        dh = base + sn * (hb + rh - cz)
-        dd = base + sn * (hb - cz)
-        df = base - sn * cz
-        slack = 1e-6 + 1e-6 * (abs(base) + abs(cz))
-        head = abs(dh) <= rh + slack
-        disc = abs(dd) <= r + slack
-        side = (abs(dd) <= r + slack or abs(df) <= r + slack
-                or (dd > 0.0) != (df > 0.0))
-    return head, disc, side
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -171,7 +147,7 @@ def _span_hits(ray_xyz, i0, n, cx, cy, cz, px, py, r, hb, rh, head, disc, obs, e
     return m, seeable
 
 
-@njit(cache=True, error_model="numpy", **_NO_REFCOUNT)
+@njit(cache=True, error_model="numpy", **NO_REFCOUNT)
 def _robust_costs(q, base, n, log_kappa, out):
     """``out[k] = robust_cost(q[k]) - base[k]`` for ``k < n``, vectorised (see
     :func:`~bayestrack.render.kernels.robust_cost`; no fast-math flags, so the scalar
@@ -180,7 +156,7 @@ def _robust_costs(q, base, n, log_kappa, out):
         out[k] = robust_cost(q[k], log_kappa) - base[k]
 
 
-@njit(cache=True, error_model="numpy", **_NO_REFCOUNT)
+@njit(cache=True, error_model="numpy", **NO_REFCOUNT)
 def _price_candidate(ray_xyz, basis, row_planes, centers, dims, cb, px, py, r, hb, rh, obs, empty,
                      weight, without, base_cost, robust, log_kappa, span_q, flags, q, base,
                      cost):
@@ -210,7 +186,7 @@ def _price_candidate(ray_xyz, basis, row_planes, centers, dims, cb, px, py, r, h
             lo, hi = row_span(basis, dims, ci, v, cx, cy, px, py, rr, cb[ci, 0], cb[ci, 1])
             if lo > hi:
                 continue
-            head, disc, side = _row_parts(row_planes, ci, v, cx, cy, cz, px, py, r, hb, rh)
+            head, disc, side = row_parts(row_planes, ci, v, cx, cy, cz, px, py, r, hb, rh)
             if not (head or disc or side):
                 continue
             m, ns = _span_hits(ray_xyz, off + v * width + lo, hi - lo + 1, cx, cy, cz, px, py,
@@ -232,7 +208,7 @@ def _price_candidate(ray_xyz, basis, row_planes, centers, dims, cb, px, py, r, h
     return total, vis, seeable
 
 
-@njit(cache=True, error_model="numpy", **_NO_REFCOUNT)
+@njit(cache=True, error_model="numpy", **NO_REFCOUNT)
 def _base_costs(i0, n, obs, weight, without, robust, log_kappa, out):
     """``out[i] = pixel_cost(obs[i] - without[i])`` on measured pixels, 0 elsewhere, for
     the ``n`` pixels from ``i0``: branch-free, so that it vectorises; no fast-math flags,

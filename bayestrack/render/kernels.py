@@ -47,9 +47,9 @@ from numba import njit, prange
 # longer takes it, the kernels compile without it, slower but the same.
 try:
     njit(_nrt=False)(lambda: 0)
-    _NO_REFCOUNT = {"_nrt": False}
+    NO_REFCOUNT = {"_nrt": False}
 except Exception:  # pragma: no cover - depends on the numba release
-    _NO_REFCOUNT = {}
+    NO_REFCOUNT = {}
 
 LOSS_GAUSSIAN = 0
 LOSS_ROBUST = 1
@@ -396,7 +396,7 @@ def _keep_nearer(zd, zid, q, t, k):
     zid[q] = k if nearer else zid[q]
 
 
-@njit(cache=True, **_NO_REFCOUNT)
+@njit(cache=True, **NO_REFCOUNT)
 def _fill_empty(zd, zid, o, n):
     """``zd[o:o + n] = inf``, ``zid[o:o + n] = -1``: a vectorised fill (see
     :func:`row_hits` for the flags; a fill inlined with signed indices costs ten
@@ -407,7 +407,53 @@ def _fill_empty(zd, zid, o, n):
         zid[b0 + j] = -1
 
 
-@njit(cache=True, error_model="numpy", **_NO_REFCOUNT)
+@njit(cache=True, inline="always")
+def row_parts(row_planes, ci, v, cx, cy, cz, px, py, r, hb, rh):
+    """Whether the rays of row ``v`` of undistorted camera ``ci`` (centre (cx, cy, cz))
+    can meet the head, the top disc and the side of the person at (px, py) (body
+    radius ``r``, body height ``hb``, head radius ``rh``): the row's rays lie in one
+    plane through the camera centre (unit normal ``row_planes[ci, v]``), and a part
+    whose centre is farther from it than its radius (with a safety margin) is missed
+    by the whole row.  All True where the row has no plane (a zero normal).
+
+    Parameters
+    ----------
+    row_planes : np.ndarray
+        (C, H, 3) each row's plane normal, zero where none.
+    ci, v : int
+        Camera and row.
+    cx, cy, cz : float
+        The camera's centre.
+    px, py, r, hb, rh : float
+        The person's position and shape.
+
+    Returns
+    -------
+    tuple of bool
+        ``(head, disc, side)``.
+    """
+    head = True
+    disc = True
+    side = True
+    nx = row_planes[ci, v, 0]
+    ny = row_planes[ci, v, 1]
+    sn = row_planes[ci, v, 2]
+    if nx != 0.0 or ny != 0.0 or sn != 0.0:
+        # signed distances to the plane of the head centre, the disc centre and the
+        # foot of the axis
+        base = nx * (px - cx) + ny * (py - cy)
+        dh = base + sn * (hb + rh - cz)
+        dd = base + sn * (hb - cz)
+        df = base - sn * cz
+        slack = 1e-6 + 1e-6 * (abs(base) + abs(cz))
+        head = abs(dh) <= rh + slack
+        disc = abs(dd) <= r + slack
+        side = (abs(dd) <= r + slack or abs(df) <= r + slack
+                or (dd > 0.0) != (df > 0.0))
+    return head, disc, side
+
+
+@njit(cache=True, error_model="numpy", **NO_REFCOUNT)
 def row_hits(ray_xyz, basis, row_planes, dims, ci, v, u0, n, cx, cy, cz, px, py, r, hb, rh, k,
              zd, zid, o, tmp):
     """Z-buffer person ``k`` at (px, py) into ``zd``/``zid`` over the ``n`` pixels of
@@ -458,21 +504,7 @@ def row_hits(ray_xyz, basis, row_planes, dims, ci, v, u0, n, cx, cy, cz, px, py,
     disc = True
     side = True
     if computed:
-        # Signed distances to the row's plane (unit normal ``row_planes[ci, v]``) of the
-        # head centre, the disc centre and the foot of the axis.
-        nx = row_planes[ci, v, 0]
-        ny = row_planes[ci, v, 1]
-        sn = row_planes[ci, v, 2]
-        if nx != 0.0 or ny != 0.0 or sn != 0.0:
-            base = nx * (px - cx) + ny * (py - cy)
-            dh = base + sn * (hb + rh - cz)
-            dd = base + sn * (hb - cz)
-            df = base - sn * cz
-            slack = 1e-6 + 1e-6 * (abs(base) + abs(cz))
-            head = abs(dh) <= rh + slack
-            disc = abs(dd) <= r + slack
-            side = (abs(dd) <= r + slack or abs(df) <= r + slack
-                    or (dd > 0.0) != (df > 0.0))
+        head, disc, side = row_parts(row_planes, ci, v, cx, cy, cz, px, py, r, hb, rh)
     b0 = np.uint64(o)
     if not computed:
         s = np.uint64(dims[ci, 0] + v * dims[ci, 1] + u0)
@@ -509,7 +541,7 @@ def row_hits(ray_xyz, basis, row_planes, dims, ci, v, u0, n, cx, cy, cz, px, py,
         _keep_nearer(zd, zid, b0 + j, tmp[j], k)
 
 
-@njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **_NO_REFCOUNT)
+@njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **NO_REFCOUNT)
 def _finish(zd, zid, o, n, i0, obs, empty, weight, keep, log_kappa, ecost, depth, ids, pcost):
     """Write ``n`` pixels from flat index ``i0`` from the row z-buffer ``zd[o:]`` and
     return their cost relative to the empty scene; with ``keep`` (robust loss) each
@@ -541,7 +573,7 @@ def _finish(zd, zid, o, n, i0, obs, empty, weight, keep, log_kappa, ecost, depth
     return total
 
 
-@njit(cache=True, **_NO_REFCOUNT)
+@njit(cache=True, **NO_REFCOUNT)
 def _clean(i0, n, empty, ecost, depth, ids, pcost):
     """Put the empty scene back on the pixels of ``i0 .. i0 + n - 1`` that show a person
     (every other pixel already holds it: a pixel with id -1 has the empty depth)."""
@@ -834,7 +866,7 @@ def render_cost(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
                          drawn_rows)
 
 
-@njit(cache=True, error_model="numpy", **_NO_REFCOUNT)
+@njit(cache=True, error_model="numpy", **NO_REFCOUNT)
 def _lost_pixels(zd, n, i0, depth, ids, changed_flag, moved):
     """First and last ``j < n`` where a changed person owned pixel ``i0 + j`` and its
     new hit ``zd[j]`` is not nearer than the committed depth (``n, -1`` if none):
@@ -875,7 +907,7 @@ def _settled_pixel(best, bid, w, wi, d, o, e, lost):
     return nd, nid
 
 
-@njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **_NO_REFCOUNT)
+@njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **NO_REFCOUNT)
 def _settle(zd, zid, wd, wid, n, i0, obs, empty, weight, keep, log_kappa, depth, ids, pcost,
             moved, sdepth, sids, spcost, c0):
     """The proposed depth and owner of pixels ``i0 .. i0 + n - 1`` into ``sdepth``/
@@ -925,7 +957,7 @@ def grow_region(region, box):
         region[3] = max(region[3], box[3])
 
 
-@njit(cache=True, **_NO_REFCOUNT)
+@njit(cache=True, **NO_REFCOUNT)
 def boxes_meeting(bboxes, ci, active, skip, region, out):
     """Fill ``out`` with the active slots not in ``skip`` (a mask) whose box in camera
     ``ci`` meets ``region``: the only people who can show through where a changed
@@ -942,7 +974,7 @@ def boxes_meeting(bboxes, ci, active, skip, region, out):
     return n
 
 
-@njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **_NO_REFCOUNT)
+@njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **NO_REFCOUNT)
 def _lowest_change(n, i0, obs, weight, depth, pcost, keep, lowest):
     """A lower bound of the change of cost of pixels ``i0 .. i0 + n - 1`` whatever is
     drawn there: no pixel can cost less than a perfect fit, ``lowest`` (robust loss,
@@ -1145,7 +1177,7 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
     return total
 
 
-@njit(cache=True, **_NO_REFCOUNT)
+@njit(cache=True, **NO_REFCOUNT)
 def _copy_run(src0, dst0, n, src, dst):
     """``dst[dst0:dst0 + n] = src[src0:src0 + n]`` (vectorised, see :func:`_fill_empty`)."""
     s = np.uint64(src0)
