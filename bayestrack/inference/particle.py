@@ -358,21 +358,21 @@ class TargetParticles(ParticleFilter):
         loglik = np.ascontiguousarray(loglik, dtype=float)
         logw0 = np.ascontiguousarray(self.log_weights)
         ok = np.isfinite(loglik) & np.isfinite(logw0)
-        if ok.all():  # the common case, without the masks (the same numbers)
-            beta = 1.0 if survival_rate is None else \
-                tempering_exponent(logw0, loglik, survival_rate)
-            evidence = logsumexp(logw0 + loglik) - log_null
-            logw = logw0 + beta * loglik
-        else:
-            if not ok.any():
-                return None
-            beta = 1.0
-            if survival_rate is not None:
-                beta = tempering_exponent(np.ascontiguousarray(logw0[ok]),
-                                          np.ascontiguousarray(loglik[ok]), survival_rate)
-            ll = np.where(ok, loglik, 0.0)
-            evidence = logsumexp(np.where(ok, logw0 + ll, -np.inf)) - log_null
-            logw = np.where(ok, logw0 + beta * ll, -np.inf)
+        every = bool(ok.all())  # the common case: no masks to apply (the same numbers)
+        if not every and not ok.any():
+            return None
+
+        def kept(values, fill):
+            return values if every else np.where(ok, values, fill)
+
+        beta = 1.0
+        if survival_rate is not None:
+            beta = tempering_exponent(logw0 if every else np.ascontiguousarray(logw0[ok]),
+                                      loglik if every else np.ascontiguousarray(loglik[ok]),
+                                      survival_rate)
+        ll = kept(loglik, 0.0)
+        evidence = logsumexp(kept(logw0 + ll, -np.inf)) - log_null
+        logw = kept(logw0 + beta * ll, -np.inf)
         total = logsumexp(logw)
         if not np.isfinite(total):
             return None
