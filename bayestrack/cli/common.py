@@ -7,7 +7,7 @@ from collections.abc import Iterable
 from bayestrack.io import Recording, load_recording, parse_frames
 from bayestrack.errors import UsageError
 
-__all__ = ["open_recording", "selected_frames", "progress", "add_frames_arg"]
+__all__ = ["open_recording", "command_recording", "selected_frames", "progress", "add_frames_arg"]
 
 
 def open_recording(path: str, odometry: str | None = None) -> Recording:
@@ -26,6 +26,28 @@ def open_recording(path: str, odometry: str | None = None) -> Recording:
         The recording.
     """
     return load_recording(path, odometry=odometry)
+
+
+def command_recording(args) -> Recording:
+    """The recording of a command line (``args.recording``, ``args.odometry``), opened
+    once: choosing a method's defaults needs to know whether the rig moves before the
+    command itself runs, and a recording's checks read every file's header.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    bayestrack.io.Recording
+        The recording (kept as ``args.opened_recording``).
+    """
+    rec = getattr(args, "opened_recording", None)
+    if rec is None:
+        rec = open_recording(args.recording, getattr(args, "odometry", None))
+        args.opened_recording = rec
+    return rec
 
 
 def add_frames_arg(parser) -> None:

@@ -71,13 +71,12 @@ def _moving(args) -> bool:
     """Whether the command's recording is a moving rig (a method's model defaults
     differ there); a recording that does not open is the command's own error to
     report, later."""
+    from bayestrack.cli.common import command_recording
     from bayestrack.errors import BayestrackError
-    from bayestrack.io import load_recording
 
-    path = getattr(args, "recording", None)
-    if not path:
+    if not getattr(args, "recording", None):
         return False
     try:
-        return load_recording(path, odometry=getattr(args, "odometry", None)).moving
+        return command_recording(args).moving
     except (BayestrackError, OSError):
         return False

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bayestrack.cli.common import add_frames_arg, open_recording, progress, selected_frames
+from bayestrack.cli.common import add_frames_arg, command_recording, progress, selected_frames
 from bayestrack.cli.options import add_settings_args
 from bayestrack.cli.parallel import (ChunkJob, add_parallel_args, check_parallel,
                                      parallel_requested)
@@ -334,7 +334,7 @@ def run_rows(args, kind: str, columns: list[str], rows_of: Callable[..., Iterato
         settings = method.default_settings() if settings is None else settings
         check_parallel(args, method, kind, settings)
         job = ChunkJob.of(args, method, kind, settings)
-    rec = open_recording(args.recording, getattr(args, "odometry", None))
+    rec = command_recording(args)
     frames = selected_frames(rec, args.frames)
     out = check_output_path(args.out, protected=[rec.path])
     partial = partial_path(out)

@@ -295,7 +295,8 @@ def _price_setup(rays, centers, proj, dims, positions, shapes, active, bboxes, i
 @njit(cache=True, parallel=True, nogil=True)
 def price_candidates(rays, ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, active,
                      bboxes, ids, depth, obs, empty, weight, loss, kappa, slot, cand_xy,
-                     cand_shapes, without, base_cost, out_cost, out_visible, out_seeable):
+                     cand_shapes, without, base_cost, span_q, flags, q, base, cost, out_cost,
+                     out_visible, out_seeable):
     """Negative log-likelihood of the scene with person ``slot`` at each row of
     ``cand_xy`` (N, 2), with shape rows ``cand_shapes`` (N, 3) (each particle's
     height, issue 19), relative to the scene without that person, everyone else
@@ -312,6 +313,11 @@ def price_candidates(rays, ray_xyz, basis, row_planes, centers, proj, dims, posi
     configuration relative to the one without ``slot`` (0 when the slot is inactive).
     ``without`` and ``base_cost`` (P,) are scratch arrays: on return they hold, over
     the region visited, the depth and pixel cost of the scene without ``slot``.
+    ``span_q``, ``flags`` (at least N rows of the widest image's width + 4) and ``q``,
+    ``base``, ``cost`` (at least N rows of the largest image's pixels) are each
+    candidate's working rows (:func:`candidate_scratch`): the caller keeps them, since
+    fresh arrays of that size on every call cost their page faults again (46 MB each
+    at 376 x 240 and 200 particles).
 
     The candidates run on numba's threads (issue 17), each priced whole by one
     thread, so every figure is the same whatever the number of threads.  A parallel
@@ -325,13 +331,6 @@ def price_candidates(rays, ray_xyz, basis, row_planes, centers, proj, dims, posi
                            without, base_cost, cb)
     robust = loss != LOSS_GAUSSIAN
     log_kappa = math.log(kappa) if robust else 0.0
-    width = dims[:, 1].max()
-    pixels = (dims[:, 1] * dims[:, 2]).max()
-    span_q = np.empty((n, width + 4))
-    flags = np.empty((n, width + 4), dtype=np.int64)
-    q = np.empty((n, pixels))
-    base = np.empty((n, pixels))
-    cost = np.empty((n, pixels))
     for j in prange(n):
         out_cost[j], out_visible[j], out_seeable[j] = _price_candidate(
             ray_xyz, basis, row_planes, centers, dims, cb[j], cand_xy[j, 0], cand_xy[j, 1],
@@ -339,6 +338,28 @@ def price_candidates(rays, ray_xyz, basis, row_planes, centers, proj, dims, posi
             without, base_cost, robust, log_kappa, span_q[j], flags[j], q[j], base[j],
             cost[j])
     return current
+
+
+def candidate_scratch(dims: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """Working rows for :func:`price_candidates` of ``n`` candidates on a pack of
+    image sizes ``dims`` (C, 3): ``span_q``, ``flags``, ``q``, ``base``, ``cost``.
+
+    Parameters
+    ----------
+    dims : numpy.ndarray, shape (C, 3)
+        The pack's ``(offset, width, height)`` per camera.
+    n : int
+        Candidates.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        The five arrays.
+    """
+    width = int(dims[:, 1].max())
+    pixels = int((dims[:, 1] * dims[:, 2]).max())
+    return (np.empty((n, width + 4)), np.empty((n, width + 4), dtype=np.int64),
+            np.empty((n, pixels)), np.empty((n, pixels)), np.empty((n, pixels)))
 
 
 @njit(cache=True)

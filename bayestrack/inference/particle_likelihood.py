@@ -37,7 +37,7 @@ from bayestrack.models.occupancy import OccupancyMap, occupancy_map
 from bayestrack.models.priors import candidate_prior_energies
 from bayestrack.models.scene import SceneModel
 from bayestrack.tracking.motion import PositionMeasurementModel
-from bayestrack.inference.particle_kernels import price_candidates
+from bayestrack.inference.particle_kernels import candidate_scratch, price_candidates
 
 #: Which highest foreground point over a birth gives its height (see
 #: :func:`~bayestrack.models.occupancy.point_heights`).
@@ -224,6 +224,7 @@ class RenderedLikelihood(FactoredLikelihood):
         P = model.pack.n_pixels
         self._without = np.zeros(P)
         self._base_cost = np.zeros(P)
+        self._scratch = candidate_scratch(model.pack.dims, 0)
         self.person_evidence = self._person_evidence()
         self.birth_evidence = birth_evidence
         self.obs = None
@@ -301,6 +302,8 @@ class RenderedLikelihood(FactoredLikelihood):
         else:
             heights = np.asarray(heights, dtype=np.float64).reshape(len(xy))
             shapes = self.shapes(heights, girths)
+        if len(self._scratch[0]) < len(xy):
+            self._scratch = candidate_scratch(p.dims, len(xy))
         before = numba.get_num_threads()
         threads = before if self.threads is None else \
             max(1, min(int(self.threads), numba.config.NUMBA_NUM_THREADS))
@@ -311,7 +314,7 @@ class RenderedLikelihood(FactoredLikelihood):
                              p.dims, r.positions, r.shapes, r.active, r.bboxes, r.ids, r.depth,
                              r.obs, r.empty, r.weight, r.loss, r.kappa, int(slot), xy,
                              np.ascontiguousarray(shapes), self._without, self._base_cost,
-                             cost, visible, seeable)
+                             *self._scratch, cost, visible, seeable)
         finally:
             if threads != before:
                 numba.set_num_threads(before)
