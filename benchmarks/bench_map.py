@@ -6,7 +6,9 @@ frame's time is the minimum over repeats.
 
 A walking crowd: each frame's people are the previous frame's moved by ~0.12 m
 (1.2 m/s at 10 fps) in a smoothly turning direction; the warm start is the previous
-frame's MAP moved on at its last velocity (what tracking does).  A cold start also
+frame's MAP state (positions and heights) moved on at its last velocity (what
+tracking does; positions alone would have their heights read from the data, which
+for a person mostly hidden in every view is the height range's floor).  A cold start also
 fits the girth (``MapConfig.girths``), a warm one keeps it; the cold start without
 that fit is timed too.
 """
@@ -59,15 +61,17 @@ def warm_run(engine, seq, repeats):
     best = None
     for _ in range(repeats):
         times, errors, its = [], [], []
-        prev, prev2 = first.positions, None
+        prev, prev2 = first.state, None
         for X, obs in seq[1:]:
-            init = prev if prev2 is None or len(prev2) != len(prev) else prev + (prev - prev2)
+            init = prev.copy()
+            if prev2 is not None and len(prev2) == len(prev):  # positions moved on
+                init[:, :2] += prev[:, :2] - prev2[:, :2]
             t0 = time.perf_counter()
             est = engine.fit(obs, 10, init=init)
             times.append(time.perf_counter() - t0)
             errors.append(_error(est, X))
             its.append(est.iterations)
-            prev2, prev = prev, est.positions  # link by order: slots are kept
+            prev2, prev = prev, est.state  # link by order: slots are kept
         times = np.array(times)
         best = times if best is None else np.minimum(best, times)
     return best, np.array(errors), np.array(its)
