@@ -108,6 +108,28 @@ def test_track_count_detect_write_tables(recording, tmp_path):
     assert set(d["frame"]) == {3, 4, 5}
 
 
+def test_a_command_opens_its_recording_once(recording, tmp_path, monkeypatch):
+    """Choosing the method's defaults (fixed or moving rig) and running the command
+    share one opened recording: opening checks every file's header."""
+    import bayestrack.cli.common as common
+
+    opened = []
+
+    def counting(path, odometry=None):
+        opened.append(path)
+        return load_recording(path, odometry=odometry)
+
+    load_recording = common.load_recording
+    import bayestrack.io
+
+    monkeypatch.setattr(common, "load_recording", counting)
+    monkeypatch.setattr(bayestrack.io, "load_recording", counting)
+    out = tmp_path / "tracks.csv"
+    assert main(["track", str(recording), "--method", "cli-truth", "--frames", "0:1",
+                 "--out", str(out)]) == 0
+    assert len(opened) == 1, opened
+
+
 def test_interrupted_track_leaves_valid_table_and_resume_matches(recording, tmp_path,
                                                                  monkeypatch):
     full = tmp_path / "full.csv"
