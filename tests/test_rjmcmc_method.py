@@ -196,6 +196,49 @@ def test_people_hidden_from_every_camera_are_not_counted():
     assert res.map_seen.tolist() == [True, True]
 
 
+def test_people_mostly_out_of_the_image_are_not_counted():
+    """One camera looking down on an area wider than its view (as the real top-view
+    recording's): a person counts when at least half of their silhouette falls inside
+    the image, measured here independently on a camera with a wider image (same
+    focal length and centre of projection, full resolution)."""
+    from dataclasses import replace
+
+    from bayestrack.geometry import Area, Rig
+
+    from conftest import make_camera
+
+    cam = make_camera("top", [0.0, 0.0, 2.75], [0.0, 0.3, 0.0], 96, 60)
+    model = SceneModel(Rig((cam,), Area(-4.0, 4.0, -3.0, 3.0), 10.0),
+                       observation=ObservationModel(loss="robust"), prior=COUNTING_PRIOR)
+    K = cam.K.copy()
+    K[0, 2] += 2 * cam.width
+    K[1, 2] += 2 * cam.height
+    wide = replace(cam, width=5 * cam.width, height=5 * cam.height, K=K)
+    shape = PersonShape().for_heights(np.array([1.7]))
+    xs = np.linspace(0.0, 2.6, 27)
+    shares = []
+    for x in xs:
+        ids = render_depth([wide], shape, np.array([[x, 0.3]]), return_ids=True)[1][0]
+        body = ids >= 0
+        inside = body[2 * cam.height:3 * cam.height, 2 * cam.width:3 * cam.width].sum()
+        shares.append(inside / body.sum())
+    shares = np.array(shares)
+    assert shares[0] == 1.0 and shares[-1] < 0.1  # the sweep crosses the border
+    ground = cam.ground_depth()
+    obs = model.observe([ground])
+    people = np.column_stack([xs, np.full_like(xs, 0.3), np.full_like(xs, 1.7)])
+    clear = np.abs(shares - 0.5) > 0.05  # the quarter-resolution count's tolerance
+
+    def counted(config):
+        sampler = RJMCMC(model, config, rng=0)
+        return np.array([sampler.in_view(obs, person[None])[0] for person in people])
+
+    seen = counted(RJMCMCConfig())
+    assert seen[clear].tolist() == (shares >= 0.5)[clear].tolist(), (shares.round(2), seen)
+    # negative control: without the rule, people mostly out of the image count
+    assert counted(RJMCMCConfig(min_in_image_fraction=0.0))[shares < 0.45].sum() >= 3
+
+
 @pytest.mark.parametrize("bad", [{"n_chains": 0}, {"burn_in": -1}, {"walk": -0.1},
                                  {"prior_proposal": 0.5, "peak_proposal": 0.5},
                                  {"peak_sd": 0.0}, {"min_seen_pixels": -1},

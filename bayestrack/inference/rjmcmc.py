@@ -44,6 +44,7 @@ from bayestrack.models.spec import COUNTING_MODEL
 from bayestrack.inference.samples import align_samples, aligned_covariances
 from bayestrack.models.priors import scene_prior_energy
 from bayestrack.random import as_generator, frame_generator, spawn
+from bayestrack.render.pack import CameraPack, render_depth
 
 __all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "RJMCMC",
            "FrameResult",
@@ -515,7 +516,11 @@ class RJMCMCConfig:
     ``min_seen_fraction`` of what it would see of them with nobody in front (a
     cylinder almost hidden behind a real person, explaining only the sliver of that
     person's arm the real person's cylinder misses, is not a person in view; nor,
-    then, is a real person hidden for four fifths in every camera).  ``link_gate``
+    then, is a real person hidden for four fifths in every camera), in a camera whose
+    image holds at least ``min_in_image_fraction`` of the person's silhouette (as it
+    would be drawn on an unbounded image: a person half out of every view, of whom the
+    camera shows the legs, is not one a viewer of the recording counts as in view).
+    ``link_gate``
     (metres) is the gate of the ``rjmcmc`` method's linking of frames into tracks.
 
     With ``heights`` each person's height is part of the state (issue 19): births
@@ -553,6 +558,8 @@ class RJMCMCConfig:
         Least measured pixels of a counted person.
     min_seen_fraction : float, optional
         Least visible share of a counted person.
+    min_in_image_fraction : float, optional
+        Least share of a counted person's silhouette inside the image.
     link_gate : float, optional
         The linking gate, metres.
     heights : bool, optional
@@ -583,6 +590,7 @@ class RJMCMCConfig:
     unexplained_radius: float = 0.3
     min_seen_pixels: int = 20
     min_seen_fraction: float = 0.2
+    min_in_image_fraction: float = 0.5
     link_gate: float = 0.75
     heights: bool = True
     height_walk: float = 0.1
@@ -612,9 +620,10 @@ class RJMCMCConfig:
                 or not 0 <= self.height_data_weight < 1:
             raise ValueError("RJMCMCConfig height settings: height_walk >= 0, sds > 0, "
                              "height_data_weight in [0, 1)")
-        if self.min_seen_pixels < 0 or not 0 <= self.min_seen_fraction <= 1:
+        if self.min_seen_pixels < 0 or not 0 <= self.min_seen_fraction <= 1 \
+                or not 0 <= self.min_in_image_fraction <= 1:
             raise ValueError("RJMCMCConfig.min_seen_pixels must be non-negative and "
-                             "min_seen_fraction in [0, 1]")
+                             "min_seen_fraction, min_in_image_fraction in [0, 1]")
 
     def moves(self) -> list[tuple[Move, float]]:
         """The default move families with their weights."""
@@ -625,6 +634,34 @@ class RJMCMCConfig:
         if self.heights:
             moves.append((HeightWalk(self.height_sd), self.height_walk))
         return moves
+
+
+def _unbounded_views(cameras, level: int = 2) -> CameraPack:
+    """Each camera at pyramid ``level`` on an image three times as wide and high, the
+    real one in its middle, without lens distortion: where the silhouette of a person
+    cut by an image's border would fall.
+
+    Parameters
+    ----------
+    cameras : sequence of bayestrack.geometry.Camera
+        The cameras.
+    level : int, optional
+        The pyramid level (each halves the resolution).
+
+    Returns
+    -------
+    bayestrack.render.CameraPack
+        The views, packed for :func:`~bayestrack.render.render_depth`.
+    """
+    views = []
+    for cam in cameras:
+        small = cam.pyramid_level(level)
+        K = small.K.copy()
+        K[0, 2] += small.width
+        K[1, 2] += small.height
+        views.append(replace(small, width=3 * small.width, height=3 * small.height, K=K,
+                             dist=np.zeros(5)))
+    return CameraPack(views)
 
 
 class Observer:
@@ -826,6 +863,7 @@ class RJMCMC:
         # each position's silhouette alone in the frame _alone_for (see _seen)
         self._alone: dict[tuple[float, float], np.ndarray] = {}
         self._alone_for: Observation | None = None
+        self._unbounded = None  # (pack, its cameras' unbounded views), see _in_image
 
     def height_proposal(self, obs: Observation) -> HeightProposal | None:
         """The frame's proposal of new people's heights (``None`` without heights)."""
@@ -882,11 +920,39 @@ class RJMCMC:
             # the silhouette alone depends on the position and shape only: cached for
             # the frame
             key = (float(people[i, 0]), float(people[i, 1]), float(heights[i]))
-            alone = self._alone.get(key)
-            if alone is None:
-                alone = self._alone[key] = r.silhouette_pixels(slots[i])
-            seen[i] = bool(np.any(own[:, i] >= cfg.min_seen_fraction * np.maximum(alone, 1)))
+            cached = self._alone.get(key)
+            if cached is None:
+                cached = self._alone[key] = (r.silhouette_pixels(slots[i]),
+                                             self._in_image(r, slots[i]))
+            alone, in_image = cached
+            seen[i] = bool(np.any((own[:, i] >= cfg.min_seen_fraction * np.maximum(alone, 1))
+                                  & (in_image >= cfg.min_in_image_fraction)))
         return seen
+
+    def _in_image(self, r, slot: int) -> np.ndarray:
+        """(cameras,) share of the person in ``slot``'s silhouette, alone, that falls
+        inside each camera's image: 1 where the box around the body is inside,
+        otherwise counted on an image three times as wide and high around it (at a
+        quarter of the resolution: a share, not a pixel count)."""
+        p = r.pack
+        box = r.bboxes[:, slot]
+        width, height = p.dims[:, 1], p.dims[:, 2]
+        at_edge = (box[:, 0] <= 0) | (box[:, 1] >= width - 1) | (box[:, 2] <= 0) \
+            | (box[:, 3] >= height - 1)
+        share = np.ones(len(width))
+        if not at_edge.any():
+            return share
+        if self._unbounded is None or self._unbounded[0] is not p:
+            self._unbounded = (p, _unbounded_views(p.cameras))
+        views = self._unbounded[1]
+        _, ids = render_depth(views, r.shapes[slot][None], r.positions[slot][None],
+                              return_ids=True)
+        for c in np.flatnonzero(at_edge):
+            body = ids[c] >= 0
+            h, w = body.shape[0] // 3, body.shape[1] // 3
+            total = int(body.sum())
+            share[c] = body[h:2 * h, w:2 * w].sum() / total if total else 0.0
+        return share
 
     def _count_seen(self, r) -> int:
         return int(np.count_nonzero(self._seen(r)))
