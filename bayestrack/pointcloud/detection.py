@@ -273,7 +273,7 @@ class DetectionStages:
 
     ``voxels`` is the :class:`~bayestrack.pointcloud.filters.VoxelGrid` (camera-frame
     centroids); ``points`` their world coordinates and ``pixels`` the representative
-    pixel ``(v, u)`` of each; ``ground_plane`` / ``ceiling_plane`` world-frame planes;
+    pixel ``(v, u)`` of each (computed when read: the detection does not need it); ``ground_plane`` / ``ceiling_plane`` world-frame planes;
     ``ground_inliers``, ``kept`` (after ground, height, ceiling and outlier removal)
     masks over the voxels; ``heights`` above the fitted ground; ``ground_xy`` the
     ground projections of the kept voxels, ``clustering`` the mean-shift result on them,
@@ -285,8 +285,10 @@ class DetectionStages:
         The camera's name.
     voxels : bayestrack.pointcloud.filters.VoxelGrid, optional
         The voxel grid.
-    points, pixels, heights, ground_xy : numpy.ndarray, optional
+    points, heights, ground_xy : numpy.ndarray, optional
         Per voxel, as above.
+    image_width : int, optional
+        Width of the camera's image (to turn flat pixel indices into ``pixels``).
     ground_plane, ceiling_plane : bayestrack.pointcloud.ground.Plane, optional
         The planes found.
     ground_inliers, kept : numpy.ndarray of bool, optional
@@ -304,7 +306,7 @@ class DetectionStages:
     camera: str
     voxels: VoxelGrid | None = None
     points: np.ndarray | None = None
-    pixels: np.ndarray | None = None
+    image_width: int | None = None
     ground_plane: Plane | None = None
     ground_inliers: np.ndarray | None = None
     ceiling_plane: Plane | None = None
@@ -315,6 +317,15 @@ class DetectionStages:
     clusters: list[ClusterStage] = field(default_factory=list)
     detections: list[PersonDetection] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def pixels(self) -> np.ndarray | None:
+        """The (M, 2) int32 representative pixel ``(v, u)`` of each voxel."""
+        if self.voxels is None:
+            return None
+        rep = self.voxels.representative
+        return np.column_stack([rep // self.image_width,
+                                rep % self.image_width]).astype(np.int32)
 
 
 class PointCloudDetector:
@@ -372,9 +383,7 @@ class PointCloudDetector:
         vg = depth_voxel_grid(depth, cam.normalized_coordinates, cfg.voxel_size,
                               cfg.min_depth, cfg.max_depth)
         st.voxels = vg
-        width = cam.width
-        st.pixels = np.column_stack([vg.representative // width,
-                                     vg.representative % width]).astype(np.int32)
+        st.image_width = cam.width
         pts = cam.camera_to_world(vg.centroids)
         st.points = pts
         clock("voxel_grid")

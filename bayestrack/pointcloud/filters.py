@@ -5,13 +5,11 @@ as one numba pass that hashes integer voxel coordinates into an open-addressing 
 (no sort).  For an organised depth image :func:`depth_voxel_grid` fuses
 back-projection, the pass-through on depth and the voxel grid (keys, assignment and
 sums) into that single pass, so a 640x480 frame is never materialised as a float
-cloud; a second pass picks each voxel's representative pixel.  Outlier removal finds
+cloud; a second pass, run only when asked for, picks each voxel's representative pixel.  Outlier removal finds
 its k nearest neighbours on a uniform grid of cells, exactly (the same distances as a
 k-d tree, to the bit) and faster on the few thousand voxels it sees.
 """
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -29,7 +27,6 @@ _MASK21 = (1 << 21) - 1
 _HASH_MUL = np.int64(-7046029254386353131)
 
 
-@dataclass
 class VoxelGrid:
     """The result of a voxel-grid downsampling of N input points into M voxels.
 
@@ -41,28 +38,46 @@ class VoxelGrid:
     points: ``z2_sum / (fx fy)`` is the area the voxel's pixels cover on a surface
     facing the camera.  Voxels are numbered in order of their first point.
 
+    ``representative`` may be given as a function of no arguments that computes it:
+    it is then computed on first access.  The detector never reads it (only notebooks
+    and debugging do), and finding it takes a second pass over every pixel, some 40 %
+    of a depth image's voxel grid.
+
     Parameters
     ----------
     centroids : numpy.ndarray, shape (M, 3)
         Mean point per voxel.
     counts : numpy.ndarray, shape (M,)
         Points per voxel.
-    representative : numpy.ndarray, shape (M,)
-        Input point nearest each centroid.
+    representative : numpy.ndarray, shape (M,), or callable
+        Input point nearest each centroid, or the function returning it.
     inverse : numpy.ndarray, shape (N,)
         Voxel of each input point.
     z2_sum : numpy.ndarray, shape (M,)
         Sum of squared z per voxel.
     """
 
-    centroids: np.ndarray
-    counts: np.ndarray
-    representative: np.ndarray
-    inverse: np.ndarray
-    z2_sum: np.ndarray
+    def __init__(self, centroids: np.ndarray, counts: np.ndarray, representative,
+                 inverse: np.ndarray, z2_sum: np.ndarray):
+        self.centroids = centroids
+        self.counts = counts
+        self._representative = representative
+        self.inverse = inverse
+        self.z2_sum = z2_sum
+
+    @property
+    def representative(self) -> np.ndarray:
+        """Input point nearest each centroid (computed on first access when given as a
+        function)."""
+        if callable(self._representative):
+            self._representative = self._representative()
+        return self._representative
 
     def __len__(self) -> int:
         return len(self.centroids)
+
+    def __repr__(self) -> str:
+        return f"VoxelGrid({len(self)} voxels of {len(self.inverse)} points)"
 
 
 @njit(cache=True)
@@ -290,6 +305,14 @@ def _voxel_grid_depth(depth, ncoords, leaf, min_depth, max_depth):
     for j in range(n_vox):
         for a in range(3):
             cent[j, a] = sums[j, a] / counts[j]
+    return cent, counts[:n_vox].copy(), inverse, z2[:n_vox].copy()
+
+
+@njit(cache=True)
+def _depth_representatives(depth, ncoords, inverse, cent):
+    """Per voxel, the first pixel (in pixel order) nearest its centroid."""
+    h, w = depth.shape
+    n_vox = cent.shape[0]
     best = np.full(n_vox, np.inf)
     rep = np.full(n_vox, -1, dtype=np.int64)
     for v in range(h):
@@ -304,7 +327,7 @@ def _voxel_grid_depth(depth, ncoords, leaf, min_depth, max_depth):
             if dd < best[j]:
                 best[j] = dd
                 rep[j] = i
-    return cent, counts[:n_vox].copy(), rep, inverse, z2[:n_vox].copy()
+    return rep
 
 
 def voxel_grid(points: np.ndarray, leaf: float) -> VoxelGrid:
@@ -375,10 +398,17 @@ def depth_voxel_grid(depth: np.ndarray, normalized_coordinates: np.ndarray, leaf
     nc = np.ascontiguousarray(normalized_coordinates, dtype=np.float64)
     if nc.shape != depth.shape + (2,):
         raise ValueError(f"normalized coordinates {nc.shape} do not match depth {depth.shape}")
+    if nc.flags.writeable:
+        # Kept for the representatives, which may be asked for later.
+        nc = nc.copy()
     lo = max(float(min_depth), np.nextafter(0.0, 1.0))
-    cent, counts, rep, inverse, z2 = _voxel_grid_depth(depth, nc, float(leaf), lo,
-                                                   float(max_depth))
-    return VoxelGrid(cent, counts, rep, inverse, z2)
+    cent, counts, inverse, z2 = _voxel_grid_depth(depth, nc, float(leaf), lo, float(max_depth))
+    # The representatives are found when asked for, from a copy of the depth (the
+    # caller may reuse its buffer for the next frame).
+    kept_depth = depth.copy()
+    return VoxelGrid(cent, counts,
+                     lambda: _depth_representatives(kept_depth, nc, inverse, cent),
+                     inverse, z2)
 
 
 def pass_through(values: np.ndarray, low: float = -np.inf, high: float = np.inf) -> np.ndarray:
