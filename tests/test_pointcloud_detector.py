@@ -62,6 +62,10 @@ def test_five_people_real_frame(five):
     st = det.stages["cam0"]
     assert abs(st.ground_plane.offset) < 0.05 and st.ground_plane.normal[2] > 0.999
     assert len(st.voxels) < 0.05 * depth.size  # everything after the grid is small
+    # The representative pixels, found when read, are pixels of their own voxels.
+    rep = st.voxels.representative
+    assert np.array_equal(st.voxels.inverse[rep], np.arange(len(st.voxels)))
+    np.testing.assert_array_equal(st.pixels, np.column_stack(np.unravel_index(rep, depth.shape)))
 
 
 def test_five_people_from_pcd(five):

@@ -111,6 +111,29 @@ def test_depth_voxel_grid_of_smooth_surfaces_equals_voxel_grid_to_the_bit(seed):
         np.testing.assert_array_equal(vg.inverse, inv)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_depth_voxel_grid_representatives_on_demand_survive_a_reused_buffer(seed):
+    """The representatives are found on first access: they must be the frame's even
+    when the caller has since overwritten its depth and coordinate buffers with the
+    next frame's (as a reader reusing its buffers does).  Negative control: the next
+    frame's own representatives differ, so a grid reading the overwritten buffers
+    would fail."""
+    rng = np.random.default_rng(seed)
+    cam = _camera(96, 72, 80.0)
+    depth = rng.uniform(0.6, 4.0, cam.shape).astype(np.float32)
+    nc = np.array(cam.normalized_coordinates)  # writable, as a caller's own array
+    cloud = depth_to_cloud(cam, depth, min_depth=0.5, max_depth=5.0)
+    expected = cloud.flat_index[voxel_grid(cloud.points, 0.1).representative]
+    vg = depth_voxel_grid(depth, nc, 0.1, 0.5, 5.0)
+    depth[:] = rng.uniform(0.6, 4.0, cam.shape)
+    nc[:] = nc[::-1]
+    np.testing.assert_array_equal(vg.representative, expected)
+    np.testing.assert_array_equal(vg.representative, expected)  # cached, same answer
+    assert np.array_equal(vg.inverse[vg.representative], np.arange(len(vg)))
+    other = depth_voxel_grid(depth, nc, 0.1, 0.5, 5.0)
+    assert not np.array_equal(other.representative[:len(expected)], expected[:len(other)])
+
+
 def test_points_of_voxel_groups():
     pts = np.array([[0.05, 0, 0], [0.5, 0, 0], [0.06, 0.01, 0], [0.55, 0, 0], [2, 2, 2]])
     vg = voxel_grid(pts, 0.1)
