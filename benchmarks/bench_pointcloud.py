@@ -4,7 +4,7 @@ Run:  NUMBA_NUM_THREADS=1 python benchmarks/bench_pointcloud.py [--repeat 100] [
 
 Uses the real Kinect frame of shared/data/pcl-five-people (307,200 pixels) when it is
 there, else a synthetic 640x480 room.  Prints frames per second (targets: >= 60 on
-one thread, issue 17; >= 30, issue 16), each stage's share of the time, and, measured
+one thread, issue 17; >= 30, issue 16), each stage's share of the CPU time, and, measured
 in the same run, the previous implementation of every stage that was replaced: the
 detector runs with the previous stages patched in and with the current ones, round
 after round alternately (so that a change of the machine's load hits both alike), its
@@ -502,8 +502,19 @@ def _previous_extent(values):
     return float(hi - lo)
 
 
+def _previous_eager_depth_voxel_grid(depth, normalized_coordinates, leaf, min_depth=0.0,
+                                     max_depth=np.inf):
+    """The voxel grid with every voxel's representative pixel found each frame, and
+    the stage's pixel rows built from them (both are found when read now)."""
+    vg = filters.depth_voxel_grid(depth, normalized_coordinates, leaf, min_depth, max_depth)
+    rep = vg.representative
+    width = np.shape(depth)[1]
+    np.column_stack([rep // width, rep % width]).astype(np.int32)
+    return vg
+
+
 # (session, module, name, previous implementation, the stage it is timed in, what).
-# Session 3 is the third on issue 17's speed; 2 stands for the ones before.  A name
+# Session 3 is the third on issue 17's speed, 4 the fourth; 2 stands for the ones before.  A name
 # replaced in two sessions is patched with its older version when both are, so
 # "previous" is the detector before every session from --since on.
 PREVIOUS = [
@@ -534,6 +545,8 @@ PREVIOUS = [
     (3, clustering, "bin_seeds", _previous_bin_seeds, "mean_shift", "np.unique bin seeds"),
     (3, detection, "pixels_of_voxel_groups", _previous_pixels_of_voxel_groups_r3, "output",
      "group bounds counted over the pixels"),
+    (4, detection, "depth_voxel_grid", _previous_eager_depth_voxel_grid, "voxel_grid",
+     "representative pixels found every frame"),
 ]
 SESSIONS = sorted({entry[0] for entry in PREVIOUS})
 
@@ -578,6 +591,9 @@ def main() -> int:
                     help="previous = the detector before this session's replacements "
                          "and the later ones (default: before all of them)")
     args = ap.parse_args()
+    # Stages timed in the process's CPU time: on a shared machine wall time also counts
+    # the waits for a core, which land on whichever stage is running.
+    detection._Clock.clock = staticmethod(time.process_time)
     name, cam, depth = _frame()
     dets = {"previous": PointCloudDetector(), "current": PointCloudDetector()}
     with previous_stages(args.since):
@@ -621,6 +637,7 @@ def main() -> int:
     for *_, stage, what in _replaced(args.since):
         replaced.setdefault(stage, []).append(what)
     whole = {k: sum(v.values()) for k, v in totals.items()}
+    print("  stages: CPU time per frame, share of the current frame's")
     print(f"  {'stage':<12s} {'current':>9s} {'share':>7s} {'previous':>9s} {'ratio':>6s}")
     for k, v in totals["current"].items():
         old = totals["previous"][k]

@@ -590,14 +590,18 @@ def _length(v: np.ndarray) -> float:
 
 
 class _Clock:
-    """Accumulates the seconds since the previous call under each stage name."""
+    """Accumulates the seconds since the previous call under each stage name.
+    ``clock`` is wall time; a benchmark on a shared machine sets it to the process's
+    CPU time (``time.process_time``)."""
+
+    clock = staticmethod(time.perf_counter)
 
     def __init__(self, timings: dict):
         self.timings = timings
-        self.last = time.perf_counter()
+        self.last = self.clock()
 
     def __call__(self, name: str) -> None:
-        now = time.perf_counter()
+        now = self.clock()
         self.timings[name] = self.timings.get(name, 0.0) + now - self.last
         self.last = now
 
