@@ -5,9 +5,10 @@ as one numba pass that hashes integer voxel coordinates into an open-addressing 
 (no sort).  For an organised depth image :func:`depth_voxel_grid` fuses
 back-projection, the pass-through on depth and the voxel grid (keys, assignment and
 sums) into that single pass, so a 640x480 frame is never materialised as a float
-cloud; a second pass, run only when asked for, picks each voxel's representative pixel.  Outlier removal finds
-its k nearest neighbours on a uniform grid of cells, exactly (the same distances as a
-k-d tree, to the bit) and faster on the few thousand voxels it sees.
+cloud; a second pass, run only when asked for, picks each voxel's representative
+pixel.  Outlier removal finds its k nearest neighbours on a uniform grid of cells,
+exactly (the same distances as a k-d tree, to the bit) and faster on the few thousand
+voxels it sees.
 """
 from __future__ import annotations
 
@@ -39,9 +40,10 @@ class VoxelGrid:
     facing the camera.  Voxels are numbered in order of their first point.
 
     ``representative`` may be given as a function of no arguments that computes it:
-    it is then computed on first access.  The detector never reads it (only notebooks
-    and debugging do), and finding it takes a second pass over every pixel, some 40 %
-    of a depth image's voxel grid.
+    it is then computed on first access (:func:`depth_voxel_grid`'s from its own copy
+    of the depth and the grid's ``centroids`` and ``inverse`` as they are then).  The
+    detector never reads it (only notebooks and debugging do), and finding it takes a
+    second pass over every pixel, some 40 % of a depth image's voxel grid.
 
     Parameters
     ----------
