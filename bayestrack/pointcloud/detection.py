@@ -274,8 +274,8 @@ class DetectionStages:
     ``voxels`` is the :class:`~bayestrack.pointcloud.filters.VoxelGrid` (camera-frame
     centroids); ``points`` their world coordinates and ``pixels`` the representative
     pixel ``(v, u)`` of each (computed when read: the detection does not need it);
-    ``ground_plane`` / ``ceiling_plane`` world-frame planes; ``ground_inliers``, ``kept`` (after ground, height, ceiling and outlier removal)
-    masks over the voxels; ``heights`` above the fitted ground; ``ground_xy`` the
+    ``ground_plane`` / ``ceiling_plane`` world-frame planes; ``ground_inliers``,
+    ``kept`` (after ground, height, ceiling and outlier removal) masks over the voxels; ``heights`` above the fitted ground; ``ground_xy`` the
     ground projections of the kept voxels, ``clustering`` the mean-shift result on them,
     ``clusters`` the scored clusters and ``timings`` seconds per stage.
 
