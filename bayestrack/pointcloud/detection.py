@@ -275,9 +275,10 @@ class DetectionStages:
     centroids); ``points`` their world coordinates and ``pixels`` the representative
     pixel ``(v, u)`` of each (computed when read: the detection does not need it);
     ``ground_plane`` / ``ceiling_plane`` world-frame planes; ``ground_inliers``,
-    ``kept`` (after ground, height, ceiling and outlier removal) masks over the voxels; ``heights`` above the fitted ground; ``ground_xy`` the
-    ground projections of the kept voxels, ``clustering`` the mean-shift result on them,
-    ``clusters`` the scored clusters and ``timings`` seconds per stage.
+    ``kept`` (after ground, height, ceiling and outlier removal) masks over the voxels;
+    ``heights`` above the fitted ground; ``ground_xy`` the ground projections of the
+    kept voxels, ``clustering`` the mean-shift result on them, ``clusters`` the scored
+    clusters and ``timings`` seconds per stage.
 
     Parameters
     ----------
