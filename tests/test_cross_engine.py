@@ -136,11 +136,14 @@ def test_map_and_the_ensemble_describe_one_posterior(seed, tmp_path):
     likelihood's pixel-scale roughness).  Negative control: untempered, the
     ensemble's sds are under a quarter of map's (measured 0.01-0.11)."""
     from bayestrack.inference import MapAdapter
+    from bayestrack.inference.map_engine import MapConfig
     from bayestrack.models.tempering import SAMPLED_SHAPE_BIAS_PIXELS, SHAPE_BIAS_PIXELS
 
     rec = _recording(tmp_path, seed, 2, 1)
     model = SceneModel.from_spec(rec, MAP_SPEC)
-    est = next(iter(MapAdapter(model).detect(rec.frames)))
+    # the Laplace covariance widened by the ensemble's own per-person factor (map's
+    # reported one weighs each view instead)
+    est = next(iter(MapAdapter(model, MapConfig(view_pixels=None)).detect(rec.frames)))
     map_sd = np.sqrt(np.einsum("nii->ni", est.covariances))
     declared = np.sqrt(SHAPE_BIAS_PIXELS / SAMPLED_SHAPE_BIAS_PIXELS)
     assert EnsembleTrackConfig().effective_pixels == SAMPLED_SHAPE_BIAS_PIXELS

@@ -91,25 +91,28 @@ def _matched_errors(scene, estimates, covariances):
     return np.concatenate(errors), [np.concatenate(c) for c in covs]
 
 
-@pytest.mark.slow  # three realistic sequences of 4 frames, map and batch: ~30 s
+@pytest.mark.slow  # eleven short realistic sequences, map and batch: ~30 s
 def test_map_and_batch_ellipses_cover_realistic_errors():
     """Issue 13: on realistic simulations (articulated bodies, furniture) the
-    default covariances' 90 % ellipses hold about 90 % of the matched people, pooled
-    over seeds the calibration did not use (it used 0-7); the 50 % ellipses
-    over-cover (the errors are heavier-tailed than a Gaussian, see
-    :mod:`bayestrack.models.tempering`).  Negative control: the plain Laplace
-    covariance (``effective_pixels=None``) of the same estimates covers almost
-    nobody.  Measured (seeds 10-12, 60 people): 90 % ellipses 0.87, 50 % ellipses
-    0.72, mean NEES 2.8; Laplace: 0.00, 0.00 and 85000."""
+    default covariances' 50 % and 90 % ellipses hold 0.42-0.58 and 0.85-0.95 of the
+    matched people, pooled over seeds the calibration did not use (it used 0-5).
+    Negative controls on the same estimates: the plain Laplace covariance
+    (``effective_pixels=None``) covers almost nobody, and the single factor per
+    person (``view_pixels=None``, the model before) over-covers the 50 % ellipse
+    (the errors are heavier-tailed than it says, see
+    :mod:`bayestrack.models.tempering`).  Measured (seeds 10-20): in the asserts'
+    comments."""
     from bayestrack.eval import ellipse_coverage
     from bayestrack.inference.batch import BatchEngine
     from bayestrack.inference.map_engine import MapConfig, MapEngine
     from bayestrack.models import SceneModel
     from bayestrack.sim import SimulationConfig, build_scene
 
-    errors, default, laplace = [], [], []
-    frames = 4
-    for seed in (10, 11, 12):
+    errors, default, single, laplace = [], [], [], []
+    # Errors persist over a person's frames: many short sequences (10 seeds of 2
+    # frames, 50 people) pin the coverage down better than a few long ones.
+    for seed in range(10, 21):
+        frames = 4 if seed == 20 else 2
         scene = build_scene(SimulationConfig(people=5, frames=frames, size=(188, 120),
                                              rgb=False), rng=seed)
         model = SceneModel(scene.rig, backgrounds=[scene.background_measurement(i)
@@ -117,21 +120,33 @@ def test_map_and_batch_ellipses_cover_realistic_errors():
         obs = [model.observe([d.astype(float) for d in scene.render(t).depth])
                for t in range(frames)]
         # batch reports its covariances as map does; one seed runs it
-        ests = list(BatchEngine(model).fit(obs)) if seed == 12 else \
-            list(MapEngine(model).track(obs))
-        plain = MapEngine(model, MapConfig(effective_pixels=None))
-        C0 = [plain.estimate(t, o, est.state, 0, True).covariances if est.n else
-              np.zeros((0, 2, 2)) for t, (o, est) in enumerate(zip(obs, ests))]
-        e, (C, C0) = _matched_errors(scene, ests, [[est.covariances for est in ests], C0])
+        if seed == 20:
+            batch = BatchEngine(model)
+            ests, girth = list(batch.fit(obs)), batch.map_engine.girth
+        else:
+            mapper = MapEngine(model)
+            ests = list(mapper.track(obs))
+            girth = mapper.girth
+        others = []
+        for config in (MapConfig(view_pixels=None), MapConfig(effective_pixels=None)):
+            other = MapEngine(model, config)
+            other.set_girth(girth)
+            others.append([other.covariances(o, est.state)[:, :2, :2] if est.n else
+                           np.zeros((0, 2, 2)) for o, est in zip(obs, ests)])
+        e, (C, C1, C0) = _matched_errors(scene, ests,
+                                         [[est.covariances for est in ests], *others])
         errors.append(e)
         default.append(C)
+        single.append(C1)
         laplace.append(C0)
     errors = np.concatenate(errors)
     cov = ellipse_coverage(errors, np.concatenate(default))
+    old = ellipse_coverage(errors, np.concatenate(single))
     neg = ellipse_coverage(errors, np.concatenate(laplace))
-    assert cov["num_calibration_pairs"] >= 45
-    assert 0.8 <= cov["ellipse_coverage_90"] <= 0.97, cov
-    assert 0.42 <= cov["ellipse_coverage_50"] <= 0.8, cov
+    assert cov["num_calibration_pairs"] >= 100
+    assert 0.85 <= cov["ellipse_coverage_90"] <= 0.95, cov
+    assert 0.42 <= cov["ellipse_coverage_50"] <= 0.58, cov
+    assert old["ellipse_coverage_50"] > 0.58, old
     assert neg["ellipse_coverage_90"] < 0.2 and neg["mean_nees"] > 1e3, neg
 
 
@@ -149,3 +164,46 @@ def test_shape_bias_factor_is_the_covariance_widening():
     assert np.all(shape_bias_factor(pixels, None) == 1.0)
     with pytest.raises(ValueError):
         shape_bias_factor(pixels, 0.0)
+
+
+def test_border_outline_fractions():
+    """The share of a silhouette's outline on the image border: none for a person
+    inside the image, the cut side's share for one the border cuts."""
+    from bayestrack.models.tempering import border_outline_fractions
+
+    ids = np.full((20, 30), -1)
+    ids[5:10, 10:15] = 0  # inside: outline 16 pixels, none on the border
+    ids[8:13, 0:4] = 1  # cut by the left border
+    f = border_outline_fractions([ids, np.full((20, 30), -1)], 3)
+    assert f.shape == (3, 2)
+    assert f[0, 0] == 0.0
+    mine = ids == 1
+    pad = np.pad(mine, 1)
+    inner = mine & pad[:-2, 1:-1] & pad[2:, 1:-1] & pad[1:-1, :-2] & pad[1:-1, 2:]
+    outline = (mine & ~inner).sum()
+    assert np.isclose(f[1, 0], mine[:, 0].sum() / outline)
+    assert np.all(f[:, 1] == 0) and np.all(f[2] == 0)
+
+
+def test_view_covariance_weighs_each_view():
+    """Each view worth ``n_eff`` pixels: one full view of N pixels gives
+    ``(H n_eff / (tau N) + P)^-1``; a second equal view halves the information's
+    inverse; a view showing part of the person counts for less (wider), and its
+    weight never exceeds the plain Laplace one (at most 1)."""
+    from bayestrack.models.tempering import view_covariance, view_weights
+
+    H = np.array([[4.0, 1.0], [1.0, 2.0]]) * 1e7
+    P = np.eye(2) * 10.0
+    one = view_covariance(H[None, None], P[None], [[1000.0]], [[1.0]], 0.04, 0.5,
+                          exponent=6.0, damping=0.0)
+    np.testing.assert_allclose(one[0], np.linalg.inv(H * 0.04 / 500 + P), rtol=1e-9)
+    two = view_covariance(np.stack([H, H])[:, None], P[None], [[1000.0, 1000.0]],
+                          [[1.0, 1.0]], 0.04, 0.5, damping=0.0)
+    np.testing.assert_allclose(two[0], np.linalg.inv(2 * H * 0.04 / 500 + P), rtol=1e-9)
+    part = view_covariance(np.stack([H, H])[:, None], P[None], [[1000.0, 1000.0]],
+                           [[1.0, 0.8]], 0.04, 0.5, exponent=6.0, damping=0.0)
+    assert np.all(np.linalg.eigvalsh(part[0] - two[0]) > 0)
+    w = view_weights([[0.01, 1e4]], [[1.0, 1.0]], 0.04)
+    assert w[0, 0] == 1.0 and np.isclose(w[0, 1], 0.04 / 1e4)
+    with pytest.raises(ValueError):
+        view_weights([[1.0]], [[1.0]], 0.0)

@@ -36,7 +36,9 @@ from bayestrack.models.jacobian import (pixel_normal_equations, prior_normal_equ
 from bayestrack.models.observation import Observation
 from bayestrack.models.occupancy import occupancy_map
 from bayestrack.models.priors import person_prior_energy
-from bayestrack.models.tempering import SHAPE_BIAS_PIXELS, shape_bias_covariance
+from bayestrack.models.tempering import (SEEN_EXPONENT, SHAPE_BIAS_PIXELS, VIEW_PIXELS,
+                                         border_outline_fractions, shape_bias_covariance,
+                                         view_covariance)
 from bayestrack.render.pack import SceneRenderer
 
 __all__ = ["MapConfig", "MapEngine", "MapAdapter", "ScenePyramid", "FrameProblem",
@@ -133,7 +135,13 @@ class MapConfig:
     girths : tuple of float or None, optional
         Body-radius factors tried at a cold start.
     effective_pixels : float or None, optional
-        Independent pixels a person's image is worth for the reported covariance.
+        Independent pixels a person's image is worth for the reported covariance
+        (and batch's data weights); None: the plain Laplace covariance.
+    view_pixels : float or None, optional
+        Independent pixels one camera's view of a person is worth for the reported
+        covariance; None: one factor per person from ``effective_pixels`` instead.
+    seen_exponent : float, optional
+        The power of the share of a person a view shows in its weight.
     warm_start : bool, optional
         Start each frame from the previous frame's people.
     """
@@ -160,6 +168,8 @@ class MapConfig:
     heights: bool = True
     girths: tuple[float, ...] | None = (0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
     effective_pixels: float | None = SHAPE_BIAS_PIXELS
+    view_pixels: float | None = VIEW_PIXELS
+    seen_exponent: float = SEEN_EXPONENT
     warm_start: bool = True
 
     def __post_init__(self):
@@ -167,6 +177,10 @@ class MapConfig:
             raise ValueError("MapConfig.solver must be 'person' or 'dogleg'")
         if self.effective_pixels is not None and not self.effective_pixels > 0:
             raise ValueError("MapConfig.effective_pixels must be positive or None")
+        if self.view_pixels is not None and not self.view_pixels > 0:
+            raise ValueError("MapConfig.view_pixels must be positive or None")
+        if not self.seen_exponent >= 0:
+            raise ValueError("MapConfig.seen_exponent must be non-negative")
         if self.girths is not None and (not len(self.girths) or
                                         not all(g > 0 for g in self.girths)):
             raise ValueError("MapConfig.girths must be positive factors or None")
@@ -988,6 +1002,94 @@ class MapEngine:
         seen = (r.ids >= 0) & (obs.weight > 0)
         return np.bincount(r.ids[seen], minlength=len(X))[:len(X)]
 
+    def covariances(self, obs: Observation, X: np.ndarray) -> np.ndarray:
+        """Each person's reported covariance (n, d, d) at ``X`` (d = 3 with heights):
+        by default from its views (:func:`~bayestrack.models.tempering.view_covariance`
+        with ``view_pixels`` and ``seen_exponent``); with ``view_pixels`` None the
+        Laplace covariance widened by one factor per person
+        (:func:`~bayestrack.models.tempering.shape_bias_covariance`); with
+        ``effective_pixels`` None the plain Laplace covariance.
+
+        Parameters
+        ----------
+        obs : Observation
+            The frame at full resolution.
+        X : numpy.ndarray
+            The people, (n, 2) or (n, 3) with heights.
+
+        Returns
+        -------
+        numpy.ndarray
+            (n, d, d) covariances; the renderer is left at ``X``.
+        """
+        cfg, tau = self.config, self.model.observation_model.tempering
+        X = np.asarray(X, float)
+        X = X if _dims(X) == 3 else X.reshape(-1, 2)
+        d = _dims(X)
+        if cfg.effective_pixels is None or cfg.view_pixels is None:
+            cov = covariance_blocks(self._final_hessian(X, obs), cfg.dogleg.damping, d)
+            # the Hessian may have rendered elsewhere
+            return shape_bias_covariance(cov, self.person_pixels(obs, X),
+                                         cfg.effective_pixels, tau)
+        views, prior, pixels, seen = self.view_information(obs, X)
+        return view_covariance(views, prior, pixels, seen, cfg.view_pixels, tau,
+                               cfg.seen_exponent, cfg.dogleg.damping)
+
+    def view_information(self, obs: Observation, X: np.ndarray):
+        """What :func:`~bayestrack.models.tempering.view_covariance` needs at ``X``.
+
+        Parameters
+        ----------
+        obs : Observation
+            The frame at full resolution.
+        X : numpy.ndarray
+            The people, (n, 2) or (n, 3) with heights.
+
+        Returns
+        -------
+        views : numpy.ndarray
+            (cameras, n, d, d) each person's block of each camera's ``J^T J``.
+        prior : numpy.ndarray
+            (n, d, d) each person's block of the prior's.
+        pixels : numpy.ndarray
+            (n, cameras) measured pixels each person's model covers per camera.
+        seen : numpy.ndarray
+            (n, cameras) the share of the person each view shows: the share of its
+            pixels no other person hides (over all cameras) times the share of its
+            outline in that camera off the image border
+            (:func:`~bayestrack.models.tempering.border_outline_fractions`).
+            The renderer is left at ``X``.
+        """
+        m = self.model
+        X = np.asarray(X, float)
+        X = X if _dims(X) == 3 else X.reshape(-1, 2)
+        n, d = len(X), _dims(X)
+        r = self._renderer(0, obs)
+        measured = obs.weight > 0
+        alone = np.zeros(n)
+        for k in range(n):  # the pixels each person would cover were it on its own
+            r.set_people(X[k:k + 1])
+            alone[k] = np.count_nonzero((r.ids == 0) & measured)
+        show(r, X)
+        offsets = m.pack.offsets
+        cams = len(offsets) - 1
+        views = np.zeros((cams, n, d, d))
+        pixels = np.zeros((n, cams))
+        blocks = np.arange(d)[None, :] + d * np.arange(n)[:, None]
+        for c in range(cams):
+            w = np.zeros_like(r.weight)
+            w[offsets[c]:offsets[c + 1]] = r.weight[offsets[c]:offsets[c + 1]]
+            H, _ = pixel_normal_equations(r, heights=d == 3, weight=w)
+            views[c] = H[blocks[:, :, None], blocks[:, None, :]]
+            ids = r.ids[offsets[c]:offsets[c + 1]]
+            hit = (ids >= 0) & measured[offsets[c]:offsets[c + 1]]
+            pixels[:, c] = np.bincount(ids[hit], minlength=n)[:n]
+        P = prior_normal_equations(m, X)[0]
+        prior = P[blocks[:, :, None], blocks[:, None, :]]
+        unhidden = np.minimum(1.0, pixels.sum(axis=1) / np.maximum(alone, 1.0))
+        seen = unhidden[:, None] * (1.0 - border_outline_fractions(m.pack.split(r.ids), n))
+        return views, prior, pixels, seen
+
     def estimate(self, index: int, obs: Observation, X: np.ndarray, iterations: int = 0,
                  converged: bool = True) -> FrameEstimate:
         """The :class:`FrameEstimate` of the configuration ``X`` (n, 2), or (n, 3) with
@@ -1024,11 +1126,7 @@ class MapEngine:
             return FrameEstimate.empty(index, cost=0.0, terms=terms, iterations=iterations,
                                        converged=converged)
         d = _dims(X)
-        cov = covariance_blocks(self._final_hessian(X, obs), self.config.dogleg.damping, d)
-        # the Hessian may have rendered elsewhere
-        pixels = self.person_pixels(obs, X)
-        cov = shape_bias_covariance(cov, pixels, self.config.effective_pixels,
-                                    m.observation_model.tempering)
+        cov = self.covariances(obs, X)
         gains = self._removal_gains(X, obs)
         scores = 1.0 / (1.0 + np.exp(-np.clip(gains, -50, 50)))
         heights = X[:, 2] if d == 3 else None

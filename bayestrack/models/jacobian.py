@@ -124,7 +124,8 @@ def _stamp(renderer: SceneRenderer) -> tuple[np.ndarray, int]:
 
 
 def pixel_normal_equations(renderer: SceneRenderer, edge_scale: float = 1.0,
-                           heights: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                           heights: bool = False, weight: np.ndarray | None = None
+                           ) -> tuple[np.ndarray, np.ndarray]:
     """``J^T J`` (2n, 2n) and ``J^T r`` (2n) of the pixel residuals of the renderer's
     committed configuration, over its active slots in slot order; ``edge_scale``
     scales the silhouette terms of ``J^T J`` (see
@@ -139,6 +140,9 @@ def pixel_normal_equations(renderer: SceneRenderer, edge_scale: float = 1.0,
         Scale of the silhouette terms of ``J^T J``.
     heights : bool, optional
         Include each person's height as a third column.
+    weight : numpy.ndarray, optional
+        Flat (P,) pixel weights to use instead of the renderer's (zeros leave pixels
+        out: e.g. one camera's equations).
 
     Returns
     -------
@@ -151,7 +155,10 @@ def pixel_normal_equations(renderer: SceneRenderer, edge_scale: float = 1.0,
     d = 3 if heights else 2
     JtJ = np.zeros((d * m, d * m))
     Jtr = np.zeros(d * m)
-    gradient.normal_equations(*_kernel_args(renderer), float(edge_scale), *_stamp(renderer),
+    args = _kernel_args(renderer)
+    if weight is not None:
+        args = args[:10] + (np.ascontiguousarray(weight, dtype=np.float64),) + args[11:]
+    gradient.normal_equations(*args, float(edge_scale), *_stamp(renderer),
                               JtJ, Jtr, *_height_args(renderer, heights))
     cols = _active_columns(renderer, d)
     return JtJ[np.ix_(cols, cols)], Jtr[cols]

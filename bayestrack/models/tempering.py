@@ -50,7 +50,65 @@ simulation (5 people, 3 cameras; 188 x 120, seeds 0-5, 119 matched people: 50 %
 ellipses cover 0.64, 90 % ellipses 0.87; 376 x 240, seeds 6-7, 30 people: 0.67 and
 0.87, where a tau fixed at 188 x 120 covers 0.23 and 0.47) it is 0.03.  The errors
 are heavier-tailed than a Gaussian (their 90 % radius is 3.5 times the median, a
-Gaussian's 1.8), so calibrating the 90 % ellipse over-covers the 50 % one.
+Gaussian's 1.8), so calibrating the 90 % ellipse over-covers the 50 % one; map
+reports the covariance of the next section instead (``MapConfig(view_pixels=None)``
+gives this one).
+
+Per view.  Why the tail: it is the people's, not the frames'.  On realistic
+simulation (seeds 0-59, 4 frames, 1198 matched people, 300 distinct; map's
+estimates, ``benchmarks/bench_coverage.py``) the log of the normalised error squared
+(NEES) varies 2.7 against a chi-square's 1.6, and 1.6 of it is between people: some
+people's errors are large frame after frame and their covariances do not say so.
+Those are the people a view shows only in part: one whose head only one camera's
+image holds (12 % of them) errs by 4.9 cm (median) against 1.3 cm for one all three
+cameras show whole, while its single-factor sd is 3.4 against 2.5 cm (50 % and 90 %
+coverage 0.25 and 0.64 for them, 0.84 and 0.96 for the others); the share of a
+person's outline on an image border predicts its NEES (Spearman 0.45, per person),
+and after that the share of it other people hide (-0.20).  The single factor's
+ellipses also point the wrong way: elongated 1.9 : 1 in sd, where the errors are
+about round (2.1 and 2.4 cm along the minor and major axes).  Neither what the
+residual says nor a floor helps: the reduced chi-square of the depth residual over
+the silhouette correlates *negatively* with the error (-0.2 to -0.3; the classic
+sandwich, the covariance times it, covers 0.53 and 0.77 on held-out seeds 6-11), an
+additive isotropic floor fits to zero, and a scale for people near the area's edge
+or seen by fewer cameras leaves 0.52-0.62 and 0.73-0.84.
+
+The model that follows: a body departs from the cylinder differently seen from each
+side, so each camera's view carries its own shape bias, shared by that view's
+``N_c`` pixels and roughly independent of the other views'.  Each view is then worth
+``n_eff`` pixels and views add: with ``H_c`` the person's block of camera ``c``'s
+Gauss-Newton ``J^T J`` (of the likelihood tempered by tau) and ``P`` the prior's,
+
+    C = (sum_c w_c H_c + P)^-1,   w_c = s_c^b / max(1, tau N_c / n_eff),
+
+where the old factor made the whole image one bias, the information of ``n_eff``
+pixels averaged over the views: a person two views pin got the average view's width
+in every direction, one only one view constrains in some direction the same.  A view
+that shows a part of the person fits the cylinder to that part, and is worth less:
+``s_c`` is the share of the person it shows, the share of its outline in that image
+off the image border times the share of its pixels no other person hides (over all
+cameras), and the power ``b`` is empirical.  :func:`view_covariance` computes it,
+:func:`border_outline_fractions` the border shares, and
+:meth:`MapEngine.view_information <bayestrack.inference.map_engine.MapEngine.view_information>`
+gathers the rest.  Fitted on seeds 0-5 (120 people; the worst of the two coverages'
+distances to 0.5 and 0.9, each over its band's half-width, minimised): the optimum
+is flat in ``b`` over 5-9 (coverages 0.53-0.55 and 0.88); ``b`` = 6
+(:data:`SEEN_EXPONENT`) with its ``n_eff`` 0.037 (:data:`VIEW_PIXELS`).  Held out
+(map, 188 x 120, 4 frames a seed; 50 % / 90 % coverage, mean NEES):
+
+    seeds       people  per view            single factor       Laplace
+    0-5 (fit)   120     0.53 / 0.88, 2.3    0.78 / 0.94, 1.2    0.00 / 0.00, 4e4
+    6-11        120     0.59 / 0.88, 2.2    0.74 / 0.91, 1.6    0.00 / 0.00, 5e4
+    12-17       120     0.59 / 0.86, 2.2    0.82 / 0.93, 1.1    0.00 / 0.00, 4e4
+    18-29       238     0.52 / 0.89, 2.3    0.79 / 0.92, 1.4    0.00 / 0.00, 5e4
+    30-59       600     0.56 / 0.87, 2.3    0.72 / 0.92, 1.4    0.00 / 0.00, 5e4
+
+(at ``b`` = 7.5, the seeds 0-5 optimum, with ``n_eff`` 0.043: 0.57-0.59 and
+0.84-0.87 on seeds 6-17).  Six seeds are 30 people whose errors persist over their
+frames, so one set's coverage moves by about 0.05-0.09 from sampling alone; pooled,
+the model is within both bands (0.56 and 0.87 on the 600 people of seeds 30-59).
+The tail is not all gone: the 50 % ellipse still over-covers by about 0.05 when the
+90 % one is right (people partly hidden by others are the rest of it).
 
 Sampled, not approximated.  A sampler that draws from the posterior tempered by the
 same factor (the ensemble engine) does not see the Laplace approximation's width.
@@ -74,7 +132,9 @@ import numpy as np
 
 __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
            "nees_tempering", "shape_bias_factor", "shape_bias_covariance",
-           "SHAPE_BIAS_PIXELS", "SAMPLED_SHAPE_BIAS_PIXELS"]
+           "border_outline_fractions", "view_weights", "view_covariance",
+           "SHAPE_BIAS_PIXELS", "SAMPLED_SHAPE_BIAS_PIXELS", "VIEW_PIXELS",
+           "SEEN_EXPONENT"]
 
 #: ``n_eff`` of :func:`shape_bias_covariance` calibrated on realistic simulation
 #: (module notes).
@@ -84,6 +144,13 @@ SHAPE_BIAS_PIXELS = 0.03
 #: engine), calibrated on the sampled posterior's own coverage on realistic
 #: simulation (module notes: "Sampled, not approximated").
 SAMPLED_SHAPE_BIAS_PIXELS = 0.1
+
+#: ``n_eff`` of one camera's view of a person in :func:`view_covariance`, calibrated
+#: on realistic simulation (module notes: "Per view").
+VIEW_PIXELS = 0.037
+
+#: The power of the seen share of a person in :func:`view_weights` (module notes).
+SEEN_EXPONENT = 6.0
 
 
 def residual_correlation(residuals, masks) -> tuple[float, float]:
@@ -254,3 +321,106 @@ def shape_bias_covariance(covariances: np.ndarray, pixels: np.ndarray,
         return C
     factor = shape_bias_factor(pixels, effective_pixels, tempering)
     return C * factor.reshape(-1, *([1] * (C.ndim - 1)))
+
+
+def border_outline_fractions(id_images, n: int) -> np.ndarray:
+    """The share of each person's outline that lies on the image border, per camera.
+
+    A pixel of person ``k`` is on its outline when one of its four neighbours is not
+    ``k`` or lies outside the image; of those, the ones in the image's outermost rows
+    and columns are where the image, not the person, ends the silhouette.
+
+    Parameters
+    ----------
+    id_images : sequence of np.ndarray
+        Per camera the (H, W) image of the person drawn at each pixel (-1: nobody).
+    n : int
+        Number of people (ids ``0 .. n-1``).
+
+    Returns
+    -------
+    np.ndarray
+        (n, cameras) fractions in [0, 1]; 0 where a camera does not see the person.
+    """
+    out = np.zeros((n, len(id_images)))
+    for c, ids in enumerate(id_images):
+        ids = np.asarray(ids)
+        pad = np.pad(ids, 1, constant_values=-2)
+        edge = np.zeros(ids.shape, bool)
+        H, W = ids.shape
+        for dv, du in ((0, 1), (2, 1), (1, 0), (1, 2)):
+            edge |= pad[dv:dv + H, du:du + W] != ids
+        ring = np.zeros(ids.shape, bool)
+        ring[0] = ring[-1] = ring[:, 0] = ring[:, -1] = True
+        mine = edge & (ids >= 0)
+        outline = np.bincount(ids[mine], minlength=n)[:n]
+        border = np.bincount(ids[mine & ring], minlength=n)[:n]
+        out[:, c] = np.where(outline > 0, border / np.maximum(outline, 1), 0.0)
+    return out
+
+
+def view_weights(pixels, seen, effective_pixels: float = VIEW_PIXELS,
+                 tempering: float = 1.0, exponent: float = SEEN_EXPONENT) -> np.ndarray:
+    """How much of each camera's information on each person the reported covariance
+    keeps: ``seen^exponent / max(1, tau N / n_eff)`` (module notes, "Per view").
+
+    Parameters
+    ----------
+    pixels : array_like
+        (n, cameras) measured pixels ``N`` each person's model covers in each camera.
+    seen : array_like
+        (n, cameras) the share of the person the view shows, in [0, 1].
+    effective_pixels : float
+        ``n_eff`` of one view.
+    tempering : float
+        The likelihood's tempering tau.
+    exponent : float
+        The power of ``seen``.
+
+    Returns
+    -------
+    np.ndarray
+        (n, cameras) weights in [0, 1].
+    """
+    if not effective_pixels > 0:
+        raise ValueError("effective_pixels must be positive")
+    pixels = np.asarray(pixels, float)
+    seen = np.clip(np.asarray(seen, float), 0.0, 1.0)
+    return seen ** exponent / np.maximum(1.0, tempering * pixels / effective_pixels)
+
+
+def view_covariance(view_hessians, prior_hessians, pixels, seen,
+                    effective_pixels: float = VIEW_PIXELS, tempering: float = 1.0,
+                    exponent: float = SEEN_EXPONENT, damping: float = 1e-6) -> np.ndarray:
+    """Each person's covariance from its views, each worth ``n_eff`` pixels at most
+    and less the less of the person it shows (module notes, "Per view").
+
+    Parameters
+    ----------
+    view_hessians : array_like
+        (cameras, n, d, d) each person's block of the Gauss-Newton ``J^T J`` of each
+        camera's pixels (of the likelihood tempered by ``tempering``).
+    prior_hessians : array_like
+        (n, d, d) each person's block of the prior's.
+    pixels, seen : array_like
+        (n, cameras), as :func:`view_weights` takes them.
+    effective_pixels, tempering, exponent : float
+        As :func:`view_weights` takes them.
+    damping : float
+        Relative damping of the inverse, as
+        :func:`~bayestrack.inference.dogleg.solve_normal`'s.
+
+    Returns
+    -------
+    np.ndarray
+        (n, d, d) covariances.
+    """
+    Hv = np.asarray(view_hessians, float)
+    P = np.asarray(prior_hessians, float)
+    w = view_weights(pixels, seen, effective_pixels, tempering, exponent)
+    info = np.einsum("nc,cnij->nij", w, Hv) + P
+    d = info.shape[-1]
+    diag = np.abs(np.einsum("nii->n", info)) / max(d, 1)
+    lam = damping * np.maximum(diag, 1e-12) + 1e-12
+    cov = np.linalg.inv(info + lam[:, None, None] * np.eye(d))
+    return 0.5 * (cov + np.swapaxes(cov, 1, 2))
