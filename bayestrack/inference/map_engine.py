@@ -95,10 +95,15 @@ class MapConfig:
     factor is 0.6-0.8 for adults and children alike, and the model's radius cost map
     MOTP 0.038 against 0.023 m with a 0.15 m one (seeds 0-3, 4 people, 20 frames),
     while on ``--ideal`` data (the model's own cylinders) the fit picks 1.
-    Reported covariances are the Laplace ones widened for the person model's shape
-    bias, each person's image worth ``effective_pixels`` independent pixels
-    (:func:`~bayestrack.models.tempering.shape_bias_covariance`; None: the plain
-    Laplace covariance, 10^5 times too narrow on realistic data).
+    Reported covariances account for the person model's shape bias: each camera's
+    view of a person is worth ``view_pixels`` independent pixels, less the less of
+    the person it shows (``seen_exponent``;
+    :func:`~bayestrack.models.tempering.view_covariance`, :meth:`MapEngine.covariances`);
+    ``view_pixels=None`` widens the Laplace covariance by one factor per person
+    instead, each person's image worth ``effective_pixels`` pixels
+    (:func:`~bayestrack.models.tempering.shape_bias_covariance`, whose 50 % ellipses
+    over-cover), and ``effective_pixels=None`` reports the plain Laplace covariance,
+    10^5 times too narrow on realistic data.
     With ``warm_start`` (the default) :meth:`MapEngine.track` starts each frame from
     the previous frame's people; without, every frame starts cold, on its own, so
     that the frames of a long recording can be split among Dask workers
