@@ -100,8 +100,10 @@ def test_map_and_batch_ellipses_cover_realistic_errors():
     (``effective_pixels=None``) covers almost nobody, and the single factor per
     person (``view_pixels=None``, the model before) over-covers the 50 % ellipse
     (the errors are heavier-tailed than it says, see
-    :mod:`bayestrack.models.tempering`).  Measured (seeds 10-20): in the asserts'
-    comments."""
+    :mod:`bayestrack.models.tempering`).  Measured (seeds 10-20, 120 people): 50 %
+    ellipses 0.57, 90 % 0.90, mean NEES 1.7; single factor 0.79, 0.93 and 1.2;
+    Laplace 0.00, 0.00 and 34000.  Held out over more seeds
+    (``benchmarks/bench_coverage.py``): 0.52-0.59 and 0.86-0.89."""
     from bayestrack.eval import ellipse_coverage
     from bayestrack.inference.batch import BatchEngine
     from bayestrack.inference.map_engine import MapConfig, MapEngine

@@ -37,8 +37,15 @@ factor for the frame's mean person (:meth:`BatchEngine.data_weights`, about 2e-5
 frame the balance of data and priors is map's (weighing the likelihood alone let the
 height prior overrule the data).  One weight per frame keeps the objective a sum
 over frames, which every accepted step lowers; the reported covariances are the
-Laplace ones of this objective, per track: each frame's information (map's
-covariance, widened per person) plus the temporal prior's curvature.
+Laplace ones of this objective, per track: each frame's information (map's reported
+covariance, :meth:`MapEngine.covariances
+<bayestrack.inference.map_engine.MapEngine.covariances>`) plus the temporal prior's
+curvature.  That treats the frames' errors as independent, which a person's shape
+bias is not (it persists over the track's frames, :mod:`bayestrack.models.tempering`):
+on realistic simulation (5 people, 4 frames, seeds 0-17,
+``benchmarks/bench_coverage.py --batch``) the smoothed ellipses cover 0.48-0.50
+(50 %) and 0.78-0.88 (90 %), map's per-frame ones at batch's estimates 0.56-0.60 and
+0.89-0.91.
 
 Each track's stature is tied over its frames too (``BatchConfig.stature_sd``, a
 random walk of 1 cm per frame by default): a person's height barely changes, and a

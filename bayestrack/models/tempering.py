@@ -124,7 +124,11 @@ sampled posterior's own coverage instead, ``n_eff`` is 0.1
 chosen, and 0.93 and 0.93 on held-out seeds 6-11 and 12-17 (mean NEES 1.5 on the
 latter), 50 % ellipses 0.77-0.87.  On the model's own family (cylinder people), where
 the likelihood is smooth and the two widths agree, the sampled sds are then about
-``sqrt(0.03 / 0.1)`` = 0.55 of map's.
+``sqrt(0.03 / 0.1)`` = 0.55 of map's single-factor ones.  The sampler tempers each
+person's likelihood by one factor (:func:`shape_bias_factor`); weighing each view as
+map's covariance does (previous section) would need each camera's pixels tempered per
+person in its likelihood, which it does not do, so its 50 % ellipses still
+over-cover.
 """
 from __future__ import annotations
 
