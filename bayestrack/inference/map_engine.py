@@ -36,9 +36,9 @@ from bayestrack.models.jacobian import (pixel_normal_equations, prior_normal_equ
 from bayestrack.models.observation import Observation
 from bayestrack.models.occupancy import occupancy_map
 from bayestrack.models.priors import person_prior_energy
-from bayestrack.models.tempering import (SEEN_EXPONENT, SHAPE_BIAS_PIXELS, VIEW_PIXELS,
-                                         border_outline_fractions, shape_bias_covariance,
-                                         view_covariance)
+from bayestrack.models.tempering import (SEEN_EXPONENT, SHAPE_BIAS_PIXELS, VIEW_FOCAL,
+                                         VIEW_PIXELS, border_outline_fractions,
+                                         shape_bias_covariance, view_covariance)
 from bayestrack.render.pack import SceneRenderer
 
 __all__ = ["MapConfig", "MapEngine", "MapAdapter", "ScenePyramid", "FrameProblem",
@@ -144,7 +144,8 @@ class MapConfig:
         (and batch's data weights); None: the plain Laplace covariance.
     view_pixels : float or None, optional
         Independent pixels one camera's view of a person is worth for the reported
-        covariance; None: one factor per person from ``effective_pixels`` instead.
+        covariance at a focal length of ``VIEW_FOCAL`` pixels (inversely proportional
+        to it); None: one factor per person from ``effective_pixels`` instead.
     seen_exponent : float, optional
         The power of the share of a person a view shows in its weight.
     warm_start : bool, optional
@@ -1037,8 +1038,10 @@ class MapEngine:
             return shape_bias_covariance(cov, self.person_pixels(obs, X),
                                          cfg.effective_pixels, tau)
         views, prior, pixels, seen = self.view_information(obs, X)
-        return view_covariance(views, prior, pixels, seen, cfg.view_pixels, tau,
-                               cfg.seen_exponent, cfg.dogleg.damping)
+        # a silhouette edge's information per pixel grows with the focal length
+        focal = np.array([cam.K[0, 0] for cam in self.model.rig.cameras])
+        return view_covariance(views, prior, pixels, seen, cfg.view_pixels * VIEW_FOCAL / focal,
+                               tau, cfg.seen_exponent, cfg.dogleg.damping)
 
     def view_information(self, obs: Observation, X: np.ndarray):
         """What :func:`~bayestrack.models.tempering.view_covariance` needs at ``X``.

@@ -81,6 +81,8 @@ Gauss-Newton ``J^T J`` (of the likelihood tempered by tau) and ``P`` the prior's
 
     C = (sum_c w_c H_c + P)^-1,   w_c = s_c^b / max(1, tau N_c / n_eff),
 
+(``n_eff`` at the calibration's focal length, see "Image size" below)
+
 where the old factor made the whole image one bias, the information of ``n_eff``
 pixels averaged over the views: a person two views pin got the average view's width
 in every direction, one only one view constrains in some direction the same.  A view
@@ -104,7 +106,25 @@ is flat in ``b`` over 5-9 (coverages 0.53-0.55 and 0.88); ``b`` = 6
     30-59       600     0.56 / 0.87, 2.3    0.72 / 0.92, 1.4    0.00 / 0.00, 5e4
 
 (at ``b`` = 7.5, the seeds 0-5 optimum, with ``n_eff`` 0.043: 0.57-0.59 and
-0.84-0.87 on seeds 6-17).  Six seeds are 30 people whose errors persist over their
+0.84-0.87 on seeds 6-17).
+
+Image size.  A pixel inside a silhouette tells the depth whatever the resolution,
+but a pixel on its edge tells the edge's place to within a pixel's footprint, so the
+edge terms of ``H_c / N_c`` grow with the focal length ``f``: with one ``n_eff`` the
+ellipses of 376 x 240 images (``f`` 250 px) covered 0.37-0.39 and 0.67-0.72 (seeds
+6-17).  A view is therefore worth ``n_eff * VIEW_FOCAL / f`` pixels, ``VIEW_FOCAL``
+= 125 px the focal length of the 188 x 120 calibration (:data:`VIEW_FOCAL`; not
+fitted, the ratio of the two focal lengths).  At 376 x 240, 4 frames a seed, per
+view and single factor, 50 % / 90 % and mean NEES:
+
+    seeds       people  per view            single factor
+    6-11        120     0.53 / 0.81, 2.6    0.53 / 0.81, 3.6
+    12-17       120     0.62 / 0.87, 3.1    0.68 / 0.87, 2.8
+    18-23       120     0.62 / 0.94, 1.8    0.70 / 0.89, 1.7
+
+better than the single factor on the 50 % ellipse but not within both bands at this
+size: the interior pixels' share of the information does not grow with ``f``, so
+one power of it is a coarse correction.  Six seeds are 30 people whose errors persist over their
 frames, so one set's coverage moves by about 0.05-0.09 from sampling alone; pooled,
 the model is within both bands (0.56 and 0.87 on the 600 people of seeds 30-59).
 The tail is not all gone: the 50 % ellipse still over-covers by about 0.05 when the
@@ -138,7 +158,7 @@ __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
            "nees_tempering", "shape_bias_factor", "shape_bias_covariance",
            "border_outline_fractions", "view_weights", "view_covariance",
            "SHAPE_BIAS_PIXELS", "SAMPLED_SHAPE_BIAS_PIXELS", "VIEW_PIXELS",
-           "SEEN_EXPONENT"]
+           "SEEN_EXPONENT", "VIEW_FOCAL"]
 
 #: ``n_eff`` of :func:`shape_bias_covariance` calibrated on realistic simulation
 #: (module notes).
@@ -155,6 +175,11 @@ VIEW_PIXELS = 0.037
 
 #: The power of the seen share of a person in :func:`view_weights` (module notes).
 SEEN_EXPONENT = 6.0
+
+#: The focal length (pixels) at which a view is worth :data:`VIEW_PIXELS`; at focal
+#: length ``f`` it is worth ``VIEW_PIXELS * VIEW_FOCAL / f`` (module notes): the
+#: focal length of the 188 x 120 simulations the constants were calibrated on.
+VIEW_FOCAL = 125.0
 
 
 def residual_correlation(residuals, masks) -> tuple[float, float]:
@@ -363,7 +388,7 @@ def border_outline_fractions(id_images, n: int) -> np.ndarray:
     return out
 
 
-def view_weights(pixels, seen, effective_pixels: float = VIEW_PIXELS,
+def view_weights(pixels, seen, effective_pixels=VIEW_PIXELS,
                  tempering: float = 1.0, exponent: float = SEEN_EXPONENT) -> np.ndarray:
     """How much of each camera's information on each person the reported covariance
     keeps: ``seen^exponent / max(1, tau N / n_eff)`` (module notes, "Per view").
@@ -374,8 +399,8 @@ def view_weights(pixels, seen, effective_pixels: float = VIEW_PIXELS,
         (n, cameras) measured pixels ``N`` each person's model covers in each camera.
     seen : array_like
         (n, cameras) the share of the person the view shows, in [0, 1].
-    effective_pixels : float
-        ``n_eff`` of one view.
+    effective_pixels : float or array_like
+        ``n_eff`` of one view, or (cameras,) one per camera.
     tempering : float
         The likelihood's tempering tau.
     exponent : float
@@ -386,7 +411,8 @@ def view_weights(pixels, seen, effective_pixels: float = VIEW_PIXELS,
     np.ndarray
         (n, cameras) weights in [0, 1].
     """
-    if not effective_pixels > 0:
+    effective_pixels = np.asarray(effective_pixels, float)
+    if not np.all(effective_pixels > 0):
         raise ValueError("effective_pixels must be positive")
     pixels = np.asarray(pixels, float)
     seen = np.clip(np.asarray(seen, float), 0.0, 1.0)
@@ -394,7 +420,7 @@ def view_weights(pixels, seen, effective_pixels: float = VIEW_PIXELS,
 
 
 def view_covariance(view_hessians, prior_hessians, pixels, seen,
-                    effective_pixels: float = VIEW_PIXELS, tempering: float = 1.0,
+                    effective_pixels=VIEW_PIXELS, tempering: float = 1.0,
                     exponent: float = SEEN_EXPONENT, damping: float = 1e-6) -> np.ndarray:
     """Each person's covariance from its views, each worth ``n_eff`` pixels at most
     and less the less of the person it shows (module notes, "Per view").
@@ -408,7 +434,9 @@ def view_covariance(view_hessians, prior_hessians, pixels, seen,
         (n, d, d) each person's block of the prior's.
     pixels, seen : array_like
         (n, cameras), as :func:`view_weights` takes them.
-    effective_pixels, tempering, exponent : float
+    effective_pixels : float or array_like
+        As :func:`view_weights` takes it.
+    tempering, exponent : float
         As :func:`view_weights` takes them.
     damping : float
         Relative damping of the inverse, as
