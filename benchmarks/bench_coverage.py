@@ -8,8 +8,9 @@ within 0.5 m) and its error priced by the covariance each model reports at the s
 estimate:
 
 - **views** (the default, :func:`bayestrack.models.tempering.view_covariance`): each
-  camera's view of a person worth ``VIEW_PIXELS`` pixels, less the less of the
-  person it shows;
+  camera's view of a person worth ``VIEW_PIXELS`` pixels (at a focal length of
+  ``VIEW_FOCAL``, inversely proportional to it), less the less of the person it
+  shows;
 - **single** (``MapConfig(view_pixels=None)``): the Laplace covariance widened by
   one factor per person (:func:`~bayestrack.models.tempering.shape_bias_covariance`,
   the model before);

@@ -59,19 +59,20 @@ simulation (seeds 0-59, 4 frames, 1198 matched people, 300 distinct; map's
 estimates, ``benchmarks/bench_coverage.py``) the log of the normalised error squared
 (NEES) varies 2.7 against a chi-square's 1.6, and 1.6 of it is between people: some
 people's errors are large frame after frame and their covariances do not say so.
-Those are the people a view shows only in part: one whose head only one camera's
-image holds (12 % of them) errs by 4.9 cm (median) against 1.3 cm for one all three
-cameras show whole, while its single-factor sd is 3.4 against 2.5 cm (50 % and 90 %
-coverage 0.25 and 0.64 for them, 0.84 and 0.96 for the others); the share of a
-person's outline on an image border predicts its NEES (Spearman 0.45, per person),
-and after that the share of it other people hide (-0.20).  The single factor's
+Those are the people a view shows only in part.  On seeds 0-29 (6 frames, 898
+people) one whose head only one camera's image holds (11 % of them) errs by 4.9 cm
+(median) against 1.3 cm for one whose head all three hold, while its single-factor
+sd is 3.4 against 2.5 cm (50 % and 90 % coverage 0.25 and 0.64 for them, 0.84 and
+0.96 for the others); on seeds 0-59 the share of a person's pixels on an image
+border predicts its NEES (Spearman 0.45, per person), and once views are weighed
+(below) the share of it other people hide does (-0.20).  The single factor's
 ellipses also point the wrong way: elongated 1.9 : 1 in sd, where the errors are
 about round (2.1 and 2.4 cm along the minor and major axes).  Neither what the
 residual says nor a floor helps: the reduced chi-square of the depth residual over
 the silhouette correlates *negatively* with the error (-0.2 to -0.3; the classic
 sandwich, the covariance times it, covers 0.53 and 0.77 on held-out seeds 6-11), an
-additive isotropic floor fits to zero, and a scale for people near the area's edge
-or seen by fewer cameras leaves 0.52-0.62 and 0.73-0.84.
+additive isotropic floor fits to zero, and even a scale from the truth's count of
+cameras that hold the head leaves 0.43-0.62 and 0.73-0.84 on held-out seeds.
 
 The model that follows: a body departs from the cylinder differently seen from each
 side, so each camera's view carries its own shape bias, shared by that view's
@@ -106,7 +107,11 @@ is flat in ``b`` over 5-9 (coverages 0.53-0.55 and 0.88); ``b`` = 6
     30-59       600     0.56 / 0.87, 2.3    0.72 / 0.92, 1.4    0.00 / 0.00, 5e4
 
 (at ``b`` = 7.5, the seeds 0-5 optimum, with ``n_eff`` 0.043: 0.57-0.59 and
-0.84-0.87 on seeds 6-17).
+0.84-0.87 on seeds 6-17).  Six seeds are 30 people whose errors persist over their
+frames, so one set's coverage moves by about 0.05-0.09 from sampling alone; pooled,
+the model is within both bands (0.56 and 0.87 on the 600 people of seeds 30-59).
+The tail is not all gone: the 50 % ellipse still over-covers by about 0.05 when the
+90 % one is right (people partly hidden by others are the rest of it).
 
 Image size.  A pixel inside a silhouette tells the depth whatever the resolution,
 but a pixel on its edge tells the edge's place to within a pixel's footprint, so the
@@ -124,11 +129,7 @@ view and single factor, 50 % / 90 % and mean NEES:
 
 better than the single factor on the 50 % ellipse but not within both bands at this
 size: the interior pixels' share of the information does not grow with ``f``, so
-one power of it is a coarse correction.  Six seeds are 30 people whose errors persist over their
-frames, so one set's coverage moves by about 0.05-0.09 from sampling alone; pooled,
-the model is within both bands (0.56 and 0.87 on the 600 people of seeds 30-59).
-The tail is not all gone: the 50 % ellipse still over-covers by about 0.05 when the
-90 % one is right (people partly hidden by others are the rest of it).
+one power of it is a coarse correction.
 
 Sampled, not approximated.  A sampler that draws from the posterior tempered by the
 same factor (the ensemble engine) does not see the Laplace approximation's width.
@@ -146,7 +147,7 @@ latter), 50 % ellipses 0.77-0.87.  On the model's own family (cylinder people), 
 the likelihood is smooth and the two widths agree, the sampled sds are then about
 ``sqrt(0.03 / 0.1)`` = 0.55 of map's single-factor ones.  The sampler tempers each
 person's likelihood by one factor (:func:`shape_bias_factor`); weighing each view as
-map's covariance does (previous section) would need each camera's pixels tempered per
+map's covariance does ("Per view") would need each camera's pixels tempered per
 person in its likelihood, which it does not do, so its 50 % ellipses still
 over-cover.
 """
