@@ -216,12 +216,12 @@ def test_temporal_tether_pulls_as_its_weight_says(seed):
     assert np.linalg.norm(moved(np.zeros(1))) < 1e-3  # negative control: no tether
 
 
-def test_batch_covariance_is_the_smoothed_one():
-    """Batch reports the Laplace covariance of its own objective: each frame's
-    information (map's covariance, widened for shape bias like the weight on the
-    frame's data) plus the temporal prior's.  With a temporal prior too weak to
-    matter it is map's; at the default it is narrower, most in the middle of a
-    track (two neighbours) and least at its ends."""
+def test_batch_covariance_is_maps_at_its_estimates():
+    """Batch reports map's covariance at its own estimates, whatever the temporal
+    prior: a person's error is mostly shape bias that persists over the track's
+    frames, so the frames do not add up to a narrower ellipse (see the module notes:
+    the temporal prior's Laplace covariance covered 0.78-0.88 at 90 %).  The positions
+    do depend on the prior (negative control: a stiff prior moves them)."""
     from bayestrack.inference.batch import BatchConfig
     from bayestrack.inference.map_engine import MapEngine
 
@@ -233,15 +233,14 @@ def test_batch_covariance_is_the_smoothed_one():
     def map_covariances(result):  # map's own at batch's positions
         return [engine.estimate(-1, o, e.state).covariances for o, e in zip(obs, result)]
 
-    weak = BatchEngine(model, BatchConfig(acceleration=1e4)).fit(obs, 3, initial=per_frame)
-    for e, c in zip(weak.estimates, map_covariances(weak.estimates)):
-        assert np.allclose(e.covariances, c, rtol=1e-3)
-    result = BatchEngine(model).fit(obs, 3, initial=per_frame)
-    # the variance ratios, batch over map, per frame and person
-    ratio = np.array([np.trace(e.covariances, axis1=1, axis2=2) / np.trace(c, axis1=1, axis2=2)
-                      for e, c in zip(result.estimates, map_covariances(result.estimates))])
-    assert np.all(ratio < 0.99)
-    assert np.all(ratio[2] < ratio[0]) and np.all(ratio[2] < ratio[-1])
+    runs = [BatchEngine(model, BatchConfig(acceleration=a)).fit(obs, 3, initial=per_frame)
+            for a in (1e4, BatchConfig().acceleration)]
+    for run in runs:
+        for e, c in zip(run.estimates, map_covariances(run.estimates)):
+            assert np.allclose(e.covariances, c, rtol=1e-3)
+    moved = max(np.abs(a.positions - b.positions).max()
+                for a, b in zip(*(r.estimates for r in runs)))
+    assert moved > 1e-3
 
 
 # -- batch against per-frame MAP on realistic simulations (issue 14.5) ------------------

@@ -36,16 +36,17 @@ factor for the frame's mean person (:meth:`BatchEngine.data_weights`, about 2e-5
 2-3 cm.  The whole frame's energy is weighed, priors included, so that within a
 frame the balance of data and priors is map's (weighing the likelihood alone let the
 height prior overrule the data).  One weight per frame keeps the objective a sum
-over frames, which every accepted step lowers; the reported covariances are the
-Laplace ones of this objective, per track: each frame's information (map's reported
-covariance, :meth:`MapEngine.covariances
-<bayestrack.inference.map_engine.MapEngine.covariances>`) plus the temporal prior's
-curvature.  That treats the frames' errors as independent, which a person's shape
-bias is not (it persists over the track's frames, :mod:`bayestrack.models.tempering`):
-on realistic simulation (5 people, 4 frames, seeds 0-17,
-``benchmarks/bench_coverage.py --batch``) the smoothed ellipses cover 0.48-0.50
-(50 %) and 0.78-0.88 (90 %), map's per-frame ones at batch's estimates 0.56-0.60 and
-0.89-0.91.
+over frames, which every accepted step lowers.  The reported covariances are map's
+(:meth:`MapEngine.covariances
+<bayestrack.inference.map_engine.MapEngine.covariances>`) at batch's estimates, not
+the Laplace ones of this objective: those add each frame's information to the
+temporal prior's as if the frames' errors were independent, and what dominates them,
+a person's shape bias, persists over the track's frames
+(:mod:`bayestrack.models.tempering`), so a track of frames knows its bias no better
+than one frame does.  Measured on realistic simulation (5 people, 4 frames,
+``benchmarks/bench_coverage.py --batch``, seeds 0-5, 6-11, 12-17): the smoothed
+ellipses covered 0.48-0.50 (50 %) and 0.78-0.88 (90 %), map's at batch's estimates
+0.56-0.60 and 0.89-0.91.
 
 Each track's stature is tied over its frames too (``BatchConfig.stature_sd``, a
 random walk of 1 cm per frame by default): a person's height barely changes, and a
@@ -392,7 +393,6 @@ class BatchEngine:
                                            iterations, converged)
             est.ids = estimates[t].ids
             final.append(est)
-        _smooth_covariances(final, chains, offsets, len(coef) - 1, 2 * wt)
         energies = temporal(x)[0]
         terms = {"temporal": energies[0]}
         if len(energies) > 1:
@@ -491,32 +491,6 @@ def _chains(estimates, offsets) -> list[list[int]]:
             now[int(i)] = chain
         open_ = now
     return chains
-
-
-def _smooth_covariances(estimates, chains, offsets, order, curvature) -> None:
-    """Replace each person's ground covariance by its marginal under the batch
-    posterior's Laplace approximation: per track, the frames' information (the inverse
-    of the per-frame covariance, which is the weighted likelihood's, see
-    :meth:`BatchEngine.data_weights`) plus the temporal prior's curvature,
-    ``curvature D^T D`` on each axis, ``D`` the ``order``-th difference over the
-    track's frames; solved densely per track (two rows per frame)."""
-    if not offsets[-1]:
-        return
-    frame_of = np.repeat(np.arange(len(estimates)), np.diff(offsets))
-    cov = np.concatenate([e.covariances for e in estimates if e.n])
-    for chain in chains:
-        m = len(chain)
-        if m <= order:
-            continue
-        D = np.diff(np.eye(m), n=order, axis=0)
-        P = np.kron(curvature * D.T @ D, np.eye(2))
-        for i, r in enumerate(chain):
-            P[2 * i:2 * i + 2, 2 * i:2 * i + 2] += np.linalg.inv(cov[r])
-        C = np.linalg.inv(P)
-        for i, r in enumerate(chain):
-            c = C[2 * i:2 * i + 2, 2 * i:2 * i + 2]
-            t = frame_of[r]
-            estimates[t].covariances[r - offsets[t]] = 0.5 * (c + c.T)
 
 
 class BatchAdapter:
