@@ -940,7 +940,7 @@ class RJMCMC:
         at_edge = (box[:, 0] <= 0) | (box[:, 1] >= width - 1) | (box[:, 2] <= 0) \
             | (box[:, 3] >= height - 1)
         share = np.ones(len(width))
-        if not at_edge.any():
+        if not at_edge.any() or self.config.min_in_image_fraction <= 0:
             return share
         if self._unbounded is None or self._unbounded[0] is not p:
             self._unbounded = (p, _unbounded_views(p.cameras))
