@@ -38,10 +38,9 @@ import argparse
 from dataclasses import replace
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
-from bayestrack.eval import ellipse_coverage
+from bayestrack.eval import ellipse_coverage, matched_errors
 from bayestrack.inference.batch import BatchConfig, BatchEngine
 from bayestrack.inference.map_engine import MapEngine
 from bayestrack.models import SceneModel
@@ -61,17 +60,8 @@ def seed_range(text: str) -> list[int]:
 def matched(scene, estimates):
     """``(errors (m, 2), [(frame, estimate row)])`` of the estimates matched to the
     truth (truth minus estimate)."""
-    errors, rows = [], []
-    for t, est in enumerate(estimates):
-        _, xy, _ = scene.trajectories.frame(t)
-        if not est.n or not len(xy):
-            continue
-        d = cdist(xy, est.positions)
-        r, c = linear_sum_assignment(d)
-        ok = d[r, c] < 0.5
-        errors.append(xy[r[ok]] - est.positions[c[ok]])
-        rows += [(t, k) for k in c[ok]]
-    return (np.concatenate(errors) if errors else np.zeros((0, 2))), rows
+    truth = [scene.trajectories.frame(t)[1] for t in range(len(estimates))]
+    return matched_errors(truth, estimates)
 
 
 def run_seed(seed: int, frames: int, size, batch: bool, diagnose: bool = False):
@@ -93,7 +83,7 @@ def run_seed(seed: int, frames: int, size, batch: bool, diagnose: bool = False):
     covs = {}
     base = mapper.config
     for name, change in MODELS.items():
-        if not change:  # the engine's own report (batch's includes its smoothing)
+        if not change:  # the engine's own report (batch's: map's at its estimates)
             covs[name] = np.array([ests[t].covariances[k] for t, k in rows]).reshape(-1, 2, 2)
             if not batch:
                 continue

@@ -72,23 +72,14 @@ def test_nees_tempering_calibrates():
 
 def _matched_errors(scene, estimates, covariances):
     """Errors (truth minus estimate) of the estimates matched to the truth
-    (Hungarian, within 0.5 m), and the matched rows of each covariance list in
-    ``covariances`` (per frame arrays, as the estimates')."""
-    from scipy.optimize import linear_sum_assignment
-    from scipy.spatial.distance import cdist
+    (:func:`bayestrack.eval.matched_errors`), and the matched rows of each covariance
+    list in ``covariances`` (per frame arrays, as the estimates')."""
+    from bayestrack.eval import matched_errors
 
-    errors, covs = [], [[] for _ in covariances]
-    for t, est in enumerate(estimates):
-        _, xy, _ = scene.trajectories.frame(t)
-        if not est.n or not len(xy):
-            continue
-        d = cdist(xy, est.positions)
-        r, c = linear_sum_assignment(d)
-        ok = d[r, c] < 0.5
-        errors.append(xy[r[ok]] - est.positions[c[ok]])
-        for out, per_frame in zip(covs, covariances):
-            out.append(per_frame[t][c[ok]])
-    return np.concatenate(errors), [np.concatenate(c) for c in covs]
+    truth = [scene.trajectories.frame(t)[1] for t in range(len(estimates))]
+    errors, rows = matched_errors(truth, estimates)
+    return errors, [np.array([per_frame[t][k] for t, k in rows]).reshape(-1, 2, 2)
+                    for per_frame in covariances]
 
 
 @pytest.mark.slow  # eleven short realistic sequences: ~20 s

@@ -11,10 +11,11 @@ coverage, and method comparisons.
 """
 from bayestrack.eval.counts import (calibration_table, confident_mode_accuracy,
                                     counts_from_tracks, evaluate_counts, posterior_columns)
-from bayestrack.eval.mot import ellipse_coverage, evaluate_detections, evaluate_tracks
+from bayestrack.eval.mot import (ellipse_coverage, evaluate_detections, evaluate_tracks,
+                                 matched_errors)
 from bayestrack.eval.comparison import compare
 from bayestrack.eval.result import evaluate_result, read_result, result_kind
 
 __all__ = ["evaluate_tracks", "evaluate_detections", "evaluate_counts", "evaluate_result",
-           "ellipse_coverage", "calibration_table", "confident_mode_accuracy", "counts_from_tracks",
+           "ellipse_coverage", "matched_errors", "calibration_table", "confident_mode_accuracy", "counts_from_tracks",
            "posterior_columns", "read_result", "result_kind", "compare"]

@@ -23,7 +23,8 @@ from bayestrack.eval.heights import height_metrics
 from bayestrack.eval.hota import evaluate_hota
 from bayestrack.io.tables import require_columns
 
-__all__ = ["evaluate_tracks", "evaluate_detections", "ellipse_coverage", "CREDIBLE_LEVELS",
+__all__ = ["evaluate_tracks", "evaluate_detections", "ellipse_coverage", "matched_errors",
+           "CREDIBLE_LEVELS",
            "TRACK_METRICS", "DETECTION_METRICS"]
 
 # motmetrics metric names reported for tracks; lower case is already motmetrics' style.
@@ -89,6 +90,42 @@ def _summary(acc, metrics) -> dict:
         v = s[m].iloc[0]
         out[m] = int(v) if m.startswith(("num_", "mostly_", "partially_")) else float(v)
     return out
+
+
+def matched_errors(truth, estimates, gate: float = 0.5):
+    """Position errors (truth minus estimate) of the estimates matched one to one to
+    the true positions of their frame (Hungarian on ground distance, pairs farther
+    than ``gate`` metres left unmatched): what :func:`ellipse_coverage` scores.
+
+    Parameters
+    ----------
+    truth : sequence of numpy.ndarray
+        Per frame, the true positions (n_t, 2).
+    estimates : sequence of bayestrack.inference.base.FrameEstimate
+        Per frame, the estimate (its ``positions``).
+    gate : float, optional
+        Largest matched distance, metres.
+
+    Returns
+    -------
+    errors : numpy.ndarray, shape (m, 2)
+        The matched pairs' errors.
+    rows : list of tuple of (int, int)
+        Each pair's frame index (into ``estimates``) and estimate row.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    errors, rows = [], []
+    for t, (xy, est) in enumerate(zip(truth, estimates)):
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if not est.n or not len(xy):
+            continue
+        d = cdist(xy, est.positions)
+        r, c = linear_sum_assignment(d)
+        ok = d[r, c] < gate
+        errors.append(xy[r[ok]] - est.positions[c[ok]])
+        rows += [(t, int(k)) for k in c[ok]]
+    return (np.concatenate(errors) if errors else np.zeros((0, 2))), rows
 
 
 def ellipse_coverage(errors: np.ndarray, cov: np.ndarray,
