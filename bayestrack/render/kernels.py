@@ -543,14 +543,18 @@ def row_hits(ray_xyz, basis, row_planes, dims, ci, v, u0, n, cx, cy, cz, px, py,
 
 @njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **NO_REFCOUNT)
 def _finish(zd, zid, o, n, i0, obs, empty, weight, keep, log_kappa, ecost, depth, ids, pcost):
-    """Write ``n`` pixels from flat index ``i0`` from the row z-buffer ``zd[o:]`` and
-    return their cost relative to the empty scene; with ``keep`` (robust loss) each
-    pixel's cost also goes to ``pcost`` (``ecost`` the empty scene's).  Pixels nobody
-    covers get the empty scene.  Branch-free (every pixel's cost is computed, then
-    selected; ``keep`` is the same for the whole loop, which LLVM splits in two), so
-    it vectorises; reassociation lets the sum vectorise too (the pixel values written
-    do not depend on it)."""
-    total = 0.0
+    """Write ``n`` pixels from flat index ``i0`` from the row z-buffer ``zd[o:]``, and
+    put in ``zd[o:]``, in their place, their costs relative to the empty scene (summed
+    by :func:`ordered_sum`); with ``keep`` (robust loss) each pixel's cost also goes to
+    ``pcost`` (``ecost`` the empty scene's).  Pixels nobody covers get the empty scene.
+    Branch-free (every pixel's cost is computed, then selected; ``keep`` is the same for
+    the whole loop, which LLVM splits in two), so it vectorises.
+
+    The sum is not taken here: with reassociation allowed (the pixel costs' flags) LLVM
+    vectorises a reduction in an order of its choosing, and the choice changed with
+    the kernel this one was inlined into, freshly compiled or loaded from numba's
+    cache: the serial and the threaded full render then differed in the last bit of
+    the robust cost (issue 17)."""
     s = np.uint64(i0)
     b0 = np.uint64(o)
     for j in range(np.uint64(n)):
@@ -566,11 +570,55 @@ def _finish(zd, zid, o, n, i0, obs, empty, weight, keep, log_kappa, ecost, depth
             c = robust_cost(0.5 * w * (y - t) * (y - t), log_kappa)
             c = c if hit & (w > 0.0) else ecost[i]
             pcost[i] = c
-            total += c - ecost[i]
+            zd[b0 + j] = c - ecost[i]
         else:
             c = 0.5 * w * ((y - t) * (y - t) - (y - e) * (y - e))
-            total += c if hit & (w > 0.0) else 0.0
-    return total
+            zd[b0 + j] = c if hit & (w > 0.0) else 0.0
+
+
+@njit(cache=True, error_model="numpy", **NO_REFCOUNT)
+def ordered_sum(x, o, n):
+    """``x[o:o + n].sum()`` in an order fixed by the code, not by the compiler: eight
+    running sums, lane ``q`` taking the elements ``o + q + 8 i`` (the leftover ones,
+    in order, into lane 0), combined pairwise.  Without fastmath flags LLVM may not
+    reassociate, so every kernel, however compiled, adds in this order; the eight
+    independent lanes still go into vector adds (SLP).
+
+    Parameters
+    ----------
+    x : np.ndarray
+        (N,) float64 values.
+    o, n : int
+        The first index and the number of values summed.
+
+    Returns
+    -------
+    float
+        The sum.
+    """
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    s4 = 0.0
+    s5 = 0.0
+    s6 = 0.0
+    s7 = 0.0
+    b0 = np.uint64(o)
+    full = np.uint64(n // 8)
+    for q in range(full):
+        j = b0 + np.uint64(8) * q
+        s0 += x[j]
+        s1 += x[j + np.uint64(1)]
+        s2 += x[j + np.uint64(2)]
+        s3 += x[j + np.uint64(3)]
+        s4 += x[j + np.uint64(4)]
+        s5 += x[j + np.uint64(5)]
+        s6 += x[j + np.uint64(6)]
+        s7 += x[j + np.uint64(7)]
+    for j in range(b0 + np.uint64(8) * full, b0 + np.uint64(n)):
+        s0 += x[j]
+    return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
 
 
 @njit(cache=True, **NO_REFCOUNT)
@@ -678,8 +726,9 @@ def _render_block(first, last, ray_xyz, basis, row_planes, centers, dims, positi
                     _clean(row + prev, min(ohi, lo - 1) - prev + 1, empty, ecost, depth, ids,
                            pcost)
                 prev = max(prev, hi + 1)
-                seg_cost[g, g_] = _finish(zd, zid, lo - rlo, hi - lo + 1, row + lo, obs, empty,
-                                          weight, keep, log_kappa, ecost, depth, ids, pcost)
+                _finish(zd, zid, lo - rlo, hi - lo + 1, row + lo, obs, empty, weight, keep,
+                        log_kappa, ecost, depth, ids, pcost)
+                seg_cost[g, g_] = ordered_sum(zd, lo - rlo, hi - lo + 1)
             if prev <= ohi:
                 _clean(row + prev, ohi - prev + 1, empty, ecost, depth, ids, pcost)
             drawn_rows[ci, v, 0] = rlo
@@ -920,7 +969,8 @@ def _settle(zd, zid, wd, wid, n, i0, obs, empty, weight, keep, log_kappa, depth,
     depths.  Branch-free (selects, garbage in ``wd`` outside the lost pixels is never
     selected; ``moved`` from :func:`_lost_pixels`, since a table lookup here stops
     vectorisation; ``keep`` is the same for the whole loop, which LLVM splits in two)
-    so it vectorises; see :func:`_finish` for the reassociation."""
+    so it vectorises; the reassociated sum is in an order LLVM chooses (see
+    :func:`_finish`)."""
     total = 0.0
     s = np.uint64(i0)
     b0 = np.uint64(c0)
