@@ -231,6 +231,30 @@ _COST_MATH = {"contract", "reassoc", "nsz"}
 
 
 @njit(cache=True)
+def shape_height(body_height, head_radius):
+    """A person's height (the top of the head) from its shape row's body height and
+    head radius, ``hb + 2 rh`` (the head sphere sits on the body): the one place the
+    renderer, the samplers and the simulator compute it.  Python code calls
+    ``shape_height.py_func``, the same expression without numba's dispatch (which
+    costs more than the sum: samplers ask for a height per proposal), on scalars or
+    on arrays of rows.
+
+    Parameters
+    ----------
+    body_height : float or np.ndarray
+        Height of the body's top disc, metres.
+    head_radius : float or np.ndarray
+        Radius of the head sphere, metres.
+
+    Returns
+    -------
+    float or np.ndarray
+        The height, metres.
+    """
+    return body_height + 2.0 * head_radius
+
+
+@njit(cache=True)
 def person_bbox(proj, dims, ci, px, py, r, hb, rh, out):
     """Inclusive pixel bounds in camera ``ci`` of the person's bounding box; the
     projection of a convex body lies inside the box of its corners' projections."""

@@ -318,12 +318,12 @@ class SceneRenderer:
     @property
     def heights(self) -> np.ndarray:
         """(capacity,) height (top of the head) of every slot's shape."""
-        return self.shapes[:, 1] + 2.0 * self.shapes[:, 2]
+        return kernels.shape_height.py_func(self.shapes[:, 1], self.shapes[:, 2])
 
     def height_of(self, slot: int) -> float:
         """The height of one slot's shape (:attr:`heights` without building the
         whole array: samplers ask for one person's per proposal)."""
-        return float(self.shapes[slot, 1] + 2.0 * self.shapes[slot, 2])
+        return float(kernels.shape_height.py_func(self.shapes[slot, 1], self.shapes[slot, 2]))
 
     @property
     def state(self) -> np.ndarray:

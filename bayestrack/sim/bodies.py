@@ -26,6 +26,7 @@ from numba import njit
 from bayestrack.errors import UsageError
 from bayestrack.geometry import Camera
 from bayestrack.random import as_generator
+from bayestrack.render.kernels import shape_height
 
 __all__ = ["ArticulatedBodies", "HEAD", "TORSO", "LEG", "ARM", "body_primitives",
            "render_bodies", "BodyImages", "gait_states", "REFERENCE_HEIGHT",
@@ -150,7 +151,7 @@ def gait_states(positions: list[np.ndarray], ids: list[np.ndarray],
         rows = np.zeros((len(pid), 3))
         for k, (p, v) in enumerate(zip(pos, vel)):
             i = int(pid[k])
-            stature = shapes[i, 1] + 2 * shapes[i, 2]
+            stature = shape_height.py_func(shapes[i, 1], shapes[i, 2])
             speed = float(np.hypot(v[0], v[1]))
             if speed > 0.15 or i not in heading:
                 heading[i] = float(np.arctan2(v[1], v[0])) if speed > 1e-6 else 0.0
@@ -187,7 +188,7 @@ def body_primitives(positions: np.ndarray, shapes: np.ndarray, gait: np.ndarray)
     """
     kinds, params, owners, parts, los, his = [], [], [], [], [], []
     for k, ((x, y), (r, hb, rh), (psi, ph, speed)) in enumerate(zip(positions, shapes, gait)):
-        H = hb + 2 * rh
+        H = shape_height.py_func(hb, rh)
         s = H / REFERENCE_HEIGHT
         build = r / (RADIUS_PER_HEIGHT * H)
         fwd = np.array([np.cos(psi), np.sin(psi), 0.0])

@@ -37,6 +37,7 @@ from typing import Protocol
 import numpy as np
 from numba import njit
 
+from bayestrack.render.kernels import shape_height
 from bayestrack.render.pack import SceneRenderer
 
 __all__ = ["BirthProposal", "MoveContext", "ChainState", "Proposal", "Move", "birth_given"]
@@ -196,7 +197,7 @@ def _changed_state(positions, shapes, active, slots, new_xy, new_h, new_active, 
             if c >= 0 and new_h.shape[0] > 0:
                 out[n, 2] = new_h[c]
             else:
-                out[n, 2] = shapes[i, 1] + 2.0 * shapes[i, 2]
+                out[n, 2] = shape_height(shapes[i, 1], shapes[i, 2])
         n += 1
     return n
 
