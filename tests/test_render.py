@@ -359,3 +359,27 @@ def test_owned_and_silhouette_pixels_count_what_the_images_show(seed):
         expected = [np.count_nonzero((d > 0) & m) for d, m in zip(alone, measured)]
         assert r.silhouette_pixels(k).tolist() == expected
         assert np.all(own[:, k] <= expected)  # others only hide
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_segment_costs_are_summed_in_a_fixed_order(seed):
+    """kernels.ordered_sum adds in the order its code states (eight lanes, the
+    leftovers into lane 0, lanes combined pairwise), whoever compiles it: a
+    reassociated sum, vectorised in an order the compiler chose, made the threaded and
+    the serial full render differ in the last bit (issue 17).  Values of mixed
+    magnitude and sign, so that another order gives another sum (checked)."""
+    rng = np.random.default_rng(seed)
+    x = rng.normal(0, 1, 400) * 10.0 ** rng.integers(-8, 9, 400)
+    for o, n in [(0, 0), (3, 5), (1, 8), (7, 131), (0, 400)]:
+        lanes = [0.0] * 8
+        full = n // 8
+        for q in range(full):
+            for lane in range(8):
+                lanes[lane] += x[o + 8 * q + lane]
+        for j in range(o + 8 * full, o + n):
+            lanes[0] += x[j]
+        s = lanes
+        want = ((s[0] + s[1]) + (s[2] + s[3])) + ((s[4] + s[5]) + (s[6] + s[7]))
+        assert kernels.ordered_sum(x, o, n) == want
+    # negative control: the serial order gives another sum on such values
+    assert kernels.ordered_sum(x, 0, 400) != sum(x.tolist())
