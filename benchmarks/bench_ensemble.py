@@ -25,8 +25,9 @@ coordinates, ESS per second and its ratio to "joint" of the same seed, the dista
 of each posterior mean to map's estimate (the reference the walkers started at), and
 per coordinate (x, y, height) the largest |mean - map| in centimetres and in posterior
 sds; over the seeds, per coordinate, the median |mean - map|, |mode - map| (the
-marginal's peak) and mean - median, in sds, and, pooled, the 50 % and 90 % ellipse
-coverage of the true positions (map's too, its shape-bias covariance).
+marginal's peak) and mean - median, in sds, and, pooled, the distance of the
+reported positions (map's estimate, the posterior means) to the truth and the 50 % and
+90 % ellipse coverage of the true positions (map's too, its per-view covariance).
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_ensemble.py [seeds] [WIDTHxHEIGHT] \\
         [joint seeds] [runs]
@@ -158,7 +159,9 @@ def main(seeds, size=(188, 120), joint_seeds=None, runs=tuple(RUNS)):
                     f"{np.round(np.median(off_sd, axis=0), 2)}, |mode - map| / sd "
                     f"{np.round(np.median(mode_sd, axis=0), 2)}, (mean - median) / sd "
                     f"{np.round(np.median(skew_sd, axis=0), 2)}  ")
-        print(f"{name:>10}: {line}coverage 50 % {cov['ellipse_coverage_50']:.2f} 90 % "
+        err = 100 * np.linalg.norm(np.concatenate(pooled[name][0]), axis=1)
+        print(f"{name:>10}: {line}error to the truth median {np.median(err):.1f} cm, "
+              f"mean {err.mean():.1f} cm  coverage 50 % {cov['ellipse_coverage_50']:.2f} 90 % "
               f"{cov['ellipse_coverage_90']:.2f} ({cov['num_calibration_pairs']} people)  "
               f"NEES {cov['mean_nees']:.2f}", flush=True)
 

@@ -146,10 +146,20 @@ chosen, and 0.93 and 0.93 on held-out seeds 6-11 and 12-17 (mean NEES 1.5 on the
 latter), 50 % ellipses 0.77-0.87.  On the model's own family (cylinder people), where
 the likelihood is smooth and the two widths agree, the sampled sds are then about
 ``sqrt(0.03 / 0.1)`` = 0.55 of map's single-factor ones.  The sampler tempers each
-person's likelihood by one factor (:func:`shape_bias_factor`); weighing each view as
-map's covariance does ("Per view") would need each camera's pixels tempered per
-person in its likelihood, which it does not do, so its 50 % ellipses still
-over-cover.
+person's likelihood by one factor (:func:`shape_bias_factor`), and its 50 % ellipses
+over-cover.  Two ways of weighing views in the sampler, as map's covariance does ("Per
+view"), were measured (seeds 0-5, 30 people, against the single factor's 50 % / 90 %
+0.77 / 0.90, 1.4 s a frame, every chain at 200 effective samples) and are not used:
+
+- each camera's pixels of a person tempered by ``1 / view_weights``: with a view's
+  ``n_eff`` of 0.02, 0.03, 0.045 and 0.12 the ellipses held 0.90 / 1.00, 0.83 / 0.97,
+  0.77 / 0.97 and 0.47 / 0.63, never both bands.  A person whose views keep little
+  weight wanders over the flat remains of its likelihood (posterior means 13-29 cm
+  from map's estimate, where the single factor's stay within 3 cm);
+- one factor a person, the ratio of its views' position information to what the
+  view weights keep: ``n_eff`` 0.06 gave 0.63 / 0.90 (0.12: 0.47 / 0.67), but the
+  narrower posteriors of well-seen people mix slowly on the rough likelihood, so a
+  frame took 3.4 s and chains stopped at the step cap short of 200 samples.
 """
 from __future__ import annotations
 
