@@ -239,6 +239,35 @@ def test_people_mostly_out_of_the_image_are_not_counted():
     assert counted(RJMCMCConfig(min_in_image_fraction=0.0))[shares < 0.45].sum() >= 3
 
 
+def test_in_image_shares_count_what_the_renderer_draws():
+    """The in-image share, counted by ray tests over the person's box, is the share of
+    the pixels ``render_depth`` draws for that person alone on the same unbounded
+    views, for people across every border of a three-camera rig, tall and short."""
+    from bayestrack.inference.rjmcmc import _InImageShares, _unbounded_views
+    from bayestrack.models.shape import shapes_for_heights
+
+    from conftest import overhead_rig
+
+    cams = overhead_rig().cameras
+    views, shares = _unbounded_views(cams), _InImageShares(cams)
+    rng = np.random.default_rng(11)
+    partial = 0
+    for _ in range(40):
+        xy, h = rng.uniform([-2.0, -2.0], [8.0, 6.0]), rng.uniform(1.0, 2.0)
+        shape = shapes_for_heights(PersonShape(), np.array([h]))
+        ids = render_depth(views, shape, xy[None], return_ids=True)[1]
+        drawn = []
+        for image in ids:
+            body = image >= 0
+            rows, cols = body.shape[0] // 3, body.shape[1] // 3
+            inside = body[rows:2 * rows, cols:2 * cols].sum()
+            drawn.append(inside / body.sum() if body.any() else 0.0)
+        drawn = np.array(drawn)
+        partial += int(np.sum((drawn > 0) & (drawn < 1)))
+        np.testing.assert_array_equal(shares(xy, shape[0]), drawn)
+    assert partial >= 10  # the people do straddle borders
+
+
 @pytest.mark.parametrize("bad", [{"n_chains": 0}, {"burn_in": -1}, {"walk": -0.1},
                                  {"prior_proposal": 0.5, "peak_proposal": 0.5},
                                  {"peak_sd": 0.0}, {"min_seen_pixels": -1},

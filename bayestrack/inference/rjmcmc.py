@@ -44,8 +44,8 @@ from bayestrack.models.spec import COUNTING_MODEL
 from bayestrack.inference.samples import align_samples, aligned_covariances
 from bayestrack.models.priors import scene_prior_energy
 from bayestrack.random import as_generator, frame_generator, spawn
-from bayestrack.render.kernels import shape_height
-from bayestrack.render.pack import CameraPack, render_depth
+from bayestrack.render.kernels import compute_bboxes, shape_height, silhouette_pixels
+from bayestrack.render.pack import CameraPack
 
 __all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "RJMCMC",
            "FrameResult",
@@ -670,6 +670,35 @@ def _unbounded_views(cameras, level: int = 2) -> CameraPack:
     return CameraPack(views)
 
 
+class _InImageShares:
+    """The share of a person's silhouette, alone, inside each camera's image, counted on
+    :func:`_unbounded_views` (at a quarter of the resolution: a share, not a pixel
+    count) by the renderer's own ray tests over the person's box alone
+    (:func:`~bayestrack.render.kernels.silhouette_pixels`, once over the whole view and
+    once over its middle), not by rendering the views."""
+
+    def __init__(self, cameras):
+        self.pack = p = _unbounded_views(cameras)
+        self.everywhere = np.ones(p.n_pixels)
+        self.middle = np.zeros(p.n_pixels)
+        for image in p.split(self.middle):
+            h, w = image.shape[0] // 3, image.shape[1] // 3
+            image[h:2 * h, w:2 * w] = 1.0
+        self._box = np.empty((len(p), 1, 4), dtype=np.int64)
+        self._all = np.empty(len(p), dtype=np.int64)
+        self._inside = np.empty(len(p), dtype=np.int64)
+
+    def __call__(self, position: np.ndarray, shape: np.ndarray) -> np.ndarray:
+        p = self.pack
+        position = np.ascontiguousarray(position, dtype=np.float64).reshape(1, 2)
+        shape = np.ascontiguousarray(shape, dtype=np.float64).reshape(1, 3)
+        compute_bboxes(p.proj, p.dims, position, shape, np.ones(1, dtype=np.bool_), self._box)
+        for mask, out in ((self.everywhere, self._all), (self.middle, self._inside)):
+            silhouette_pixels(p.ray_xyz, p.basis, p.row_planes, p.centers, p.dims, position,
+                              shape, self._box, mask, 0, out)
+        return np.where(self._all > 0, self._inside / np.maximum(self._all, 1), 0.0)
+
+
 class Observer:
     """Callbacks of the sampler (STYLE item 8); override what you need."""
 
@@ -949,24 +978,16 @@ class RJMCMC:
         if not at_edge.any() or self.config.min_in_image_fraction <= 0:
             return share
         if self._unbounded is None or self._unbounded[0] is not p:
-            self._unbounded = (p, _unbounded_views(p.cameras), {})
-        views, known = self._unbounded[1], self._unbounded[2]
+            self._unbounded = (p, _InImageShares(p.cameras), {})
+        shares, known = self._unbounded[1], self._unbounded[2]
         # Geometry alone, smooth in the position: kept over the frames of a fixed rig,
         # one per 2 cm cell and height step (a share moves by about 0.01 over 2 cm).
         cell = tuple(int(round(v / IN_IMAGE_CELL)) for v in
                      (*r.positions[slot], shape_height.py_func(r.shapes[slot, 1], r.shapes[slot, 2])))
         kept = known.get(cell)
-        if kept is not None:
-            return np.where(at_edge, kept, 1.0)
-        _, ids = render_depth(views, r.shapes[slot][None], r.positions[slot][None],
-                              return_ids=True)
-        for c in np.flatnonzero(at_edge):
-            body = ids[c] >= 0
-            h, w = body.shape[0] // 3, body.shape[1] // 3
-            total = int(body.sum())
-            share[c] = body[h:2 * h, w:2 * w].sum() / total if total else 0.0
-        known[cell] = share
-        return share
+        if kept is None:
+            kept = known[cell] = shares(r.positions[slot], r.shapes[slot])
+        return np.where(at_edge, kept, 1.0)
 
     def _count_seen(self, r) -> int:
         return int(np.count_nonzero(self._seen(r)))
