@@ -44,7 +44,7 @@ from bayestrack.models.spec import COUNTING_MODEL
 from bayestrack.inference.samples import align_samples, aligned_covariances
 from bayestrack.models.priors import scene_prior_energy
 from bayestrack.random import as_generator, frame_generator, spawn
-from bayestrack.render.kernels import compute_bboxes, shape_height, silhouette_pixels
+from bayestrack.render.kernels import compute_bboxes, silhouette_pixels
 from bayestrack.render.pack import CameraPack
 
 __all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "RJMCMC",
@@ -637,11 +637,6 @@ class RJMCMCConfig:
         return moves
 
 
-#: Metres: the cell of positions and heights that share one in-image share (see
-#: :meth:`RJMCMC._in_image`).
-IN_IMAGE_CELL = 0.02
-
-
 def _unbounded_views(cameras, level: int = 2) -> CameraPack:
     """Each camera at pyramid ``level`` on an image three times as wide and high, the
     real one in its middle, without lens distortion: where the silhouette of a person
@@ -898,7 +893,7 @@ class RJMCMC:
         # each position's silhouette alone in the frame _alone_for (see _seen)
         self._alone: dict[tuple[float, float], np.ndarray] = {}
         self._alone_for: Observation | None = None
-        self._unbounded = None  # (pack, its unbounded views, shares by cell): _in_image
+        self._unbounded = None  # (pack, its _InImageShares): _in_image
 
     def height_proposal(self, obs: Observation) -> HeightProposal | None:
         """The frame's proposal of new people's heights (``None`` without heights)."""
@@ -978,16 +973,8 @@ class RJMCMC:
         if not at_edge.any() or self.config.min_in_image_fraction <= 0:
             return share
         if self._unbounded is None or self._unbounded[0] is not p:
-            self._unbounded = (p, _InImageShares(p.cameras), {})
-        shares, known = self._unbounded[1], self._unbounded[2]
-        # Geometry alone, smooth in the position: kept over the frames of a fixed rig,
-        # one per 2 cm cell and height step (a share moves by about 0.01 over 2 cm).
-        cell = tuple(int(round(v / IN_IMAGE_CELL)) for v in
-                     (*r.positions[slot], shape_height.py_func(r.shapes[slot, 1], r.shapes[slot, 2])))
-        kept = known.get(cell)
-        if kept is None:
-            kept = known[cell] = shares(r.positions[slot], r.shapes[slot])
-        return np.where(at_edge, kept, 1.0)
+            self._unbounded = (p, _InImageShares(p.cameras))
+        return np.where(at_edge, self._unbounded[1](r.positions[slot], r.shapes[slot]), 1.0)
 
     def _count_seen(self, r) -> int:
         return int(np.count_nonzero(self._seen(r)))
