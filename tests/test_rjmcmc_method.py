@@ -239,6 +239,41 @@ def test_people_mostly_out_of_the_image_are_not_counted():
     assert counted(RJMCMCConfig(min_in_image_fraction=0.0))[shares < 0.45].sum() >= 3
 
 
+def test_a_person_framed_by_one_camera_and_shown_by_another_counts():
+    """A person in the middle of a side camera's image but hidden there behind a taller
+    one, and shown unhidden by a top camera whose border cuts them (less than half of
+    their silhouette inside), is in view: one image frames them, another shows them.
+    The same person with the top camera moved on, so that no camera shows them, is not
+    (the negative control)."""
+    from bayestrack.geometry import Area, Rig
+
+    from conftest import make_camera
+
+    side = make_camera("side", [0.0, 2.0, 1.2], [3.0, 2.0, 0.9], 96, 72)
+    X = np.array([[3.0, 2.0, 1.6], [2.2, 2.0, 1.9]])  # the person, and who hides them
+
+    def sampler_and_views(top_x):
+        top = make_camera("top", [top_x, 2.0, 3.0], [top_x, 2.0, 0.0], 96, 72)
+        model = SceneModel(Rig((side, top), Area(0.0, 6.0, 0.0, 4.0), 10.0),
+                           observation=ObservationModel(loss="robust"), prior=COUNTING_PRIOR)
+        obs = model.observe([cam.ground_depth() for cam in model.rig.cameras])
+        sampler = RJMCMC(model, RJMCMCConfig(), rng=0)
+        r = model.renderer(model.frame(obs), capacity=4)
+        model.show(r, X)
+        slot = int(np.flatnonzero(r.active)[0])
+        return sampler, obs, r.owned_pixels()[:, slot], r.silhouette_pixels(slot), \
+            sampler._in_image(r, slot)
+
+    sampler, obs, own, alone, in_image = sampler_and_views(4.6)
+    # the scene is as described: hidden where framed, cut where shown
+    assert own[0] < 0.2 * alone[0] and in_image[0] == 1.0
+    assert own[1] >= 0.2 * alone[1] > 0 and 0.2 < in_image[1] < 0.5
+    assert sampler.in_view(obs, X).tolist() == [True, True]
+    sampler, obs, own, alone, in_image = sampler_and_views(5.5)
+    assert own[1] < 0.2 * max(alone[1], 1)
+    assert sampler.in_view(obs, X).tolist() == [False, True]
+
+
 def test_in_image_shares_count_what_the_renderer_draws():
     """The in-image share, counted by ray tests over the person's box, is the share of
     the pixels ``render_depth`` draws for that person alone on the same unbounded

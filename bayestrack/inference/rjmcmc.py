@@ -517,10 +517,12 @@ class RJMCMCConfig:
     ``min_seen_fraction`` of what it would see of them with nobody in front (a
     cylinder almost hidden behind a real person, explaining only the sliver of that
     person's arm the real person's cylinder misses, is not a person in view; nor,
-    then, is a real person hidden for four fifths in every camera), in a camera whose
-    image holds at least ``min_in_image_fraction`` of the person's silhouette (as it
-    would be drawn on an unbounded image: a person half out of every view, of whom the
-    camera shows the legs, is not one a viewer of the recording counts as in view).
+    then, is a real person hidden for four fifths in every camera), and some camera's
+    image (the same or another) holds at least ``min_in_image_fraction`` of the
+    person's silhouette as it would be drawn on an unbounded image (a person half out
+    of every view, of whom the cameras show the legs, is not one a viewer of the
+    recording counts as in view; one the first camera frames but shows hidden behind
+    someone, and a second shows cut by its border, is).
     ``link_gate``
     (metres) is the gate of the ``rjmcmc`` method's linking of frames into tracks.
 
@@ -955,8 +957,13 @@ class RJMCMC:
                 cached = self._alone[key] = (r.silhouette_pixels(slots[i]),
                                              self._in_image(r, slots[i]))
             alone, in_image = cached
-            seen[i] = bool(np.any((own[:, i] >= cfg.min_seen_fraction * np.maximum(alone, 1))
-                                  & (in_image >= cfg.min_in_image_fraction)))
+            # Two questions, each of any camera: is the person unhidden enough to be
+            # evidence, and does some image frame them.  Asked of one camera together,
+            # a person hidden in the view that frames them and cut by the border of the
+            # one that shows them went uncounted: the RJMCMC benchmark's chains then
+            # disagreed on the count (R-hat) in 2 of 7 scenes.
+            seen[i] = bool(np.any(own[:, i] >= cfg.min_seen_fraction * np.maximum(alone, 1))
+                           and np.any(in_image >= cfg.min_in_image_fraction))
         return seen
 
     def _in_image(self, r, slot: int) -> np.ndarray:
