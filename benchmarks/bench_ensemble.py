@@ -154,6 +154,7 @@ def main(seeds, size=(188, 120), joint_seeds=None, runs=tuple(RUNS)):
                     f"min ESS {min(r['ess'] for r in sel):6.1f}-{max(r['ess'] for r in sel):6.1f}  "
                     f"ESS/s x{np.median(ratio) if ratio else np.nan:.1f} joint  "
                     f"|mean - map| median {100 * np.median(dist):.1f} cm, "
+                    f"mean {100 * dist.mean():.1f} cm, "
                     f"{np.mean(dist < 0.01):.2f} within 1 cm, max {100 * dist.max():.1f} cm; "
                     f"per x, y, h: median |mean - map| / sd "
                     f"{np.round(np.median(off_sd, axis=0), 2)}, |mode - map| / sd "
