@@ -10,7 +10,7 @@ lies within 0.5 m of, with their height and the distance to their nearest other
 person (a missed child, a person next to another, a person at the area's edge).
 
 Measured (``--quick``: 3 and 8 people, seeds 1-2, 3 frames each, rjmcmc's defaults
-with RJMCMC_MODEL's narrower short people and 0.3 m hard core)::
+with RJMCMC_MODEL's narrower short people and 0.4 m hard core; the same with 0.3 m)::
 
     people frames mode exact MAP exact  missed (height, nearest)
          3      6       1.00      1.00

@@ -1,6 +1,8 @@
 """RJMCMC counting on the real recordings (skipped without the shared data)."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -20,36 +22,24 @@ OAK_OBSERVATION = ObservationModel(loss="robust", noise_z2=0.03, fg_threshold=0.
 
 
 # None: the CLI defaults (the noise fitted from the recording).  The figure depends
-# on which copy of the recording the noise is fitted from, not on numba's threads
-# (1 and 2 threads give the same table, seed 0):
-# - the full recording (../shared/data; a = 0, b = 0.0166, foreground margin 0.56 m):
-#   12 of 13 frames right, modes 0 0 0 1 1 1 1 1 0 0 0 0 0; frames 235 and 243 are
-#   P(2) = 0.5 ties (one chain per count) and 278 is wrong (a person at the edge of
-#   view the ground truth does not count);
-# - the repository's trimmed copy (a clean clone, as CI runs it; frames 200-319 only:
-#   a = 0.028, b = 0.013, margin 0.42 m): 10 of 13, modes 0 0 0 2 2 1 1 1 0 0 0 0 0,
-#   P(2) = 1 at 235 and 243.
-# The ties are not noise about one answer: with merges that draw the merged person's
-# height from the data, chains leave the ties and the one-person frames 235/243 get
-# two people in the best state found (a second cylinder 0.3-0.47 m from the person,
-# 700-3100 nats above the best one-person state); main's model (no hard core, adults'
-# girth) gives the same 0.5 ties on the trimmed copy.  Neither a hard core of 0.35 or
-# 0.4 m nor tempering (tau 0.3, 0.1, 0.03: 11 of 13) makes it pass on both copies.
-# The command line itself (`count --method rjmcmc --frames 200:300`, its default
-# budget, the full recording) is right on 0.77 of the 79 frames at least 5 from a
-# change, not the 12 of 13 of this subsample: 232-237 and 243-246 count one person as
-# two, and 275-282 count a person at the edge of view that the ground truth no longer
-# counts; 0.81 of its 73 frames with P(mode) >= 0.9 are right.
-CLI_DEFAULTS_SHORTFALL = (
-    "issue 13: with the noise fitted from the recording, one real person of "
-    "oak-topview is two cylinders in the count posterior at frames 235/243 (the trimmed "
-    "copy: 10 of 13 frames right; the full recording: 12 of 13, through 0.5 ties)")
+# on which copy of the recording the noise is fitted from, not on numba's threads:
+# the full recording (../shared/data; a = 0, b = 0.0166, foreground margin 0.56 m) or
+# the repository's trimmed copy (a clean clone, as CI runs it; frames 200-319 only:
+# a = 0.028, b = 0.013, margin 0.42 m).  With RJMCMC_MODEL's 0.4 m hard core both give
+# 13 of 13 (seed 0; P(mode) = 1 but at frame 278 of the full copy, a P(0) = 0.5 tie).
+# With the 0.3 m one (same run): 12 of 13 on the full copy (243 counted two, P = 0.61)
+# and 13 of 13 on the trimmed copy through ties at 235 and 243 (P(1) = 0.64, 0.5; an
+# earlier session's code gave 10 of 13 there): a second cylinder 0.3-0.47 m from the
+# person, 700-3100 nats above the best one-person state; tempering (tau 0.3, 0.1,
+# 0.03: 11 of 13) did not help.  The command line itself (`count
+# --method rjmcmc --frames 200:300`, its default budget, the full recording) is right
+# on 0.94 of the 79 frames at least 5 from a change, not 13 of 13: 232-235 count one
+# person as two, 276 a person leaving the view (0.86 with the 0.3 m hard core:
+# 232-237, 244-246, 276 and 278 wrong).
 
 
-@pytest.mark.parametrize("observation", [
-    OAK_OBSERVATION,
-    pytest.param(None, marks=pytest.mark.xfail(strict=False, reason=CLI_DEFAULTS_SHORTFALL))],
-    ids=["hand-set", "cli-defaults"])
+@pytest.mark.parametrize("observation", [OAK_OBSERVATION, None],
+                         ids=["hand-set", "cli-defaults"])
 def test_oak_topview_counts(shared_data, observation):
     rec = load_recording(shared_data / "oak-topview")
     gt = rec.ground_truth_counts()
@@ -64,6 +54,35 @@ def test_oak_topview_counts(shared_data, observation):
                        walk_sd=0.03)
     modes = np.array([r.mode for r in RJMCMC(model, cfg, rng=0).run(frames)])
     assert np.mean(modes == truth[frames].to_numpy()) >= 0.9, modes
+
+
+@pytest.mark.slow  # two runs of 23 frames: ~2 min
+def test_oak_topview_no_second_person_beside_the_walker(shared_data):
+    """The person walking through oak-topview's frames 226-268 carries a bulge beside
+    the shoulders (a bag or an arm, 1.45 m up) that a second, shorter cylinder
+    0.3-0.4 m away explains; with the CLI defaults (RJMCMC_MODEL's 0.4 m hard core)
+    the chains, warm from frame 228, count one person on every frame of 239-250.
+    Measured with this short budget at 0.4 m: seeds 0-2 on the full recording all
+    right from 236, seeds 0-1 on the trimmed copy from 238-239 (there, at frame 244, a
+    pair exactly 0.40 m apart is still 54 nats above one person, 48 below from
+    0.42 m).  Negative control: the former 0.3 m hard core keeps the second cylinder
+    (seed 0: 4 of these 12 frames wrong on the full recording, 6 on the trimmed copy;
+    seeds 1-2 on the full copy 1 and 0, so the control is seed 0's)."""
+    rec = load_recording(shared_data / "oak-topview")
+    truth = rec.ground_truth_counts().set_index("frame")["n"]
+    frames = list(range(228, 251))
+    judged = [f for f in frames if f >= 239]
+    assert {truth[f] for f in judged} == {1}
+    cfg = RJMCMCConfig(n_chains=2, burn_in=800, warm_burn_in=300, n_draws=40, thin=8,
+                       walk_sd=0.03)
+    model = scene_model(rec)
+    assert model.prior.hard_core == 0.4
+    wrong = {}
+    for hard_core in (0.4, 0.3):
+        m = scene_model(rec, prior=replace(model.prior, hard_core=hard_core))
+        modes = {r.frame: r.mode for r in RJMCMC(m, cfg, rng=0).run(frames)}
+        wrong[hard_core] = [f for f in judged if modes[f] != 1]
+    assert wrong[0.4] == [] and len(wrong[0.3]) >= 3, wrong
 
 
 def test_single_frame_recording_uses_the_static_structure(shared_data):

@@ -18,6 +18,7 @@ from bayestrack.eval import confident_mode_accuracy
 from bayestrack.models import ModelSpec, ObservationModel, PersonShape, SceneModel
 from bayestrack.settings import apply_settings
 from bayestrack.sim import SimulationConfig, build_scene
+from bayestrack.sim.motion import Trajectories
 
 FAST = RJMCMCConfig(n_chains=2, burn_in=1500, warm_burn_in=300, n_draws=60, thin=8,
                     walk_sd=0.03)
@@ -92,11 +93,15 @@ def test_count_posterior_under_model_mismatch(seed, people):
     assert np.mean(modes == truth) >= 0.9, (modes, truth)
 
 
-def _confident_accuracy(specs, ideal, shape=None, frames=3):
+def _confident_accuracy(specs, ideal, shape=None, frames=3, hard_core=None):
     probs, truths = [], []
+    spec = METHOD_SPEC
+    if hard_core is not None:
+        spec = dataclasses.replace(spec, prior=dataclasses.replace(spec.prior,
+                                                                   hard_core=hard_core))
     for seed, people in specs:
         model, obs, truth = simulated(seed, people=people, frames=frames, ideal=ideal,
-                                      shape=shape, spec=METHOD_SPEC)
+                                      shape=shape, spec=spec)
         for r, k in zip(RJMCMC(model, FAST, rng=seed).run(obs), truth):
             probs.append(np.pad(r.count_probs, (0, 32 - len(r.count_probs))))
             truths.append(k)
@@ -113,11 +118,52 @@ def test_confident_counts_are_right(ideal):
     32-33, 6 of 6.  On the base shape (no narrower short people, no hard core) it was
     6 of 22 and 4 of 8: children and people next to another missed with P = 1.
     Negative control: a model of thinner people (body radius 0.1 m, half the
-    bodies') splits a person in two with P ~ 1, and the check fails (measured on
-    the ideal seeds 32-33: 3 of 4 confident frames right)."""
+    bodies', and the hard core of two of them side by side, 0.2 m) splits a person in
+    two with P ~ 1, and the check fails (measured on the ideal seeds 32-33: 4 of 5
+    confident frames right; 3 of 4 with a 0.3 m hard core, while RJMCMC_MODEL's 0.4 m
+    forbids the split: 6 of 6)."""
     n, acc = _confident_accuracy([(32, 5), (33, 4)], ideal)
     assert n >= 4 and acc >= 0.9, (n, acc)
     if ideal:
         n, acc = _confident_accuracy([(32, 5), (33, 4)], ideal,
-                                     shape=PersonShape(body_radius=0.1))
+                                     shape=PersonShape(body_radius=0.1), hard_core=0.2)
         assert n >= 2 and acc < 0.9, (n, acc)
+
+
+def side_by_side(seed: int, gap: float, hard_core: float):
+    """``(model, observation)``: one frame of a realistic scene whose two people (the
+    seed's articulated bodies) walk side by side along x, their centres ``gap``
+    metres apart across the walk (shoulder to shoulder), in the middle of the area;
+    the model is ``METHOD_SPEC``'s with the noise fitted from the scene and
+    ``hard_core``."""
+    scene = build_scene(SimulationConfig(people=2, frames=1, cameras=3, size=(188, 120),
+                                         rgb=False), rng=seed)
+    tr, area = scene.trajectories, scene.rig.area
+    mid = np.array([(area.xmin + area.xmax) / 2, (area.ymin + area.ymax) / 2])
+    v = np.array([[0.8, 0.0], [0.8, 0.0]])
+    walk = Trajectories(tr.fps, [mid + np.array([[0.0, -gap / 2], [0.0, gap / 2]])],
+                        [np.array([0, 1])], [v], tr.shapes[:2].copy())
+    scene = dataclasses.replace(scene, trajectories=walk)
+    model = SceneModel(scene.rig, shape=METHOD_SPEC.shape,
+                       observation=dataclasses.replace(METHOD_SPEC.observation,
+                                                       sensor=scene.fitted_noise()),
+                       prior=dataclasses.replace(METHOD_SPEC.prior, hard_core=hard_core),
+                       backgrounds=[scene.background_measurement(i)
+                                    for i in range(len(scene.rig))])
+    return model, model.observe(scene.render(0).depth)
+
+
+@pytest.mark.parametrize("seed", [4, 5])
+def test_crowd_neighbours_count_as_two(seed):
+    """Two people shoulder to shoulder 0.45 m apart, the realistic simulator's closest
+    crowd neighbours, are two in the count posterior under ``RJMCMC_MODEL``'s hard
+    core (0.4 m: no closer pair of the model's adult bodies).  Measured (seeds 4-7, 3
+    frames each; seed 5's second person 1.43 m tall): P(2) >= 0.95 on every frame,
+    with the hard core at 0.3 m too.  Negative control: a hard core wider than the
+    pair (0.6 m) leaves one person (P(1) = 1 on every frame of seeds 4-7)."""
+    assert METHOD_SPEC.prior.hard_core == 0.4
+    for hard_core, count in ((METHOD_SPEC.prior.hard_core, 2), (0.6, 1)):
+        model, obs = side_by_side(seed, 0.45, hard_core)
+        res = RJMCMC(model, FAST, rng=seed).run_frame(obs)
+        assert res.mode == count and res.count_probs[count] >= 0.9, \
+            (hard_core, np.round(res.count_probs[:4], 2))

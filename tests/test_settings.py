@@ -168,7 +168,7 @@ def test_model_defaults_are_declared_and_shown(capsys):
     assert counting.model.observation.loss == "robust" and counting.model.prior.beta == 1.0
     rj = settings_columns(get_method("rjmcmc"), counting)["model"]
     assert "observation.loss=robust prior.beta=1.0" in rj
-    assert "prior.hard_core=0.3" in rj and "shape.girth_shorter_only=True" in rj
+    assert "prior.hard_core=0.4" in rj and "shape.girth_shorter_only=True" in rj
     assert settings_columns(get_method("map"), get_method("map").default_settings())["model"] == ""
     text = (main(["config", "--method", "rjmcmc"]), capsys.readouterr().out)[1]
     assert "model.observation.loss=robust" in text.splitlines()[1]

@@ -65,14 +65,28 @@ __all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "
 #: -920 to +2310 (+310 to +3330), so the posterior had no one there (recall 0).
 #: Only below the base: girth scaling at every height made rjmcmc count arms or
 #: stereo noise as further people on the real recordings (oak-topview 12/13 ->
-#: 10/13).  Narrower people let two of them stand in one real person (oak-topview
-#: frame 235: two cylinders 0.21 m apart, 1.57 and 1.6 m tall), hence the hard core
-#: ``prior.hard_core`` = 0.3 m (no two people's axes closer: two torsos' depth),
-#: which also removes the second cylinder 0.25 m from the person of frame 243 that
-#: the default model counted (P(2) 0.92 -> 0.5; the exact count stays 12/13, frame
-#: 278's person at the edge of view now counted, P(1) 0.5 -> 1).
+#: 10/13).  Narrower people let two of them stand in one real person, hence the hard
+#: core ``prior.hard_core`` = 0.4 m: no two people's axes closer than two of the
+#: model's adult bodies side by side (0.2 m cylinders, which do not interpenetrate;
+#: real shoulders are about as broad).  At 0.3 m (two torsos' depth) a warm chain kept
+#: a second, shorter cylinder (1.0-1.36 m) 0.3-0.4 m from oak-topview's walking person
+#: over frames 236-246, explaining a bulge beside the shoulders (a bag or an arm, about
+#: 0.2 x 0.3 m at 1.45 m): at frame 244, with the person at their best one-person
+#: state and a second one anywhere on a 3 cm grid, two people are 800 nats above one
+#: with the pair 0.31 m apart, and 48 below once no pair is closer than 0.4 m.
+#: ``count --method rjmcmc --frames 200:300`` (seed 0) is then right on 0.94 of the 79
+#: frames at least 5 from a labelled change (0.86 at 0.3 m); the realistic simulator's
+#: crowds (``crowd=True``: neighbours 0.45-0.6 m apart, 0.465 m the closest measured)
+#: keep their exact count (7-12 people in 8.6 m^2, seeds 1-6, 90 frames: 85 right, 84
+#: at 0.3 m; one seed's 10 people are 8-9 either way).  The bulge of frames 232-235 is
+#: larger: two people stay 1290 nats above one at 0.4 m and 340 at 0.45 m (frame 235),
+#: so no hard core the crowds allow removes it.  A core of k (r_i + r_j) on the pair's
+#: own girth-scaled radii is weaker where it matters: the second cylinder is a short,
+#: narrow one, and with k = 1.125 (adults 0.45 m) two still lead by 340 (frame 244)
+#: and 1850 nats (235).  The price: people closer than 0.4 m (one behind the other in a
+#: queue, a child held by the hand) count as one.
 RJMCMC_MODEL = {**COUNTING_MODEL, "shape.girth_scaling": GIRTH_SCALING,
-                "shape.girth_shorter_only": True, "prior.hard_core": 0.3}
+                "shape.girth_shorter_only": True, "prior.hard_core": 0.4}
 
 #: The scene prior of the counting methods (see
 #: :data:`~bayestrack.models.spec.COUNTING_MODEL` for why beta = 1).
