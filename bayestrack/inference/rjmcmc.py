@@ -74,8 +74,9 @@ __all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "
 #: 0.2 x 0.3 m at 1.45 m): at frame 244, with the person at their best one-person
 #: state and a second one anywhere on a 3 cm grid, two people are 800 nats above one
 #: with the pair 0.31 m apart, and 48 below once no pair is closer than 0.4 m.
-#: ``count --method rjmcmc --frames 200:300`` (seed 0) is then right on 0.94 of the 79
-#: frames at least 5 from a labelled change (0.86 at 0.3 m); the realistic simulator's
+#: ``count --method rjmcmc --frames 200:300`` is then right on 0.94 of the 79 frames
+#: at least 5 from a labelled change (0.86 at 0.3 m; seed 1: 0.94, 0.82 at 0.3 m,
+#: which also split 243 and 257-259); the realistic simulator's
 #: crowds (``crowd=True``: neighbours 0.45-0.6 m apart, 0.465 m the closest measured)
 #: keep their exact count (7-12 people in 8.6 m^2, seeds 1-6, 90 frames: 85 right, 84
 #: at 0.3 m; one seed's 10 people are 8-9 either way).  The bulge of frames 232-235 is
