@@ -263,3 +263,35 @@ def test_height_column_exact_on_the_body_side():
     control: without it, the side pixels are off."""
     assert _side_view_interior_check() < 1e-3
     assert _side_view_interior_check(drop_girth=True) > 0.05
+
+
+@pytest.mark.parametrize("heights", [False, True])
+def test_camera_normal_equations_are_each_cameras_alone(heights):
+    """Each camera's normal equations from the one pass are, bit for bit, those of the
+    whole pass with every other camera's pixels unweighted, and they sum to the
+    whole; a camera's equations are not another's (negative control)."""
+    from bayestrack.models.jacobian import camera_normal_equations, pixel_normal_equations
+
+    rng = np.random.default_rng(11)
+    model, obs = _scene(rng)
+    X = TRUTH + rng.normal(0, 0.05, TRUTH.shape)
+    if heights:
+        X = np.column_stack([X, rng.uniform(1.6, 1.9, len(X))])
+    r = model.renderer(obs, capacity=8, shared=False)
+    model.show(r, X)
+    H, g = camera_normal_equations(r, heights=heights)
+    Hall, gall = pixel_normal_equations(r, heights=heights)
+    d = 3 if heights else 2
+    assert H.shape == (3, d * len(X), d * len(X)) and g.shape == (3, d * len(X))
+    np.testing.assert_allclose(H.sum(axis=0), Hall, rtol=1e-12, atol=1e-9 * np.abs(Hall).max())
+    np.testing.assert_allclose(g.sum(axis=0), gall, rtol=1e-12, atol=1e-9 * np.abs(gall).max())
+    offsets = model.pack.offsets
+    for c in range(3):
+        w = np.zeros_like(obs.weight)
+        w[offsets[c]:offsets[c + 1]] = obs.weight[offsets[c]:offsets[c + 1]]
+        om = model.observation_model
+        r.set_observation(obs.obs, obs.empty, w, om.loss_code, om.kappa())
+        model.show(r, X)
+        Hc, gc = pixel_normal_equations(r, heights=heights)
+        assert np.array_equal(H[c], Hc) and np.array_equal(g[c], gc)
+        assert not np.array_equal(H[(c + 1) % 3], Hc)

@@ -361,6 +361,36 @@ def test_owned_and_silhouette_pixels_count_what_the_images_show(seed):
         assert np.all(own[:, k] <= expected)  # others only hide
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_drawn_alone_pixels_are_those_of_each_person_rendered_alone(seed):
+    """Each slot's count per camera is that of the slot rendered alone (its id where
+    measured), the empty scene hiding what lies behind it, and the committed scene is
+    left untouched; a wall in front of part of the people makes the count differ from
+    the silhouette's, which ignores the empty scene (negative control)."""
+    rng = np.random.default_rng(520 + seed)
+    rig = overhead_rig(3, 96, 72)
+    pack, positions, obs, empty, weight = _observation(rig, rng, 6)
+    wall = empty.copy()
+    wall[rng.random(wall.shape) < 0.5] = 2.0  # nearer than most of a person's surface
+    r = SceneRenderer(pack, PersonShape(), capacity=16)
+    r.set_observation(obs, wall, weight)
+    r.set_people(positions)
+    depth, ids = r.depth.copy(), r.ids.copy()
+    got = r.drawn_alone_pixels()
+    assert np.array_equal(r.depth, depth) and np.array_equal(r.ids, ids)
+    assert np.all(got[:, len(positions):] == 0)
+    alone = SceneRenderer(pack, PersonShape(), capacity=16)
+    alone.set_observation(obs, wall, weight)
+    differs = False
+    for k in range(len(positions)):
+        alone.set_people(positions[k:k + 1])
+        want = [np.count_nonzero((i == 0) & (w > 0))
+                for i, w in zip(pack.split(alone.ids), pack.split(weight))]
+        assert got[:, k].tolist() == want
+        differs |= r.silhouette_pixels(k).tolist() != want
+    assert differs
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_segment_costs_are_summed_in_a_fixed_order(seed):
     """kernels.ordered_sum adds in the order its code states (eight lanes, the

@@ -196,3 +196,31 @@ def test_view_covariance_weighs_each_view():
     assert w[0, 0] == 1.0 and np.isclose(w[0, 1], 0.04 / 1e4)
     with pytest.raises(ValueError):
         view_weights([[1.0]], [[1.0]], 0.0)
+
+
+def test_border_outline_fractions_match_the_padded_images():
+    """The one-pass count against the shifted-image comparison it replaced, on random
+    id images (people touching each other and every border, ids beyond ``n`` left
+    out)."""
+    from bayestrack.models.tempering import border_outline_fractions
+
+    def shifted(ids, n):
+        pad = np.pad(ids, 1, constant_values=-2)
+        H, W = ids.shape
+        edge = np.zeros(ids.shape, bool)
+        for dv, du in ((0, 1), (2, 1), (1, 0), (1, 2)):
+            edge |= pad[dv:dv + H, du:du + W] != ids
+        ring = np.zeros(ids.shape, bool)
+        ring[0] = ring[-1] = ring[:, 0] = ring[:, -1] = True
+        mine = edge & (ids >= 0)
+        outline = np.bincount(ids[mine], minlength=n)[:n]
+        border = np.bincount(ids[mine & ring], minlength=n)[:n]
+        return np.where(outline > 0, border / np.maximum(outline, 1), 0.0)
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        H, W = rng.integers(1, 30, 2)
+        images = [np.repeat(np.repeat(rng.integers(-1, 6, (H, W)), 2, 0), 3, 1)
+                  .astype(np.int32) for _ in range(2)]
+        got = border_outline_fractions(images, 4)
+        assert np.array_equal(got, np.column_stack([shifted(i, 4) for i in images]))

@@ -31,8 +31,8 @@ from bayestrack.inference.base import (FrameEstimate, Linker, SequenceResult,
                                        report_statures)
 from bayestrack.inference.dogleg import DoglegConfig, dogleg, solve_normal
 from bayestrack.methods import Method, register
-from bayestrack.models.jacobian import (pixel_normal_equations, prior_normal_equations,
-                                        slot_normal_equations)
+from bayestrack.models.jacobian import (camera_normal_equations, pixel_normal_equations,
+                                        prior_normal_equations, slot_normal_equations)
 from bayestrack.models.observation import Observation
 from bayestrack.models.occupancy import occupancy_map
 from bayestrack.models.priors import person_prior_energy
@@ -1073,25 +1073,15 @@ class MapEngine:
         X = X if _dims(X) == 3 else X.reshape(-1, 2)
         n, d = len(X), _dims(X)
         r = self._renderer(0, obs)
-        measured = obs.weight > 0
-        alone = np.zeros(n)
-        for k in range(n):  # the pixels each person would cover were it on its own
-            r.set_people(X[k:k + 1])
-            alone[k] = np.count_nonzero((r.ids == 0) & measured)
         show(r, X)
-        offsets = m.pack.offsets
-        cams = len(offsets) - 1
-        views = np.zeros((cams, n, d, d))
-        pixels = np.zeros((n, cams))
+        # the pixels each person would cover were it on its own, counted without
+        # rendering it alone (slots 0..n-1 are X's people)
+        alone = r.drawn_alone_pixels()[:, :n].sum(axis=0)
         blocks = np.arange(d)[None, :] + d * np.arange(n)[:, None]
-        for c in range(cams):
-            w = np.zeros_like(r.weight)
-            w[offsets[c]:offsets[c + 1]] = r.weight[offsets[c]:offsets[c + 1]]
-            H, _ = pixel_normal_equations(r, heights=d == 3, weight=w)
-            views[c] = H[blocks[:, :, None], blocks[:, None, :]]
-            ids = r.ids[offsets[c]:offsets[c + 1]]
-            hit = (ids >= 0) & measured[offsets[c]:offsets[c + 1]]
-            pixels[:, c] = np.bincount(ids[hit], minlength=n)[:n]
+        H, _ = camera_normal_equations(r, heights=d == 3)  # one pass, split by camera
+        # C order, as view_covariance's einsum sums in the order the layout gives
+        views = np.ascontiguousarray(H[:, blocks[:, :, None], blocks[:, None, :]])
+        pixels = np.ascontiguousarray(r.owned_pixels()[:, :n].T, dtype=np.float64)
         P = prior_normal_equations(m, X)[0]
         prior = P[blocks[:, :, None], blocks[:, None, :]]
         unhidden = np.minimum(1.0, pixels.sum(axis=1) / np.maximum(alone, 1.0))

@@ -21,7 +21,7 @@ from bayestrack.render import gradient
 from bayestrack.render.pack import SceneRenderer
 
 __all__ = ["prior_jacobian", "prior_normal_equations", "pixel_normal_equations",
-           "slot_normal_equations", "normal_equations", "scene_jacobian"]
+           "camera_normal_equations", "slot_normal_equations", "normal_equations", "scene_jacobian"]
 
 
 def _prior_scales(model) -> tuple[float, float]:
@@ -124,8 +124,7 @@ def _stamp(renderer: SceneRenderer) -> tuple[np.ndarray, int]:
 
 
 def pixel_normal_equations(renderer: SceneRenderer, edge_scale: float = 1.0,
-                           heights: bool = False, weight: np.ndarray | None = None
-                           ) -> tuple[np.ndarray, np.ndarray]:
+                           heights: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """``J^T J`` (2n, 2n) and ``J^T r`` (2n) of the pixel residuals of the renderer's
     committed configuration, over its active slots in slot order; ``edge_scale``
     scales the silhouette terms of ``J^T J`` (see
@@ -140,9 +139,6 @@ def pixel_normal_equations(renderer: SceneRenderer, edge_scale: float = 1.0,
         Scale of the silhouette terms of ``J^T J``.
     heights : bool, optional
         Include each person's height as a third column.
-    weight : numpy.ndarray, optional
-        Flat (P,) pixel weights to use instead of the renderer's (zeros leave pixels
-        out: e.g. one camera's equations).
 
     Returns
     -------
@@ -155,13 +151,55 @@ def pixel_normal_equations(renderer: SceneRenderer, edge_scale: float = 1.0,
     d = 3 if heights else 2
     JtJ = np.zeros((d * m, d * m))
     Jtr = np.zeros(d * m)
-    args = _kernel_args(renderer)
-    if weight is not None:
-        args = args[:10] + (np.ascontiguousarray(weight, dtype=np.float64),) + args[11:]
-    gradient.normal_equations(*args, float(edge_scale), *_stamp(renderer),
+    gradient.normal_equations(*_kernel_args(renderer), float(edge_scale), *_stamp(renderer),
                               JtJ, Jtr, *_height_args(renderer, heights))
     cols = _active_columns(renderer, d)
     return JtJ[np.ix_(cols, cols)], Jtr[cols]
+
+
+def camera_normal_equations(renderer: SceneRenderer, edge_scale: float = 1.0,
+                            heights: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pixel_normal_equations` of each camera's pixels alone, (C, 2n, 2n) and
+    (C, 2n) (3n with ``heights``); their sum over cameras is the whole one.
+
+    One pass over the pixels in all: the kernel is called once per camera with that
+    camera's rows of the pack (its pixels keep their flat indices), so it visits
+    each camera's pixels only, in the order it visits them for everyone, and every
+    sum is the one the whole pass accumulates for that camera, bit for bit (a pixel's
+    Jacobian row involves only its own camera).
+
+    Parameters
+    ----------
+    renderer : bayestrack.render.SceneRenderer
+        The renderer, with a committed configuration and an observation.
+    edge_scale : float, optional
+        Scale of the silhouette terms of ``J^T J``.
+    heights : bool, optional
+        Include each person's height as a third column.
+
+    Returns
+    -------
+    JtJ : numpy.ndarray, shape (C, 2n, 2n) or (C, 3n, 3n)
+        Each camera's ``J^T J`` over the active slots.
+    Jtr : numpy.ndarray, shape (C, 2n) or (C, 3n)
+        Each camera's ``J^T r``.
+    """
+    m = renderer.capacity
+    d = 3 if heights else 2
+    C = len(renderer.pack)
+    JtJ = np.zeros((C, d * m, d * m))
+    Jtr = np.zeros((C, d * m))
+    args = _kernel_args(renderer)
+    rays, basis, centers, proj, dims = args[:5]
+    bboxes = args[8]
+    tail = _height_args(renderer, heights)
+    for c in range(C):
+        one = slice(c, c + 1)
+        gradient.normal_equations(rays, basis[one], centers[one], proj[one], dims[one],
+                                  *args[5:8], bboxes[one], *args[9:], float(edge_scale),
+                                  *_stamp(renderer), JtJ[c], Jtr[c], *tail)
+    cols = _active_columns(renderer, d)
+    return JtJ[:, cols[:, None], cols[None, :]], Jtr[:, cols]
 
 
 def slot_normal_equations(renderer: SceneRenderer, visit: np.ndarray, edge_scale: float = 1.0,

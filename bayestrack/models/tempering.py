@@ -154,6 +154,7 @@ over-cover.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
            "nees_tempering", "shape_bias_factor", "shape_bias_covariance",
@@ -373,20 +374,36 @@ def border_outline_fractions(id_images, n: int) -> np.ndarray:
         (n, cameras) fractions in [0, 1]; 0 where a camera does not see the person.
     """
     out = np.zeros((n, len(id_images)))
+    outline = np.zeros(n, dtype=np.int64)
+    border = np.zeros(n, dtype=np.int64)
     for c, ids in enumerate(id_images):
-        ids = np.asarray(ids)
-        pad = np.pad(ids, 1, constant_values=-2)
-        edge = np.zeros(ids.shape, bool)
-        H, W = ids.shape
-        for dv, du in ((0, 1), (2, 1), (1, 0), (1, 2)):
-            edge |= pad[dv:dv + H, du:du + W] != ids
-        ring = np.zeros(ids.shape, bool)
-        ring[0] = ring[-1] = ring[:, 0] = ring[:, -1] = True
-        mine = edge & (ids >= 0)
-        outline = np.bincount(ids[mine], minlength=n)[:n]
-        border = np.bincount(ids[mine & ring], minlength=n)[:n]
+        _outline_counts(np.ascontiguousarray(ids), outline, border)
         out[:, c] = np.where(outline > 0, border / np.maximum(outline, 1), 0.0)
     return out
+
+
+@njit(cache=True)
+def _outline_counts(ids, outline, border):
+    """Per person ``k < len(outline)``, the pixels of the (H, W) id image ``ids`` on
+    its outline (a 4-neighbour not ``k``, or outside the image) into ``outline[k]``,
+    those of them in the outermost rows and columns into ``border[k]``: one pass over
+    the image (a frame's covariances ask for this every frame)."""
+    outline[:] = 0
+    border[:] = 0
+    H, W = ids.shape
+    n = outline.shape[0]
+    for v in range(H):
+        for u in range(W):
+            k = ids[v, u]
+            if k < 0 or k >= n:
+                continue
+            ring = u == 0 or v == 0 or u == W - 1 or v == H - 1
+            if ring:
+                outline[k] += 1
+                border[k] += 1
+            elif ids[v, u - 1] != k or ids[v, u + 1] != k or ids[v - 1, u] != k \
+                    or ids[v + 1, u] != k:
+                outline[k] += 1
 
 
 def view_weights(pixels, seen, effective_pixels=VIEW_PIXELS,

@@ -860,15 +860,13 @@ def owned_pixels(ids, weight, dims, bboxes, active, out):
 
 
 @njit(cache=True)
-def silhouette_pixels(ray_xyz, basis, row_planes, centers, dims, positions, shapes, bboxes,
-                      weight, k, out):
-    """Per camera, the measured pixels (weight > 0) that person ``k`` would cover with
-    nobody else there, into ``out`` (C,): what :func:`owned_pixels` would count if no
-    one hid them (hits from :func:`row_hits`, as everywhere)."""
-    maxw = dims[:, 1].max()
-    zd = np.empty(maxw)
-    zid = np.empty(maxw, dtype=np.int64)
-    tmp = np.empty(maxw + 8)
+def _alone_counts(ray_xyz, basis, row_planes, centers, dims, positions, shapes, bboxes, weight,
+                  empty, against_empty, k, out, zd, zid, tmp):
+    """Per camera, the measured pixels (weight > 0) person ``k`` would cover with
+    nobody else there into ``out`` (C,): its hits from :func:`row_hits` over its
+    boxes' row spans, as every render draws them; with ``against_empty`` only those
+    strictly nearer than the empty scene ``empty``, the pixels :func:`render` would
+    give it (the same rule as :func:`_finish`)."""
     px = positions[k, 0]
     py = positions[k, 1]
     for ci in range(dims.shape[0]):
@@ -887,10 +885,44 @@ def silhouette_pixels(ray_xyz, basis, row_planes, centers, dims, positions, shap
             row_hits(ray_xyz, basis, row_planes, dims, ci, v, lo, hi - lo + 1, centers[ci, 0],
                      centers[ci, 1], centers[ci, 2], px, py, shapes[k, 0], shapes[k, 1],
                      shapes[k, 2], k, zd, zid, 0, tmp)
-            row = off + v * width
+            row = off + v * width + lo
             for j in range(hi - lo + 1):
-                if zd[j] < np.inf and weight[row + lo + j] > 0.0:
+                bound = empty[row + j] if against_empty else np.inf
+                if zd[j] < bound and weight[row + j] > 0.0:
                     out[ci] += 1
+
+
+@njit(cache=True)
+def silhouette_pixels(ray_xyz, basis, row_planes, centers, dims, positions, shapes, bboxes,
+                      weight, k, out):
+    """Per camera, the measured pixels (weight > 0) that person ``k`` would cover with
+    nobody else there, into ``out`` (C,): what :func:`owned_pixels` would count if no
+    one hid them (hits from :func:`row_hits`, as everywhere)."""
+    maxw = dims[:, 1].max()
+    _alone_counts(ray_xyz, basis, row_planes, centers, dims, positions, shapes, bboxes, weight,
+                  weight, False, k, out, np.empty(maxw), np.empty(maxw, dtype=np.int64),
+                  np.empty(maxw + 8))
+
+
+@njit(cache=True)
+def drawn_alone_pixels(ray_xyz, basis, row_planes, centers, dims, positions, shapes, active,
+                       bboxes, empty, weight, out):
+    """Per camera and slot, the measured pixels each active slot would be drawn on were
+    it alone in the scene, into ``out`` (C, m): the pixels whose id :func:`render` of
+    that slot alone would set, the empty scene hiding what lies behind it (0 for
+    inactive slots).  No buffer is touched: the committed scene stays as it is."""
+    maxw = dims[:, 1].max()
+    zd = np.empty(maxw)
+    zid = np.empty(maxw, dtype=np.int64)
+    tmp = np.empty(maxw + 8)
+    row = np.empty(dims.shape[0], dtype=np.int64)
+    for k in range(active.shape[0]):
+        if not active[k]:
+            out[:, k] = 0
+            continue
+        _alone_counts(ray_xyz, basis, row_planes, centers, dims, positions, shapes, bboxes,
+                      weight, empty, True, k, row, zd, zid, tmp)
+        out[:, k] = row
 
 
 @njit(cache=True, fastmath=_COST_MATH)

@@ -303,6 +303,17 @@ class SceneRenderer:
                                   int(slot), out)
         return out
 
+    def drawn_alone_pixels(self) -> np.ndarray:
+        """(cameras, capacity) measured pixels each active slot would be drawn on were
+        it alone (rendered by itself: nearer than the empty scene), without rendering:
+        the committed scene is left as it is (0 for inactive slots)."""
+        p = self.pack
+        out = np.zeros((len(p), self.capacity), dtype=np.int64)
+        kernels.drawn_alone_pixels(p.ray_xyz, p.basis, p.row_planes, p.centers, p.dims,
+                                   self.positions, self.shapes, self.active, self.bboxes,
+                                   self.empty, self.weight, out)
+        return out
+
     def free_slot(self) -> int:
         """An inactive slot for a birth; ``-1`` when full."""
         if not len(self.active):
