@@ -122,3 +122,41 @@ def test_selecting_people_keeps_every_per_person_field_aligned():
         assert np.array_equal(sub.state[:, 2], est.model_heights[idx])
     bare = FrameEstimate(0, np.zeros((2, 2)), [0, 1], np.zeros((2, 2, 2)), [1.0, 1.0])
     assert bare.select(np.array([False, True])).heights is None
+
+
+def _sorted_point_heights(pack, raw, foreground, xy, radius=0.25, rank=3, max_height=2.3):
+    """point_heights as first written: every foreground point back-projected in numpy,
+    and per ground point a sort of the z within reach."""
+    pts = [cam.center + raw[a:b][foreground[a:b]][:, None] * pack.rays[a:b][foreground[a:b]]
+           for cam, a, b in zip(pack.cameras, pack.offsets[:-1], pack.offsets[1:])]
+    P = np.concatenate(pts)
+    P = P[(P[:, 2] > 0.0) & (P[:, 2] <= max_height)]
+    out = np.full(len(xy), np.nan)
+    for k, (x, y) in enumerate(xy):
+        z = np.sort(P[(P[:, 0] - x) ** 2 + (P[:, 1] - y) ** 2 <= radius ** 2, 2])
+        if len(z):
+            out[k] = z[max(len(z) - rank, 0)]
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_point_heights_are_the_sorted_ranks(seed):
+    """The one-pass kernel's heights are exactly those of sorting the points near each
+    ground point, for every rank (fewer points than the rank included: a point far
+    from everyone, and one at the edge of a sparse patch); a rank off by one is not
+    (negative control)."""
+    from bayestrack.models.occupancy import point_heights
+
+    scene, model, obs = _scene(10 + seed, (1.5, 1.9))
+    gt = scene.ground_truth()
+    xy = np.vstack([gt[["x", "y"]].to_numpy(), [[0.05, 0.05]],
+                    gt[["x", "y"]].to_numpy()[:1] + 0.3])
+    pack = model.pack
+    for rank in (1, 3, 7):
+        got = point_heights(pack, obs.raw, obs.foreground, xy, rank=rank)
+        want = _sorted_point_heights(pack, obs.raw, obs.foreground, xy, rank=rank)
+        assert np.array_equal(got, want, equal_nan=True), rank
+    assert np.isfinite(got[:len(gt)]).all()
+    off = point_heights(pack, obs.raw, obs.foreground, xy[:len(gt)], rank=4)
+    assert not np.array_equal(off, _sorted_point_heights(pack, obs.raw, obs.foreground,
+                                                         xy[:len(gt)], rank=3))

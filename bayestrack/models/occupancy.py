@@ -225,42 +225,62 @@ def point_heights(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, xy:
         raise ValueError(f"point_heights: rank must be at least 1, got {rank}")
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     out = np.full(len(xy), np.nan)
-    if not len(xy) or not foreground.any():
+    if not len(xy):
         return out
-    pts = []
-    for ci, cam in enumerate(pack.cameras):
-        sl = slice(pack.offsets[ci], pack.offsets[ci + 1])
-        fg = foreground[sl]
-        if fg.any():
-            pts.append(cam.center + raw[sl][fg][:, None] * pack.rays[sl][fg])
-    if not pts:
-        return out
-    P = np.concatenate(pts)
-    P = np.ascontiguousarray(P[(P[:, 2] > 0.0) & (P[:, 2] <= max_height)])
-    _ranked_heights(P, np.ascontiguousarray(xy), radius * radius, int(rank), out)
+    _ranked_heights(pack.rays, pack.centers, pack.offsets,
+                    np.ascontiguousarray(raw, dtype=np.float64),
+                    np.ascontiguousarray(foreground, dtype=np.bool_), np.ascontiguousarray(xy),
+                    radius * radius, int(rank), float(max_height), out,
+                    np.empty((len(xy), int(rank))), np.zeros(len(xy), dtype=np.int64))
     return out
 
 
 @njit(cache=True)
-def _ranked_heights(P, xy, r2, rank, out):
-    """For each ground point ``xy[k]``, the ``rank``-th highest z of the points ``P``
-    (n, 3) within ``sqrt(r2)`` horizontally (the lowest where there are fewer) into
-    ``out[k]``, which is left as it is where there are none (see
-    :func:`point_heights`; one pass over the points per ground point, no temporaries)."""
-    z = np.empty(P.shape[0])
+def _ranked_heights(rays, centers, offsets, raw, foreground, xy, r2, rank, max_height, out,
+                    top, count):
+    """For each ground point ``xy[k]``, the ``rank``-th highest z of the foreground's
+    back-projected points (``centers[c] + raw rays``, above the ground and at most
+    ``max_height``) within ``sqrt(r2)`` horizontally (the lowest where there are
+    fewer) into ``out[k]``, which is left as it is where there are none (see
+    :func:`point_heights`).
+
+    One pass over the foreground pixels, each point tested against every ground
+    point, which keeps its ``rank`` highest z in ``top[k]`` (descending; ``count[k]``
+    of them so far): no point array, no sort, where the back-projection in numpy and
+    a sort per ground point cost a frame several milliseconds.  Ties hold equal
+    values, so the z taken is the one a full sort gives."""
+    for c in range(centers.shape[0]):
+        cx = centers[c, 0]
+        cy = centers[c, 1]
+        cz = centers[c, 2]
+        for i in range(offsets[c], offsets[c + 1]):
+            if not foreground[i]:
+                continue
+            t = raw[i]
+            pz = cz + t * rays[i, 2]
+            if not (pz > 0.0 and pz <= max_height):
+                continue
+            px = cx + t * rays[i, 0]
+            py = cy + t * rays[i, 1]
+            for k in range(xy.shape[0]):
+                dx = px - xy[k, 0]
+                dy = py - xy[k, 1]
+                if dx * dx + dy * dy > r2:
+                    continue
+                q = count[k]
+                if q < rank:
+                    count[k] = q + 1
+                elif pz > top[k, rank - 1]:
+                    q = rank - 1
+                else:
+                    continue
+                while q > 0 and top[k, q - 1] < pz:  # insertion, descending
+                    top[k, q] = top[k, q - 1]
+                    q -= 1
+                top[k, q] = pz
     for k in range(xy.shape[0]):
-        x = xy[k, 0]
-        y = xy[k, 1]
-        n = 0
-        for i in range(P.shape[0]):
-            dx = P[i, 0] - x
-            dy = P[i, 1] - y
-            if dx * dx + dy * dy <= r2:
-                z[n] = P[i, 2]
-                n += 1
-        if n:
-            zs = np.sort(z[:n])
-            out[k] = zs[max(n - rank, 0)]
+        if count[k]:
+            out[k] = top[k, min(count[k], rank) - 1]
 
 
 @dataclass
