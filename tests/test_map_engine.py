@@ -228,3 +228,61 @@ def test_known_count_is_always_met(seed):
     d = cdist(free.positions, forced.positions)
     r, c = linear_sum_assignment(d)
     assert np.all(d[r, c] < 0.05)
+
+
+def test_person_steps_are_the_numpy_solves():
+    """The per-round kernel's Newton steps, bit for bit those of the numpy expressions
+    the person solver used (2x2 inverse written out; ``numpy.linalg.solve`` of the
+    damped 3x3 block, a scaled gradient step when it fails or climbs), on random
+    blocks with singular, indefinite and zero-gradient people among them."""
+    from bayestrack.inference.map_engine import _person_steps
+
+    def numpy_step(H, g, damping):
+        if not np.any(g):
+            return None
+        if len(g) == 2:
+            lam = damping * max(0.5 * abs(H[0, 0] + H[1, 1]), 1e-12) + 1e-12
+            a, b, c, d = H[0, 0] + lam, H[0, 1], H[1, 0], H[1, 1] + lam
+            det = a * d - b * c
+            if not det > 0:
+                return -g / (abs(a) + abs(d))
+            return -np.array([d * g[0] - b * g[1], a * g[1] - c * g[0]]) / det
+        lam = damping * max(np.trace(H) / len(g), 1e-12) + 1e-12
+        try:
+            p = -np.linalg.solve(H + lam * np.eye(len(g)), g)
+        except np.linalg.LinAlgError:
+            return -g / (np.abs(np.diag(H)).sum() + lam)
+        if not np.all(np.isfinite(p)) or p @ g > 0:
+            return -g / (np.abs(np.diag(H)).sum() + lam)
+        return p
+
+    rng = np.random.default_rng(7)
+    for dim in (2, 3):
+        for trial in range(200):
+            n, m = 6, 8
+            A = rng.normal(size=(dim * m, dim * m)) * 10.0 ** rng.uniform(-2, 5)
+            JtJ = A @ A.T
+            Jtr = rng.normal(size=dim * m)
+            Hp = np.diag(rng.uniform(0, 1, dim * n))
+            gp = rng.normal(size=dim * n) * 0.1
+            JtJ[:dim, :] = JtJ[:, :dim] = 0.0  # person 0: singular block (damped)
+            Hp[:dim, :dim] = 0.0
+            Jtr[dim:2 * dim] = gp[dim:2 * dim] = 0.0  # person 1: no gradient
+            JtJ[2 * dim, 2 * dim] = -1e6  # person 2: indefinite
+            moving = rng.random(n) < 0.8
+            blocks, grads, steps, solved = _person_steps(JtJ, Jtr, Hp, gp, moving, dim, 1e-6)
+            for k in range(n):
+                s = slice(dim * k, dim * k + dim)
+                want = numpy_step(JtJ[s, s] + Hp[s, s], Jtr[s] + gp[s], 1e-6)
+                if not moving[k]:
+                    assert not solved[k]
+                    continue
+                assert np.array_equal(blocks[k], JtJ[s, s] + Hp[s, s])
+                assert np.array_equal(grads[k], Jtr[s] + gp[s])
+                assert solved[k] == (want is not None)
+                if want is not None:
+                    assert np.array_equal(steps[k], want), (dim, trial, k)
+    # negative control: another damping gives other steps
+    other = _person_steps(JtJ, Jtr, Hp, gp, np.ones(n, bool), dim, 1e-1)[2]
+    assert not np.array_equal(other, _person_steps(JtJ, Jtr, Hp, gp, np.ones(n, bool), dim,
+                                                   1e-6)[2])

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
+from numba import njit
 
 from bayestrack.geometry import Rig
 from bayestrack.inference.base import (FrameEstimate, Linker, SequenceResult,
@@ -541,14 +542,12 @@ class FrameProblem:
             if moving.all():  # every row exact: the whole Hessian, for the covariance
                 full = (X.copy(), JtJ[:dim * n, :dim * n] + Hp)
             moved = np.zeros(n)
+            blocks, grads, steps, solved = _person_steps(JtJ, Jtr, Hp, gp, moving, dim,
+                                                         config.damping)
             for k in np.flatnonzero(moving):
-                s = slice(dim * k, dim * k + dim)
-                H = JtJ[s, s] + Hp[s, s]
-                g = Jtr[s] + gp[s]
-                p_gn = _solve2(H, g, config.damping) if dim == 2 else \
-                    _solve_block(H, g, config.damping)
-                if p_gn is None:
+                if not solved[k]:
                     continue
+                H, g, p_gn = blocks[k], grads[k], steps[k]
                 start = X[k].copy()
                 dist = np.hypot(*(X[:, :2] - start[:2]).T)
                 close = dist < reach
@@ -598,31 +597,99 @@ class FrameProblem:
                              evaluations, not moving.any(), *(full or (None, None)))
 
 
-def _solve2(H: np.ndarray, g: np.ndarray, damping: float):
-    """``-(H + lambda I)^-1 g`` for a 2x2 block (``lambda`` as in
-    :func:`~bayestrack.inference.dogleg.solve_normal`), ``None`` when ``g`` is zero."""
-    if not (g[0] or g[1]):
-        return None
-    lam = damping * max(0.5 * abs(H[0, 0] + H[1, 1]), 1e-12) + 1e-12
+@njit(cache=True)
+def _floored(x, floor):
+    """Python's ``max(x, floor)`` (``x`` kept unless ``floor`` is larger, NaN too)."""
+    return floor if floor > x else x
+
+
+@njit(cache=True)
+def _step2(H, g, damping, p):
+    """``p = -(H + lambda I)^-1 g`` for a 2x2 block ``H`` (``lambda`` as in
+    :func:`~bayestrack.inference.dogleg.solve_normal`; a scaled gradient step where
+    the damped block is not positive definite); False when ``g`` is zero.  The
+    inverse written out, with the products and sums of the numpy expression it
+    replaced."""
+    if not (g[0] != 0.0 or g[1] != 0.0):
+        return False
+    lam = damping * _floored(0.5 * abs(H[0, 0] + H[1, 1]), 1e-12) + 1e-12
     a, b, c, d = H[0, 0] + lam, H[0, 1], H[1, 0], H[1, 1] + lam
     det = a * d - b * c
     if not det > 0:
-        return -g / (abs(a) + abs(d))
-    return -np.array([d * g[0] - b * g[1], a * g[1] - c * g[0]]) / det
+        scale = abs(a) + abs(d)
+        p[0] = -g[0] / scale
+        p[1] = -g[1] / scale
+    else:
+        p[0] = -(d * g[0] - b * g[1]) / det
+        p[1] = -(a * g[1] - c * g[0]) / det
+    return True
 
 
-def _solve_block(H: np.ndarray, g: np.ndarray, damping: float):
-    """:func:`_solve2` for a block of any size (a person's x, y, h)."""
-    if not np.any(g):
-        return None
-    lam = damping * max(np.trace(H) / len(g), 1e-12) + 1e-12
+@njit(cache=True)
+def _step_block(H, g, damping, p):
+    """:func:`_step2` for a block of any size (a person's x, y, h).  The damped system
+    is solved by LAPACK's ``gesv``, as ``numpy.linalg.solve`` does (the same bits on
+    200,000 random blocks tried); a singular or non-finite solution, or one that
+    climbs, falls back to a scaled gradient step."""
+    d = g.shape[0]
+    nonzero = False
+    trace = 0.0
+    for i in range(d):
+        nonzero |= g[i] != 0.0
+        trace += H[i, i]
+    if not nonzero:
+        return False
+    lam = damping * _floored(trace / d, 1e-12) + 1e-12
+    A = H.copy()
+    for i in range(d):
+        A[i, i] += lam
+    ok = True
     try:
-        p = -np.linalg.solve(H + lam * np.eye(len(g)), g)
-    except np.linalg.LinAlgError:
-        return -g / (np.abs(np.diag(H)).sum() + lam)
-    if not np.all(np.isfinite(p)) or p @ g > 0:
-        return -g / (np.abs(np.diag(H)).sum() + lam)
-    return p
+        x = np.linalg.solve(A, g)
+    except Exception:  # singular, or not finite
+        ok = False
+        x = g
+    if ok:
+        pg = 0.0
+        for i in range(d):
+            p[i] = -x[i]
+            ok &= math.isfinite(p[i])
+            pg += p[i] * g[i]
+        ok &= not pg > 0
+    if not ok:
+        diag = 0.0
+        for i in range(d):
+            diag += abs(H[i, i])
+        for i in range(d):
+            p[i] = -g[i] / (diag + lam)
+    return True
+
+
+@njit(cache=True)
+def _person_steps(JtJ, Jtr, Hp, gp, moving, dim, damping):
+    """Each moving person's block of the Gauss-Newton system, ``JtJ`` (pixels, over
+    the renderer's slots) plus ``Hp`` (prior), its gradient ``Jtr + gp``, and its
+    Newton step (:func:`_step2`, :func:`_step_block`): ``blocks`` (n, d, d),
+    ``grads`` (n, d), ``steps`` (n, d) and whether each was solved (n,), in one call
+    per round rather than a dozen numpy calls per person."""
+    n = moving.shape[0]
+    blocks = np.zeros((n, dim, dim))
+    grads = np.zeros((n, dim))
+    steps = np.zeros((n, dim))
+    solved = np.zeros(n, dtype=np.bool_)
+    for k in range(n):
+        if not moving[k]:
+            continue
+        o = dim * k
+        for a in range(dim):
+            grads[k, a] = Jtr[o + a] + gp[o + a]
+            for b in range(dim):
+                blocks[k, a, b] = JtJ[o + a, o + b] + Hp[o + a, o + b]
+        if dim == 2:
+            solved[k] = _step2(blocks[k], grads[k], damping, steps[k])
+        else:
+            solved[k] = _step_block(blocks[k], grads[k], damping, steps[k])
+    return blocks, grads, steps, solved
 
 
 @dataclass

@@ -9,6 +9,7 @@ weights are kept exactly (``energy_scale`` below).
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -173,17 +174,33 @@ def box_energy(X: np.ndarray, area: Area) -> float:
 
 def box_residuals(X: np.ndarray, area: Area) -> tuple[np.ndarray, np.ndarray]:
     """Residuals r (2n,) with ``sum(r^2) = box_energy`` and their diagonal Jacobian."""
-    X = np.asarray(X, dtype=float).reshape(-1, 2)
-    lo = np.array([area.xmin, area.ymin])
-    hi = np.array([area.xmax, area.ymax])
-    below, above = lo - X, X - hi
-    r = np.where(below > 0, -below, np.where(above > 0, above, 0.0))
-    d = np.where((below > 0) | (above > 0), 1.0, 0.0)
-    return r.ravel(), d.ravel()
+    X = np.ascontiguousarray(np.asarray(X, dtype=float).reshape(-1, 2))
+    r, d = np.empty(X.size), np.empty(X.size)
+    _box_terms(X, float(area.xmin), float(area.ymin), float(area.xmax), float(area.ymax), r, d)
+    return r, d
 
 
+@njit(cache=True)
+def _box_terms(X, xmin, ymin, xmax, ymax, r, d):
+    """:func:`box_residuals` into ``r`` and ``d``: the distance outside the box per
+    coordinate (signed, 0 inside) and 1 where it is outside (the optimisers ask for
+    it every round: one call, not a dozen numpy ones)."""
+    for k in range(X.shape[0]):
+        for c in range(2):
+            below = (xmin if c == 0 else ymin) - X[k, c]
+            above = X[k, c] - (xmax if c == 0 else ymax)
+            r[2 * k + c] = -below if below > 0 else (above if above > 0 else 0.0)
+            d[2 * k + c] = 1.0 if (below > 0) | (above > 0) else 0.0
+
+
+@functools.lru_cache(maxsize=64)
 def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.triu_indices(n, 1)
+    """``np.triu_indices(n, 1)``, kept per ``n`` (read only): the pairs ``i < j`` in
+    row order; computing them costs more than the distance terms themselves."""
+    i, j = np.triu_indices(n, 1)
+    i.setflags(write=False)
+    j.setflags(write=False)
+    return i, j
 
 
 def distance_residuals(X: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray,
@@ -192,14 +209,37 @@ def distance_residuals(X: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndar
     is closer than ``delta``, else 0 (continuous at ``delta``).  Returns the residuals,
     the pair indices and the gradient of each residual w.r.t. the first person's
     position (the second's is its negative)."""
-    X = np.asarray(X, dtype=float).reshape(-1, 2)
+    X = np.ascontiguousarray(np.asarray(X, dtype=float).reshape(-1, 2))
     i, j = _pairs(len(X))
-    diff = X[i] - X[j]
-    d = np.maximum(np.hypot(diff[:, 0], diff[:, 1]), 1e-3)
-    close = d < delta
-    r = np.where(close, 1.0 / d - 1.0 / delta, 0.0)
-    grad = np.where(close[:, None], -diff / d[:, None] ** 3, 0.0)
+    r, grad = np.empty(len(i)), np.empty((len(i), 2))
+    _distance_terms(X, float(delta), r, grad)
     return r, i, j, grad
+
+
+@njit(cache=True)
+def _distance_terms(X, delta, r, grad):
+    """:func:`distance_residuals`' residuals and gradients into ``r`` and ``grad``,
+    pairs in :func:`_pairs`' order: ``d = max(|x_i - x_j|, 1 mm)``, ``r = 1/d -
+    1/delta`` and ``grad = -(x_i - x_j) / d^3`` where ``d < delta``, else 0."""
+    n = X.shape[0]
+    q = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx = X[i, 0] - X[j, 0]
+            dy = X[i, 1] - X[j, 1]
+            d = math.hypot(dx, dy)
+            if 1e-3 > d:
+                d = 1e-3
+            if d < delta:
+                d3 = d ** 3.0
+                r[q] = 1.0 / d - 1.0 / delta
+                grad[q, 0] = -dx / d3
+                grad[q, 1] = -dy / d3
+            else:
+                r[q] = 0.0
+                grad[q, 0] = 0.0
+                grad[q, 1] = 0.0
+            q += 1
 
 
 def distance_energy(X: np.ndarray, delta: float = 1.0) -> float:

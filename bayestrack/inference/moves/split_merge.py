@@ -2,13 +2,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 from math import comb
 from typing import Protocol
 
 import numpy as np
 
 from bayestrack.inference.moves.base import Move, MoveContext, Proposal, active_slots
+from bayestrack.models.priors import _pairs
 
 __all__ = ["SplitKernel", "DiscSplit", "SplitMerge"]
 
@@ -59,12 +59,6 @@ class DiscSplit:
     def mergeable(self, d):
         d = np.asarray(d, dtype=float).reshape(-1, 2)
         return np.hypot(d[:, 0], d[:, 1]) < 2 * self.radius
-
-
-@lru_cache(maxsize=64)
-def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
-    # np.triu_indices costs ~60 us, far more than the test of the pairs themselves
-    return np.triu_indices(n, 1)
 
 
 def _mergeable_pairs(xy: np.ndarray, kernel: SplitKernel) -> tuple[np.ndarray, np.ndarray]:
