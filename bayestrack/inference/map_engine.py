@@ -320,6 +320,18 @@ def show(renderer: SceneRenderer, X: np.ndarray) -> float:
     return renderer.cost
 
 
+def _propose_one(renderer: SceneRenderer, k: int, y: np.ndarray, limit: float = np.inf
+                 ) -> float:
+    """``renderer.propose`` of person ``k`` moved to ``y`` (x, y, or x, y, h), the
+    arguments made the arrays its fast path takes: the person solver prices about a
+    hundred steps a frame, each of which spent more in numpy's conversions than in
+    the kernel's own overhead."""
+    y = np.asarray(y, dtype=np.float64)
+    return renderer.propose(np.array([k], dtype=np.int64),
+                            np.ascontiguousarray(y[:2]).reshape(1, 2), np.ones(1, dtype=np.bool_), limit,
+                            np.ascontiguousarray(y[2:3]) if len(y) == 3 else None)
+
+
 def _dims(X) -> int:
     """Parameters per person of a state: 3 with heights, else 2."""
     X = np.asarray(X)
@@ -450,7 +462,7 @@ class FrameProblem:
             n_eval += 1
             # only a decrease is taken: pricing stops once one is impossible
             prior = self._person_prior(k, y, near, tether) - e0
-            d = r.propose(k, y, limit=-prior) + prior
+            d = _propose_one(r, k, y, -prior) + prior
             if d < 0:
                 break
         else:
@@ -468,7 +480,7 @@ class FrameProblem:
             y = start + t * p
             n_eval += 1
             prior = self._person_prior(k, y, near, tether) - e0
-            d = r.propose(k, y, limit=best - prior) + prior
+            d = _propose_one(r, k, y, best - prior) + prior
             if not d < best:
                 last = False
                 break
@@ -488,7 +500,7 @@ class FrameProblem:
                 continue
             near = np.delete(X[:, :2], k, axis=0)
             prior = self._person_prior(k, y, near) - self._person_prior(k, X[k], near)
-            d = r.propose(k, y, limit=-prior) + prior
+            d = _propose_one(r, k, y, -prior) + prior
             if d < 0:
                 r.accept()
                 X[k] = y
@@ -582,7 +594,7 @@ class FrameProblem:
                 if best_y is None:
                     continue
                 if not last:
-                    r.propose(k, best_y)
+                    _propose_one(r, k, best_y)
                     evaluations += 1
                 r.accept()
                 X[k] = best_y
