@@ -25,14 +25,15 @@ from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
+from numba import njit
 
 from bayestrack.geometry import Rig
 from bayestrack.inference.base import (FrameEstimate, Linker, SequenceResult,
                                        report_statures)
 from bayestrack.inference.dogleg import DoglegConfig, dogleg, solve_normal
 from bayestrack.methods import Method, register
-from bayestrack.models.jacobian import (pixel_normal_equations, prior_normal_equations,
-                                        slot_normal_equations)
+from bayestrack.models.jacobian import (camera_normal_equations, pixel_normal_equations,
+                                        prior_normal_equations, slot_normal_equations)
 from bayestrack.models.observation import Observation
 from bayestrack.models.occupancy import occupancy_map
 from bayestrack.models.priors import person_prior_energy
@@ -319,6 +320,18 @@ def show(renderer: SceneRenderer, X: np.ndarray) -> float:
     return renderer.cost
 
 
+def _propose_one(renderer: SceneRenderer, k: int, y: np.ndarray, limit: float = np.inf
+                 ) -> float:
+    """``renderer.propose`` of person ``k`` moved to ``y`` (x, y, or x, y, h), the
+    arguments made the arrays its fast path takes: the person solver prices about a
+    hundred steps a frame, each of which spent more in numpy's conversions than in
+    the kernel's own overhead."""
+    y = np.asarray(y, dtype=np.float64)
+    return renderer.propose(np.array([k], dtype=np.int64),
+                            np.ascontiguousarray(y[:2]).reshape(1, 2), np.ones(1, dtype=np.bool_), limit,
+                            np.ascontiguousarray(y[2:3]) if len(y) == 3 else None)
+
+
 def _dims(X) -> int:
     """Parameters per person of a state: 3 with heights, else 2."""
     X = np.asarray(X)
@@ -449,7 +462,7 @@ class FrameProblem:
             n_eval += 1
             # only a decrease is taken: pricing stops once one is impossible
             prior = self._person_prior(k, y, near, tether) - e0
-            d = r.propose(k, y, limit=-prior) + prior
+            d = _propose_one(r, k, y, -prior) + prior
             if d < 0:
                 break
         else:
@@ -467,7 +480,7 @@ class FrameProblem:
             y = start + t * p
             n_eval += 1
             prior = self._person_prior(k, y, near, tether) - e0
-            d = r.propose(k, y, limit=best - prior) + prior
+            d = _propose_one(r, k, y, best - prior) + prior
             if not d < best:
                 last = False
                 break
@@ -487,7 +500,7 @@ class FrameProblem:
                 continue
             near = np.delete(X[:, :2], k, axis=0)
             prior = self._person_prior(k, y, near) - self._person_prior(k, X[k], near)
-            d = r.propose(k, y, limit=-prior) + prior
+            d = _propose_one(r, k, y, -prior) + prior
             if d < 0:
                 r.accept()
                 X[k] = y
@@ -541,14 +554,12 @@ class FrameProblem:
             if moving.all():  # every row exact: the whole Hessian, for the covariance
                 full = (X.copy(), JtJ[:dim * n, :dim * n] + Hp)
             moved = np.zeros(n)
+            blocks, grads, steps, solved = _person_steps(JtJ, Jtr, Hp, gp, moving, dim,
+                                                         config.damping)
             for k in np.flatnonzero(moving):
-                s = slice(dim * k, dim * k + dim)
-                H = JtJ[s, s] + Hp[s, s]
-                g = Jtr[s] + gp[s]
-                p_gn = _solve2(H, g, config.damping) if dim == 2 else \
-                    _solve_block(H, g, config.damping)
-                if p_gn is None:
+                if not solved[k]:
                     continue
+                H, g, p_gn = blocks[k], grads[k], steps[k]
                 start = X[k].copy()
                 dist = np.hypot(*(X[:, :2] - start[:2]).T)
                 close = dist < reach
@@ -583,7 +594,7 @@ class FrameProblem:
                 if best_y is None:
                     continue
                 if not last:
-                    r.propose(k, best_y)
+                    _propose_one(r, k, best_y)
                     evaluations += 1
                 r.accept()
                 X[k] = best_y
@@ -598,31 +609,99 @@ class FrameProblem:
                              evaluations, not moving.any(), *(full or (None, None)))
 
 
-def _solve2(H: np.ndarray, g: np.ndarray, damping: float):
-    """``-(H + lambda I)^-1 g`` for a 2x2 block (``lambda`` as in
-    :func:`~bayestrack.inference.dogleg.solve_normal`), ``None`` when ``g`` is zero."""
-    if not (g[0] or g[1]):
-        return None
-    lam = damping * max(0.5 * abs(H[0, 0] + H[1, 1]), 1e-12) + 1e-12
+@njit(cache=True)
+def _floored(x, floor):
+    """Python's ``max(x, floor)`` (``x`` kept unless ``floor`` is larger, NaN too)."""
+    return floor if floor > x else x
+
+
+@njit(cache=True)
+def _step2(H, g, damping, p):
+    """``p = -(H + lambda I)^-1 g`` for a 2x2 block ``H`` (``lambda`` as in
+    :func:`~bayestrack.inference.dogleg.solve_normal`; a scaled gradient step where
+    the damped block is not positive definite); False when ``g`` is zero.  The
+    inverse written out, with the products and sums of the numpy expression it
+    replaced."""
+    if not (g[0] != 0.0 or g[1] != 0.0):
+        return False
+    lam = damping * _floored(0.5 * abs(H[0, 0] + H[1, 1]), 1e-12) + 1e-12
     a, b, c, d = H[0, 0] + lam, H[0, 1], H[1, 0], H[1, 1] + lam
     det = a * d - b * c
     if not det > 0:
-        return -g / (abs(a) + abs(d))
-    return -np.array([d * g[0] - b * g[1], a * g[1] - c * g[0]]) / det
+        scale = abs(a) + abs(d)
+        p[0] = -g[0] / scale
+        p[1] = -g[1] / scale
+    else:
+        p[0] = -(d * g[0] - b * g[1]) / det
+        p[1] = -(a * g[1] - c * g[0]) / det
+    return True
 
 
-def _solve_block(H: np.ndarray, g: np.ndarray, damping: float):
-    """:func:`_solve2` for a block of any size (a person's x, y, h)."""
-    if not np.any(g):
-        return None
-    lam = damping * max(np.trace(H) / len(g), 1e-12) + 1e-12
+@njit(cache=True)
+def _step_block(H, g, damping, p):
+    """:func:`_step2` for a block of any size (a person's x, y, h).  The damped system
+    is solved by LAPACK's ``gesv``, as ``numpy.linalg.solve`` does (the same bits on
+    200,000 random blocks tried); a singular or non-finite solution, or one that
+    climbs, falls back to a scaled gradient step."""
+    d = g.shape[0]
+    nonzero = False
+    trace = 0.0
+    for i in range(d):
+        nonzero |= g[i] != 0.0
+        trace += H[i, i]
+    if not nonzero:
+        return False
+    lam = damping * _floored(trace / d, 1e-12) + 1e-12
+    A = H.copy()
+    for i in range(d):
+        A[i, i] += lam
+    ok = True
     try:
-        p = -np.linalg.solve(H + lam * np.eye(len(g)), g)
-    except np.linalg.LinAlgError:
-        return -g / (np.abs(np.diag(H)).sum() + lam)
-    if not np.all(np.isfinite(p)) or p @ g > 0:
-        return -g / (np.abs(np.diag(H)).sum() + lam)
-    return p
+        x = np.linalg.solve(A, g)
+    except Exception:  # singular, or not finite
+        ok = False
+        x = g
+    if ok:
+        pg = 0.0
+        for i in range(d):
+            p[i] = -x[i]
+            ok &= math.isfinite(p[i])
+            pg += p[i] * g[i]
+        ok &= not pg > 0
+    if not ok:
+        diag = 0.0
+        for i in range(d):
+            diag += abs(H[i, i])
+        for i in range(d):
+            p[i] = -g[i] / (diag + lam)
+    return True
+
+
+@njit(cache=True)
+def _person_steps(JtJ, Jtr, Hp, gp, moving, dim, damping):
+    """Each moving person's block of the Gauss-Newton system, ``JtJ`` (pixels, over
+    the renderer's slots) plus ``Hp`` (prior), its gradient ``Jtr + gp``, and its
+    Newton step (:func:`_step2`, :func:`_step_block`): ``blocks`` (n, d, d),
+    ``grads`` (n, d), ``steps`` (n, d) and whether each was solved (n,), in one call
+    per round rather than a dozen numpy calls per person."""
+    n = moving.shape[0]
+    blocks = np.zeros((n, dim, dim))
+    grads = np.zeros((n, dim))
+    steps = np.zeros((n, dim))
+    solved = np.zeros(n, dtype=np.bool_)
+    for k in range(n):
+        if not moving[k]:
+            continue
+        o = dim * k
+        for a in range(dim):
+            grads[k, a] = Jtr[o + a] + gp[o + a]
+            for b in range(dim):
+                blocks[k, a, b] = JtJ[o + a, o + b] + Hp[o + a, o + b]
+        if dim == 2:
+            solved[k] = _step2(blocks[k], grads[k], damping, steps[k])
+        else:
+            solved[k] = _step_block(blocks[k], grads[k], damping, steps[k])
+    return blocks, grads, steps, solved
 
 
 @dataclass
@@ -1073,25 +1152,15 @@ class MapEngine:
         X = X if _dims(X) == 3 else X.reshape(-1, 2)
         n, d = len(X), _dims(X)
         r = self._renderer(0, obs)
-        measured = obs.weight > 0
-        alone = np.zeros(n)
-        for k in range(n):  # the pixels each person would cover were it on its own
-            r.set_people(X[k:k + 1])
-            alone[k] = np.count_nonzero((r.ids == 0) & measured)
         show(r, X)
-        offsets = m.pack.offsets
-        cams = len(offsets) - 1
-        views = np.zeros((cams, n, d, d))
-        pixels = np.zeros((n, cams))
+        # the pixels each person would cover were it on its own, counted without
+        # rendering it alone (slots 0..n-1 are X's people)
+        alone = r.drawn_alone_pixels()[:, :n].sum(axis=0)
         blocks = np.arange(d)[None, :] + d * np.arange(n)[:, None]
-        for c in range(cams):
-            w = np.zeros_like(r.weight)
-            w[offsets[c]:offsets[c + 1]] = r.weight[offsets[c]:offsets[c + 1]]
-            H, _ = pixel_normal_equations(r, heights=d == 3, weight=w)
-            views[c] = H[blocks[:, :, None], blocks[:, None, :]]
-            ids = r.ids[offsets[c]:offsets[c + 1]]
-            hit = (ids >= 0) & measured[offsets[c]:offsets[c + 1]]
-            pixels[:, c] = np.bincount(ids[hit], minlength=n)[:n]
+        H, _ = camera_normal_equations(r, heights=d == 3)  # one pass, split by camera
+        # C order, as view_covariance's einsum sums in the order the layout gives
+        views = np.ascontiguousarray(H[:, blocks[:, :, None], blocks[:, None, :]])
+        pixels = np.ascontiguousarray(r.owned_pixels()[:, :n].T, dtype=np.float64)
         P = prior_normal_equations(m, X)[0]
         prior = P[blocks[:, :, None], blocks[:, None, :]]
         unhidden = np.minimum(1.0, pixels.sum(axis=1) / np.maximum(alone, 1.0))
