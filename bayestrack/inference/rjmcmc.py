@@ -970,16 +970,34 @@ class RJMCMC:
             cached = self._alone.get(key)
             if cached is None:
                 cached = self._alone[key] = (r.silhouette_pixels(slots[i]),
-                                             self._in_image(r, slots[i]))
-            alone, in_image = cached
+                                             self._framed(r, slots[i]))
+            alone, framed = cached
             # Two questions, each of any camera: is the person unhidden enough to be
             # evidence, and does some image frame them.  Asked of one camera together,
             # a person hidden in the view that frames them and cut by the border of the
             # one that shows them went uncounted: the RJMCMC benchmark's chains then
             # disagreed on the count (R-hat) in 2 of 7 scenes.
             seen[i] = bool(np.any(own[:, i] >= cfg.min_seen_fraction * np.maximum(alone, 1))
-                           and np.any(in_image >= cfg.min_in_image_fraction))
+                           and framed)
         return seen
+
+    @staticmethod
+    def _at_edge(r, slot: int) -> np.ndarray:
+        """(cameras,) whether the box around the body of ``slot`` reaches (or misses)
+        each camera's image border: where it does not, the whole silhouette is inside."""
+        box = r.bboxes[:, slot]
+        width, height = r.pack.dims[:, 1], r.pack.dims[:, 2]
+        return (box[:, 0] <= 0) | (box[:, 1] >= width - 1) | (box[:, 2] <= 0) \
+            | (box[:, 3] >= height - 1)
+
+    def _framed(self, r, slot: int) -> bool:
+        """Whether some camera's image holds at least ``min_in_image_fraction`` of the
+        person in ``slot``'s silhouette (:meth:`_in_image`); settled without counting
+        any share where some camera's box around the body is inside its image."""
+        threshold = self.config.min_in_image_fraction
+        if threshold <= 0 or not self._at_edge(r, slot).all():
+            return True
+        return bool(np.any(self._in_image(r, slot) >= threshold))
 
     def _in_image(self, r, slot: int) -> np.ndarray:
         """(cameras,) share of the person in ``slot``'s silhouette, alone, that falls
@@ -987,13 +1005,9 @@ class RJMCMC:
         otherwise counted on an image three times as wide and high around it (at a
         quarter of the resolution: a share, not a pixel count)."""
         p = r.pack
-        box = r.bboxes[:, slot]
-        width, height = p.dims[:, 1], p.dims[:, 2]
-        at_edge = (box[:, 0] <= 0) | (box[:, 1] >= width - 1) | (box[:, 2] <= 0) \
-            | (box[:, 3] >= height - 1)
-        share = np.ones(len(width))
-        if not at_edge.any() or self.config.min_in_image_fraction <= 0:
-            return share
+        at_edge = self._at_edge(r, slot)
+        if not at_edge.any():
+            return np.ones(len(at_edge))
         if self._unbounded is None or self._unbounded[0] is not p:
             self._unbounded = (p, _InImageShares(p.cameras))
         return np.where(at_edge, self._unbounded[1](r.positions[slot], r.shapes[slot]), 1.0)
