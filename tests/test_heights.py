@@ -160,3 +160,76 @@ def test_point_heights_are_the_sorted_ranks(seed):
     off = point_heights(pack, obs.raw, obs.foreground, xy[:len(gt)], rank=4)
     assert not np.array_equal(off, _sorted_point_heights(pack, obs.raw, obs.foreground,
                                                          xy[:len(gt)], rank=3))
+
+
+def _top_view(x: float, height: float = 1.74, seed: int = 0):
+    """One camera 3 m up looking straight down (as oak-topview's), a person of the
+    model's shape at ground point (x, 0.2) with the given height, noisy depth; its
+    model and frame."""
+    from bayestrack.geometry import Area, Camera, Rig, look_at
+    from bayestrack.models import PersonShape
+    from bayestrack.render import render_depth
+
+    K = np.array([[250.0, 0, 187.5], [0, 250.0, 119.5], [0, 0, 1]])
+    R, t = look_at([0.0, 0.0, 3.0], [0.0, 0.0, 0.0])
+    rig = Rig((Camera("top", 376, 240, K, R, t),), Area(-2.5, 2.5, -1.6, 1.6), 10.0)
+    model = SceneModel(rig)
+    rng = np.random.default_rng(seed)
+    person = np.array([[x, 0.2, height]])
+    depth = render_depth(rig, PersonShape().for_heights(person[:, 2]), person[:, :2])[0]
+    ground = rig.cameras[0].ground_depth()
+    depth = np.where(depth > 0, depth, ground) + rng.normal(0, 0.01, ground.shape)
+    return model, model.observe([depth]), person
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_crown_outside_the_image_is_a_lower_bound(seed):
+    """A person walking out of a top view: at 1.6 m from the camera's foot the image
+    border cuts the body about 1.1 m up, so the measured top (the highest foreground
+    over the person) is 0.6 m below the crown; read as the stature with its 2 cm sd,
+    that was a 1.1 m person (30 sd off) and map's height started there.  No camera
+    sees the space above that top, so the reported height is the prior above it,
+    with the prior's spread: the truth within 2 sd.  Control: the same person
+    wholly in view keeps the measured top and its 2 cm sd."""
+    from bayestrack.models.occupancy import free_above, point_heights
+
+    model, obs, person = _top_view(1.6, seed=seed)
+    xy = person[:, :2]
+    top = point_heights(model.pack, obs.raw, obs.foreground, xy)
+    assert top[0] < person[0, 2] - 0.5  # the scene does cut the person
+    assert np.isinf(free_above(model.pack, obs.raw, xy, top))[0]
+    h, sd = model.statures(obs, xy)
+    assert sd[0] > 0.05 and abs(h[0] - person[0, 2]) < 2 * sd[0], (h, sd)
+    assert h[0] > top[0] + 0.4
+    model, obs, person = _top_view(0.3, seed=seed)
+    xy = person[:, :2]
+    top = point_heights(model.pack, obs.raw, obs.foreground, xy)
+    h, sd = model.statures(obs, xy)
+    assert free_above(model.pack, obs.raw, xy, top)[0] == 0.03
+    assert h[0] == top[0] and sd[0] == model.observation_model.stature_sd
+    assert abs(h[0] - person[0, 2]) < 0.03
+
+
+def test_map_height_of_a_person_cut_by_the_border():
+    """map's reported height of a person the border cuts is within 2 sd of the truth,
+    for a tall and a short person (before: 1.14 m with an sd of 2 cm for both)."""
+    for height in (1.85, 1.3):
+        model, obs, person = _top_view(1.6, height=height)
+        est = MapEngine(model).fit(obs, 1)
+        assert np.hypot(*(est.positions[0] - person[0, :2])) < 0.1
+        assert abs(est.heights[0] - height) < 2 * est.height_sd[0], (est.heights, est.height_sd)
+
+
+def test_prior_above_a_bound_matches_its_draws():
+    """``HeightPrior.above``'s mean and sd against draws of the prior kept above each
+    bound (200,000 draws: the mean's sampling error is below 1 mm)."""
+    from bayestrack.models.priors import HeightPrior
+
+    prior = HeightPrior()
+    draws = prior.sample(np.random.default_rng(3), 200_000)
+    bounds = np.array([0.9, 1.2, 1.6, 1.8, 2.0])
+    mean, sd = prior.above(bounds)
+    for b, m, s in zip(bounds, mean, sd):
+        kept = draws[draws >= b]
+        assert abs(kept.mean() - m) < 0.003 and abs(kept.std() - s) < 0.003, (b, m, s)
+    assert np.all(np.diff(mean) > 0) and mean[0] == pytest.approx(draws.mean(), abs=0.003)

@@ -18,7 +18,8 @@ from scipy import ndimage
 from bayestrack.geometry import Area
 from bayestrack.render.pack import CameraPack
 
-__all__ = ["OccupancyMap", "occupancy_map", "point_heights", "HeightMap", "height_map"]
+__all__ = ["OccupancyMap", "occupancy_map", "point_heights", "free_above", "CLEARANCES", "HeightMap",
+           "height_map"]
 
 
 @dataclass
@@ -233,6 +234,83 @@ def point_heights(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, xy:
                     radius * radius, int(rank), float(max_height), out,
                     np.empty((len(xy), int(rank))), np.zeros(len(xy), dtype=np.int64))
     return out
+
+
+#: Heights above a measured top (metres) at which :func:`free_above` looks for free
+#: space: from about a pixel's noise above the crown to well above a head.
+CLEARANCES = (0.03, 0.06, 0.1, 0.15, 0.2, 0.3, 0.5)
+
+
+def free_above(pack: CameraPack, raw: np.ndarray, xy: np.ndarray, top: np.ndarray,
+               clearances=CLEARANCES) -> np.ndarray:
+    """The least of ``clearances`` at which some camera sees the space above each
+    measured top (:func:`point_heights`) empty: the point above the ground point
+    ``xy[k]`` at height ``top[k] + clearance`` projects inside a camera's image (by
+    at least its distortion margin, as the projection is the undistorted one) onto a
+    measured pixel whose surface is no nearer than the point, less half the
+    clearance for depth noise (a camera straight above the person ends its ray on the
+    crown, ``clearance`` beyond the point).  The person's crown is then between the
+    top and the top plus that clearance.  ``inf`` where no camera sees any of them
+    empty: the top is a lower bound only (the crown outside every image, a person at
+    the area's edge of whom the cameras show the legs, or hidden behind someone
+    nearer), and where ``top`` is ``nan``.
+
+    Parameters
+    ----------
+    pack : bayestrack.render.CameraPack
+        The cameras (posed, for a moving rig).
+    raw : numpy.ndarray
+        Flat measured depth (0 where nothing is measured).
+    xy : array_like, shape (n, 2)
+        Ground points, metres.
+    top : array_like, shape (n,)
+        Measured tops above them, metres.
+    clearances : sequence of float, optional
+        Heights above the top to test, metres, ascending.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        Metres above the top.
+    """
+    xy = np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
+    top = np.ascontiguousarray(np.asarray(top, dtype=np.float64).reshape(-1))
+    out = np.full(len(xy), np.inf)
+    _free_above(pack.proj, pack.dims, np.ascontiguousarray(raw, dtype=np.float64), xy, top,
+                np.ascontiguousarray(clearances, dtype=np.float64), out)
+    return out
+
+
+@njit(cache=True)
+def _free_above(proj, dims, raw, xy, top, clearances, out):
+    """``out[k]``: the first of ``clearances`` above ``top[k]`` that some camera
+    sees empty (see :func:`free_above`); left as it is where none is."""
+    for k in range(xy.shape[0]):
+        if not np.isfinite(top[k]):
+            continue
+        X, Y = xy[k, 0], xy[k, 1]
+        for q in range(clearances.shape[0]):
+            Z = top[k] + clearances[q]
+            free = False
+            for c in range(proj.shape[0]):
+                P = proj[c]
+                w = P[2, 0] * X + P[2, 1] * Y + P[2, 2] * Z + P[2, 3]
+                if not w > 0.0:
+                    continue
+                u = (P[0, 0] * X + P[0, 1] * Y + P[0, 2] * Z + P[0, 3]) / w
+                v = (P[1, 0] * X + P[1, 1] * Y + P[1, 2] * Z + P[1, 3]) / w
+                iu = int(math.floor(u + 0.5))
+                iv = int(math.floor(v + 0.5))
+                m = dims[c, 3]
+                if iu < m or iv < m or iu >= dims[c, 1] - m or iv >= dims[c, 2] - m:
+                    continue
+                d = raw[dims[c, 0] + iv * dims[c, 1] + iu]
+                if d > 0.0 and d >= w - 0.5 * clearances[q]:
+                    free = True
+                    break
+            if free:
+                out[k] = clearances[q]
+                break
 
 
 @njit(cache=True)

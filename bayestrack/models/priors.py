@@ -417,6 +417,24 @@ class HeightPrior:
         """Heights moved into the prior's support (optimisers' steps may leave it)."""
         return np.clip(h, *self.range)
 
+    def above(self, lower) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and sd (each (n,)) of the prior truncated below at each of ``lower``
+        (n,): what is known of a height the data bound from below only (a crown no
+        camera sees, :func:`~bayestrack.models.occupancy.top_confirmed`).  On a
+        5 mm grid over the support; a bound at or above the support's top gives that
+        top with sd 0."""
+        lower = np.atleast_1d(np.asarray(lower, dtype=np.float64))
+        lo, hi = self.range
+        grid = np.linspace(lo, hi, int(round((hi - lo) / 0.005)) + 1)
+        density = np.exp(self.log_pdf(grid))
+        mean, sd = np.full(len(lower), hi), np.zeros(len(lower))
+        for k, b in enumerate(lower):
+            w = np.where(grid >= b, density, 0.0)
+            if w.sum() > 0:
+                mean[k] = np.dot(w, grid) / w.sum()
+                sd[k] = math.sqrt(max(np.dot(w, (grid - mean[k]) ** 2) / w.sum(), 0.0))
+        return mean, sd
+
 
 @dataclass(frozen=True)
 class ScenePrior:

@@ -32,7 +32,7 @@ import numpy as np
 from bayestrack.geometry import Rig
 from bayestrack.models.observation import Observation, ObservationModel, empty_scene_depth
 from bayestrack.models.occupancy import (HeightMap, OccupancyMap, height_map, occupancy_map,
-                                         point_heights)
+                                         point_heights, free_above, CLEARANCES)
 from bayestrack.models.priors import (ScenePrior, box_residuals, distance_residuals,
                                       scene_prior_energy)
 from bayestrack.models.shape import PersonShape
@@ -327,17 +327,31 @@ class SceneModel:
         """A height (n,) for a person at each ground point ``xy`` (n, 2) from the data:
         the top of the frame's back-projected foreground there
         (:func:`~bayestrack.models.occupancy.point_heights`), inside the height prior's
-        range; the prior's mode where nothing is seen (:meth:`statures` without the
-        sd)."""
-        return self.statures(frame, xy, **kwargs)[0]
+        range; the prior's mode where nothing is seen: the engines' start of a
+        person's shape height.  Unlike :meth:`statures` it takes a top no camera sees
+        above as it is: started from the prior above a cut top instead, map's
+        estimates moved by chance on realistic crowds (one track of eight seeds drifted
+        30 cm), for a shape parameter that reports nothing."""
+        obs = self.frame(frame)
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        top = point_heights(self.pack, obs.raw, obs.foreground, xy, **kwargs)
+        hp = self.prior.height
+        return hp.clip(np.where(np.isfinite(top), top, hp.mode))
 
     def statures(self, frame: int | Observation, xy, **kwargs
                  ) -> tuple[np.ndarray, np.ndarray]:
         """Each person's height as the data measure it, and its sd: the top of the
-        foreground over each ground point ``xy`` (n, 2) (:meth:`data_heights`) with the
+        foreground over each ground point ``xy`` (n, 2) with the
         observation model's ``stature_sd``, or the height prior's mode and sd where
-        nothing is seen.  What every engine reports as a person's height (see
-        :class:`~bayestrack.models.observation.ObservationModel`).
+        nothing is seen.  The cameras also say how far above that top the space is seen
+        empty (:func:`~bayestrack.models.occupancy.free_above`): within the first
+        clearance the top stands; within a higher one ``c`` the crown is somewhere in
+        the ``c`` above the top (its middle reported, the sd widened by the interval's,
+        ``c / sqrt(12)``); nowhere (the crown outside every image, or hidden) the top
+        is a lower bound, and the height is the mean and sd of the prior above it
+        (:meth:`HeightPrior.above <bayestrack.models.priors.HeightPrior.above>`).
+        What every engine reports as a
+        person's height (see :class:`~bayestrack.models.observation.ObservationModel`).
 
         Parameters
         ----------
@@ -359,7 +373,18 @@ class SceneModel:
         hp = self.prior.height
         seen = np.isfinite(top)
         sd = np.where(seen, self.observation_model.stature_sd or hp.sd, hp.sd)
-        return hp.clip(np.where(seen, top, hp.mode)), sd
+        height = hp.clip(np.where(seen, top, hp.mode))
+        # a crown no camera sees, read as the measured top: on the reference scene
+        # of benchmarks/bench_map.py three of ten people, cut by the images' borders,
+        # were reported 1.29-0.90 m tall with an sd of 2 cm (20-40 sd off)
+        gap = free_above(self.pack, obs.raw, xy, top)
+        within = seen & (gap > CLEARANCES[0]) & np.isfinite(gap)
+        height[within] = hp.clip(top[within] + 0.5 * gap[within])
+        sd[within] = np.hypot(sd[within], gap[within] / np.sqrt(12.0))
+        cut = seen & ~np.isfinite(gap)
+        if cut.any():
+            height[cut], sd[cut] = hp.above(height[cut])
+        return height, sd
 
     # -- densities ----------------------------------------------------------
     @staticmethod
