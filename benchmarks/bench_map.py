@@ -49,17 +49,36 @@ def frames(rig, model, rng, n_people=10, n_frames=30, speed=0.12):
     out = []
     for _ in range(n_frames):
         heading += rng.normal(0, 0.15, n_people)
+        previous = X
         X = X + speed * np.c_[np.cos(heading), np.sin(heading)]
         lo = np.array([rig.area.xmin + 0.4, rig.area.ymin + 0.4])
         hi = np.array([rig.area.xmax - 0.4, rig.area.ymax - 0.4])
         bounce = (X < lo) | (X > hi)
         heading = np.where(bounce.any(axis=1), heading + np.pi, heading)
-        X = np.clip(X, lo, hi)
+        X = _apart(np.clip(X, lo, hi), previous, heading)
         depths = render_depth(rig, model.shape, X)
         depths = [np.where(d > 0, d, np.minimum(c.ground_depth(), 10.0))
                   + rng.normal(0, 0.02, d.shape) for d, c in zip(depths, rig.cameras)]
         out.append((X.copy(), model.observe(depths)))
     return out
+
+
+def _apart(X, previous, heading, separation: float = 0.5) -> np.ndarray:
+    """``X`` with anyone who would come within ``separation`` of someone kept where
+    they were (``previous``, whose people are that far apart) and turned back
+    (``heading``, in place).  Walking through each other, two people stood 0.24 m
+    apart, inside each other's bodies, in most cold-start frames: one person then
+    explained both and the count's tenth went wherever, 4-7 m off."""
+    X = X.copy()
+    for _ in range(len(X)):
+        d = np.hypot(X[:, None, 0] - X[None, :, 0], X[:, None, 1] - X[None, :, 1])
+        np.fill_diagonal(d, np.inf)
+        close = d.min(axis=1) < separation
+        if not close.any():
+            break
+        X[close] = previous[close]
+        heading[close] += np.pi
+    return X
 
 
 def _error(est, X) -> float:

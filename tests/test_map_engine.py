@@ -286,3 +286,54 @@ def test_person_steps_are_the_numpy_solves():
     other = _person_steps(JtJ, Jtr, Hp, gp, np.ones(n, bool), dim, 1e-1)[2]
     assert not np.array_equal(other, _person_steps(JtJ, Jtr, Hp, gp, np.ones(n, bool), dim,
                                                    1e-6)[2])
+
+
+def _reference_rig():
+    """The speed issues' reference rig (benchmarks/common.py): three cameras 3 m up at
+    the edge of a 6 x 4 m area, 376 x 240."""
+    from bayestrack.geometry import Area, Camera, Rig, look_at
+
+    K = np.array([[250.0, 0, 187.5], [0, 250.0, 119.5], [0, 0, 1]])
+    cams = []
+    for i in range(3):
+        a = 2 * np.pi * i / 3
+        R, t = look_at([3 + 2.5 * np.cos(a), 2 + 1.8 * np.sin(a), 3.0],
+                       [3 - 0.5 * np.cos(a), 2 - 0.4 * np.sin(a), 0.0])
+        cams.append(Camera(f"cam{i}", 376, 240, K, R, t))
+    return Rig(tuple(cams), Area(0.0, 6.0, 0.0, 4.0), 10.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_known_count_finds_a_person_beside_another(seed):
+    """Ten people of the model's shape, two of them 0.54 m apart (a frame of
+    benchmarks/bench_map.py's walking crowd).  The occupancy peaks merge the pair;
+    after the fit, what the neighbour's body leaves of the second person peaks 0.39 m
+    from the neighbour's estimate, under ``min_separation``.  The candidate is pushed
+    out to that distance and the fit finds everyone in view within 5 cm.  Negative
+    control: refusing it (the rule before) sends the tenth person to the area's far
+    corner and leaves the second of the pair unexplained."""
+    from bayestrack.models import PersonShape
+    from bayestrack.render import render_depth
+
+    truth = np.array([[3.76, 1.37], [0.62, 0.51], [4.48, 3.13], [3.34, 2.84], [3.33, 3.6],
+                      [4.62, 0.52], [4.31, 0.96], [4.8, 2.36], [1.72, 1.71], [5.49, 3.55]])
+    rig = _reference_rig()
+    model = SceneModel(rig)
+    rng = np.random.default_rng(seed)
+    depths = [np.where(d > 0, d, np.minimum(c.ground_depth(), 10.0)) +
+              rng.normal(0, 0.02, d.shape)
+              for d, c in zip(render_depth(rig, PersonShape(), truth), rig.cameras)]
+    obs = model.observe(depths)
+    in_view = truth[:9]  # the tenth, at the corner, is in no image
+
+    def worst(engine):
+        est = engine.fit(obs, people=10)
+        d = cdist(in_view, est.positions)
+        r, c = linear_sum_assignment(d)
+        return d[r, c].max()
+
+    assert worst(MapEngine(model)) < 0.05
+    refusing = MapEngine(model)
+    sep = refusing.config.min_separation
+    refusing._beside = lambda X, p: p if np.min(np.hypot(*(X[:, :2] - p).T)) >= sep else None
+    assert worst(refusing) > 0.3

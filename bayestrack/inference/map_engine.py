@@ -933,8 +933,10 @@ class MapEngine:
                 continue
             occ = occupancy_map(self.model.pack, obs.raw, mask, self.model.area)
             for p in occ.peaks(self.config.min_separation, min_evidence=floor):
-                if not len(X) or \
-                        np.min(np.hypot(*(X[:, :2] - p).T)) >= self.config.min_separation:
+                p = self._beside(X, p) if anywhere else \
+                    (p if not len(X) or np.min(np.hypot(*(X[:, :2] - p).T)) >=
+                     self.config.min_separation else None)
+                if p is not None:
                     return place(p)
         if anywhere:  # no foreground left at a distance: the spot of the area farthest
             a = self.model.area  # from everyone (the count is given, not found)
@@ -945,6 +947,27 @@ class MapEngine:
                 -np.hypot(*(grid - grid.mean(axis=0)).T)
             return place(grid[int(np.argmax(far))])
         return None
+
+    def _beside(self, X: np.ndarray, p: np.ndarray) -> np.ndarray | None:
+        """``p``, or where it is within ``min_separation`` of someone but more than
+        half of it away, ``p`` pushed straight away from them to ``min_separation``;
+        ``None`` if that is still too near anyone.  What a neighbour's body leaves of
+        a person beside them is their far side, so the unexplained foreground's peak
+        sits nearer the neighbour than they stand: on the reference scene a person
+        0.54 m from another left their peak 0.39 m from the other's estimate, it was
+        refused at 0.4 m, and with the count given the tenth person went to the
+        area's far corner (benchmarks/bench_map.py's cold start)."""
+        sep = self.config.min_separation
+        if not len(X):
+            return p
+        d = np.hypot(*(X[:, :2] - p).T)
+        k = int(np.argmin(d))
+        if d[k] >= sep:
+            return p
+        if d[k] <= 0.5 * sep:
+            return None
+        q = X[k, :2] + (p - X[k, :2]) * (sep / d[k])
+        return q if np.min(np.hypot(*(X[:, :2] - q).T)) >= sep * (1 - 1e-9) else None
 
     def _with_heights(self, X: np.ndarray, obs: Observation) -> np.ndarray:
         """Positions (n, 2) with each person's height from the data (n, 3)."""
