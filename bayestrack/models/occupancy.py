@@ -253,7 +253,9 @@ def free_above(pack: CameraPack, raw: np.ndarray, xy: np.ndarray, top: np.ndarra
     top and the top plus that clearance.  ``inf`` where no camera sees any of them
     empty: the top is a lower bound only (the crown outside every image, a person at
     the area's edge of whom the cameras show the legs, or hidden behind someone
-    nearer), and where ``top`` is ``nan``.
+    nearer), and where ``top`` is ``nan``.  (:func:`bayestrack.models.moving.crown_cut`
+    asks another question, of the model's body in each camera: whether a reported
+    person's crown is in that image, as a moving rig's annotation requires.)
 
     Parameters
     ----------
