@@ -111,3 +111,16 @@ def snapshot(folder) -> dict:
     """Every file below ``folder`` and its bytes: equal snapshots mean nothing was lost
     or changed."""
     return {p: p.read_bytes() for p in sorted(Path(folder).rglob("*")) if p.is_file()}
+
+
+def reference_rig():
+    """The speed issues' reference rig (benchmarks/common.py): three cameras 3 m up at
+    the edge of a 6 x 4 m area, 376 x 240."""
+    K = np.array([[250.0, 0, 187.5], [0, 250.0, 119.5], [0, 0, 1]])
+    cams = []
+    for i in range(3):
+        a = 2 * np.pi * i / 3
+        R, t = look_at([3 + 2.5 * np.cos(a), 2 + 1.8 * np.sin(a), 3.0],
+                       [3 - 0.5 * np.cos(a), 2 - 0.4 * np.sin(a), 0.0])
+        cams.append(Camera(f"cam{i}", 376, 240, K, R, t))
+    return Rig(tuple(cams), Area(0.0, 6.0, 0.0, 4.0), 10.0)

@@ -11,6 +11,7 @@ from bayestrack.inference.map_engine import MapConfig, MapEngine
 from bayestrack.methods import get_method
 from bayestrack.models import SceneModel
 from bayestrack.sim import BodyVariation, SimulationConfig, build_scene, simulate
+from conftest import reference_rig
 
 EXACT = BodyVariation(radius_std=0.0, height_std=0.0, head_std=0.0)
 
@@ -288,21 +289,6 @@ def test_person_steps_are_the_numpy_solves():
                                                    1e-6)[2])
 
 
-def _reference_rig():
-    """The speed issues' reference rig (benchmarks/common.py): three cameras 3 m up at
-    the edge of a 6 x 4 m area, 376 x 240."""
-    from bayestrack.geometry import Area, Camera, Rig, look_at
-
-    K = np.array([[250.0, 0, 187.5], [0, 250.0, 119.5], [0, 0, 1]])
-    cams = []
-    for i in range(3):
-        a = 2 * np.pi * i / 3
-        R, t = look_at([3 + 2.5 * np.cos(a), 2 + 1.8 * np.sin(a), 3.0],
-                       [3 - 0.5 * np.cos(a), 2 - 0.4 * np.sin(a), 0.0])
-        cams.append(Camera(f"cam{i}", 376, 240, K, R, t))
-    return Rig(tuple(cams), Area(0.0, 6.0, 0.0, 4.0), 10.0)
-
-
 @pytest.mark.parametrize("seed", [0, 1])
 def test_known_count_finds_a_person_beside_another(seed):
     """Ten people of the model's shape, two of them 0.54 m apart (a frame of
@@ -317,7 +303,7 @@ def test_known_count_finds_a_person_beside_another(seed):
 
     truth = np.array([[3.76, 1.37], [0.62, 0.51], [4.48, 3.13], [3.34, 2.84], [3.33, 3.6],
                       [4.62, 0.52], [4.31, 0.96], [4.8, 2.36], [1.72, 1.71], [5.49, 3.55]])
-    rig = _reference_rig()
+    rig = reference_rig()
     model = SceneModel(rig)
     rng = np.random.default_rng(seed)
     depths = [np.where(d > 0, d, np.minimum(c.ground_depth(), 10.0)) +

@@ -219,17 +219,23 @@ def test_height_prior_draws_follow_its_density(prior, seed):
 @pytest.mark.parametrize("prior", HEIGHT_PRIORS)
 def test_height_proposal_draws_follow_its_density(prior, seed):
     """Births draw a height from :class:`HeightProposal` and put its ``log_density``
-    in their ratios: over a seen cell, an unseen cell and outside the map, the draws
-    must follow that density; a density with another data weight must not fit."""
+    in their ratios: over a seen cell, a cell whose top is a bound (no camera sees
+    above it), an unseen cell and outside the map, the draws must follow that
+    density; a density with another data weight, or one that takes the bound for a
+    height, must not fit."""
     from bayestrack.geometry import Area
     from bayestrack.inference.moves import HeightProposal
     from bayestrack.models.occupancy import HeightMap
 
     top = np.full((4, 5), np.nan)
     top[1, 2] = 1.25  # a child seen in one cell
-    heights = HeightMap(Area(0.0, 1.0, 0.0, 0.8), 0.2, top)
+    top[1, 3] = 1.35  # someone cut by the images' borders 1.35 m up
+    cut = np.zeros(top.shape, dtype=bool)
+    cut[1, 3] = True
+    area = Area(0.0, 1.0, 0.0, 0.8)
+    heights = HeightMap(area, 0.2, top, cut)
     rng = np.random.default_rng(seed)
-    for point in ([0.5, 0.3], [0.1, 0.1], [3.0, 3.0]):
+    for point in ([0.5, 0.3], [0.7, 0.3], [0.1, 0.1], [3.0, 3.0]):
         xy = np.tile(point, (30000, 1))
         q = HeightProposal(heights, prior, sd=0.08, data_weight=0.6)
         draws = q.sample(rng, xy)
@@ -244,3 +250,9 @@ def test_height_proposal_draws_follow_its_density(prior, seed):
         if point == [0.5, 0.3]:
             wrong = HeightProposal(heights, prior, sd=0.08, data_weight=0.5)
             assert _ks_against(draws, lambda h: density(h, wrong), lo, hi) < 1e-3
+        if point == [0.7, 0.3]:
+            bound = min(1.35, prior.range[1])
+            assert q.centre(np.array([point]))[0] == pytest.approx(prior.above([bound])[0][0])
+            as_height = HeightProposal(HeightMap(area, 0.2, top), prior, sd=0.08,
+                                       data_weight=0.6)
+            assert _ks_against(draws, lambda h: density(h, as_height), lo, hi) < 1e-3

@@ -167,3 +167,63 @@ def test_crowd_neighbours_count_as_two(seed):
         res = RJMCMC(model, FAST, rng=seed).run_frame(obs)
         assert res.mode == count and res.count_probs[count] >= 0.9, \
             (hard_core, np.round(res.count_probs[:4], 2))
+
+
+def _crowd_of_ten(seed: int):
+    """bench_rjmcmc's reference scene: ten of the model's people at least 0.5 m apart
+    on the reference rig, Gaussian depth noise of 2 cm; the model, frame and people."""
+    from conftest import reference_rig
+    from bayestrack.render import render_depth
+
+    rng = np.random.default_rng(seed)
+    rig = reference_rig()
+    a = rig.area
+    truth = []
+    while len(truth) < 10:
+        p = rng.uniform([a.xmin + 0.4, a.ymin + 0.4], [a.xmax - 0.4, a.ymax - 0.4])
+        if all(np.hypot(*(p - q)) > 0.5 for q in truth):
+            truth.append(p)
+    truth = np.array(truth)
+    model = SceneModel(rig, observation=ObservationModel(loss="robust"), prior=COUNTING_PRIOR)
+    ground = [c.ground_depth() for c in rig]
+    depth = [np.where(d > 0, np.minimum(d, g), g) + rng.normal(0, 0.02, g.shape)
+             for d, g in zip(render_depth(rig, PersonShape(), truth), ground)]
+    return model, model.observe(depth), truth
+
+
+@pytest.mark.parametrize("seed", [0, 4])
+def test_people_cut_by_every_border_are_not_counted_in_view_with_certainty(seed):
+    """On these scenes 2-4 people stand where no camera sees above their measured top
+    (their crowns are outside every image).  A birth there drew its height near that
+    top (the plan-view height), so the chains held short people wholly in the image
+    and counted them in view, P = 0.96-1.0, where at their true height (1.74 m) less
+    than half of the body is in any image: 10 counted, 9 and 8 in view.  Drawn from
+    the prior above the top (``HeightProposal`` on ``HeightMap.cut``), the count's
+    mode is the people in view (on all ten of the benchmark's scenes, warm; seven
+    before).  Negative control: the proposal without the cut cells counts 10 with
+    P(10) > 0.9."""
+    from bayestrack.inference.moves import HeightProposal
+    from bayestrack.models.occupancy import HeightMap
+
+    model, obs, truth = _crowd_of_ten(seed)
+    shown = RJMCMC(model).in_view(obs, np.column_stack([truth, np.full(10, 1.74)]))
+    assert shown.sum() < 10
+    cfg = RJMCMCConfig(n_chains=4, burn_in=800, n_draws=100, thin=4, walk_sd=0.03)
+    # the chains of a next frame: the people moved ~5 cm, one short, as many, one
+    # more, two short (positions only: heights from the frame's data, as a birth's)
+    rng = np.random.default_rng(50 + seed)
+    prev = truth + rng.normal(0, 0.05, truth.shape)
+    extra = rng.uniform([model.area.xmin, model.area.ymin], [model.area.xmax, model.area.ymax],
+                        (1, 2))
+    starts = [prev[1:], prev, np.vstack([prev, extra]), prev[2:]]
+    res = RJMCMC(model, cfg, rng=seed).run_frame(obs, init=starts)
+    assert res.mode == shown.sum(), np.round(res.count_probs[7:12], 2)
+
+    class Uncut(RJMCMC):
+        def height_proposal(self, obs):
+            q = super().height_proposal(obs)
+            return HeightProposal(HeightMap(q.top.area, q.top.cell, q.top.top), q.prior,
+                                  q.sd, q.data_weight)
+
+    old = Uncut(model, cfg, rng=seed).run_frame(obs, init=starts)
+    assert old.mode == 10 and old.count_probs[10] > 0.9, np.round(old.count_probs[7:12], 2)

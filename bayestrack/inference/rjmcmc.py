@@ -543,8 +543,9 @@ class RJMCMCConfig:
 
     With ``heights`` each person's height is part of the state (issue 19): births
     and relocations draw it from the plan-view height of the foreground at the new
-    position (``N(top, height_proposal_sd)`` with weight ``height_data_weight``, else
-    the height prior, see :class:`~bayestrack.inference.moves.HeightProposal`), and
+    position (``N(top, height_proposal_sd)`` with weight ``height_data_weight``, the
+    prior above the top where no camera sees above it, else the height prior, see
+    :class:`~bayestrack.inference.moves.HeightProposal`), and
     ``height_walk`` is the weight of the height random walk of ``height_sd`` metres.
     Heights are used only with the model's own log prior (a custom ``log_prior``
     given to :class:`RJMCMC` takes positions).
@@ -923,7 +924,8 @@ class RJMCMC:
 
     def _as_state(self, X, hq) -> np.ndarray:
         """A chain's (n, 3) state from positions (heights from the frame's height map,
-        the prior's mode where it is empty) or from a state; (n, 2) without heights."""
+        :meth:`HeightProposal.centre`, the prior's mode where it is empty) or from a
+        state; (n, 2) without heights."""
         X = np.asarray(X, float)
         if not self.heights:
             return X[:, :2] if X.ndim == 2 and X.shape[1] == 3 else X.reshape(-1, 2)
@@ -931,7 +933,7 @@ class RJMCMC:
             return X
         X = X.reshape(-1, 2)
         hp = self.model.prior.height
-        top = hq.top.at(X) if len(X) else np.zeros(0)
+        top = hq.centre(X) if len(X) else np.zeros(0)
         return np.column_stack([X, hp.clip(np.where(np.isfinite(top), top, hp.mode))])
 
     def _state(self, r) -> np.ndarray:

@@ -378,11 +378,26 @@ class HeightMap:
         Cell side, metres.
     top : numpy.ndarray, shape (ny, nx)
         Highest point per cell, metres.
+    cut : numpy.ndarray of bool, shape (ny, nx), optional
+        Where no camera sees the space above the cell's top empty (:func:`free_above`):
+        the top is then a lower bound of a person's height there.
     """
 
     area: Area
     cell: float
     top: np.ndarray  # (ny, nx) metres, nan where nothing is seen
+    cut: np.ndarray | None = None  # (ny, nx) bool: no camera sees above the top
+
+    def cut_at(self, xy: np.ndarray) -> np.ndarray:
+        """Whether (n,) the top of each ground point's cell is a lower bound only
+        (:func:`free_above`; ``False`` where unknown)."""
+        if self.cut is None:
+            return np.zeros(len(np.asarray(xy).reshape(-1, 2)), dtype=bool)
+        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        out = np.empty(len(xy))
+        _cells_at(np.ascontiguousarray(self.cut, dtype=np.float64), float(self.area.xmin),
+                  float(self.area.ymin), float(self.cell), xy, out)
+        return out == 1.0
 
     def at(self, xy: np.ndarray) -> np.ndarray:
         """The height (n,) of the cells of the ground points ``xy`` (n, 2); ``nan``
@@ -449,4 +464,9 @@ def height_map(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, area: 
         np.maximum.at(top, (iy[ok], ix[ok]), pts[ok, 2])
     size = 2 * int(round(reach / cell)) + 1
     top = ndimage.maximum_filter(top, size=size, mode="constant", cval=-np.inf)
-    return HeightMap(area, cell, np.where(np.isfinite(top), top, np.nan))
+    top = np.where(np.isfinite(top), top, np.nan)
+    iy, ix = np.nonzero(np.isfinite(top))
+    centres = np.column_stack([area.xmin + (ix + 0.5) * cell, area.ymin + (iy + 0.5) * cell])
+    cut = np.zeros(top.shape, dtype=bool)
+    cut[iy, ix] = np.isinf(free_above(pack, raw, centres, top[iy, ix]))
+    return HeightMap(area, cell, top, cut)

@@ -420,19 +420,22 @@ class HeightPrior:
     def above(self, lower) -> tuple[np.ndarray, np.ndarray]:
         """Mean and sd (each (n,)) of the prior truncated below at each of ``lower``
         (n,): what is known of a height the data bound from below only (a crown no
-        camera sees, :func:`~bayestrack.models.occupancy.top_confirmed`).  On a
-        5 mm grid over the support; a bound at or above the support's top gives that
-        top with sd 0."""
+        camera sees, :func:`~bayestrack.models.occupancy.free_above`).  On a 5 mm grid
+        over the support; a bound at or above the support's top gives that top with
+        sd 0."""
         lower = np.atleast_1d(np.asarray(lower, dtype=np.float64))
         lo, hi = self.range
         grid = np.linspace(lo, hi, int(round((hi - lo) / 0.005)) + 1)
-        density = np.exp(self.log_pdf(grid))
+        w = np.exp(self.log_pdf(grid))
+        # sums over the grid from each point up: the truncations' moments in one pass
+        s0, s1, s2 = (np.cumsum((w * grid ** k)[::-1])[::-1] for k in range(3))
+        first = np.searchsorted(grid, lower, side="left")
         mean, sd = np.full(len(lower), hi), np.zeros(len(lower))
-        for k, b in enumerate(lower):
-            w = np.where(grid >= b, density, 0.0)
-            if w.sum() > 0:
-                mean[k] = np.dot(w, grid) / w.sum()
-                sd[k] = math.sqrt(max(np.dot(w, (grid - mean[k]) ** 2) / w.sum(), 0.0))
+        ok = first < len(grid)
+        ok[ok] = s0[first[ok]] > 0
+        f = first[ok]
+        mean[ok] = s1[f] / s0[f]
+        sd[ok] = np.sqrt(np.maximum(s2[f] / s0[f] - mean[ok] ** 2, 0.0))
         return mean, sd
 
 

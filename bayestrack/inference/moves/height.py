@@ -9,6 +9,7 @@ import numpy as np
 from numba import njit
 
 from bayestrack.inference.moves.base import Move, MoveContext, Proposal, pick_person
+from bayestrack.models.occupancy import HeightMap
 from bayestrack.models.priors import HeightPrior, height_log_pdf, prior_height
 
 __all__ = ["HeightProposal", "HeightWalk"]
@@ -44,10 +45,33 @@ class HeightProposal:
         self.sd = float(sd)
         self.data_weight = float(data_weight)
         self._params = prior.params()
+        # Where no camera sees above a cell's top (HeightMap.cut) it is a bound, not
+        # a height: the data part there is the prior above it (its mean and sd), not
+        # N(top, sd).  On bench_rjmcmc's reference scene 2-5 of 10 people have their
+        # crown outside every image; births there were drawn near the cut, and only
+        # 0.03 m height steps took a chain on to the heights the prior favours.
+        self._centre_map, self._spread_map = top, None
+        cut = getattr(top, "cut", None)
+        if cut is not None and np.any(cut):
+            centre = np.array(top.top, dtype=np.float64)
+            spread = np.full(centre.shape, self.sd)
+            mean, above_sd = prior.above(centre[cut])
+            centre[cut], spread[cut] = mean, np.maximum(above_sd, self.sd)
+            self._centre_map = HeightMap(top.area, top.cell, centre)
+            self._spread_map = HeightMap(top.area, top.cell, spread)
 
-    def _centres(self, xy) -> np.ndarray:
-        return np.ascontiguousarray(self.top.at(np.asarray(xy, float).reshape(-1, 2)),
-                                    dtype=np.float64)
+    def _centres(self, xy) -> tuple[np.ndarray, np.ndarray]:
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        m = np.ascontiguousarray(self._centre_map.at(xy), dtype=np.float64)
+        if self._spread_map is None:
+            return m, np.full(len(m), self.sd)
+        return m, np.ascontiguousarray(self._spread_map.at(xy), dtype=np.float64)
+
+    def centre(self, xy: np.ndarray) -> np.ndarray:
+        """The data part's centre (n,) at each ground point of ``xy`` (n, 2): the top
+        of the foreground there, the prior's mean above it where no camera sees above
+        it, ``nan`` where nothing is seen."""
+        return self._centres(xy)[0]
 
     def sample(self, rng: np.random.Generator, xy: np.ndarray) -> np.ndarray:
         """One height (n,) per ground point of ``xy`` (n, 2)."""
@@ -70,33 +94,32 @@ class HeightProposal:
         tuple of numpy.ndarray
             The heights and their log densities.
         """
-        m = self._centres(xy)
+        m, sd = self._centres(xy)
         n = len(m)
         h, log_q = np.empty(n), np.empty(n)
-        if _proposal_heights(m, rng.random((3, n)), rng.standard_normal((2, n)), self.sd,
+        if _proposal_heights(m, rng.random((3, n)), rng.standard_normal((2, n)), sd,
                              self.data_weight, self._params, h):
             self.prior.redraw_rejected(rng, h)
-        _mixture_log_density(h, m, self.sd, self.data_weight, self._params, log_q)
+        _mixture_log_density(h, m, sd, self.data_weight, self._params, log_q)
         return h, log_q
 
     def log_density(self, h: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """log density (n,) of heights ``h`` (n,) proposed at ``xy`` (n, 2)."""
         h = np.ascontiguousarray(h, dtype=np.float64).reshape(-1)
         out = np.empty(len(h))
-        _mixture_log_density(h, self._centres(xy), self.sd, self.data_weight,
-                             self._params, out)
+        _mixture_log_density(h, *self._centres(xy), self.data_weight, self._params, out)
         return out
 
 
 @njit(cache=True)
 def _proposal_heights(centres, u, z, sd, data_weight, prior_params, out):
-    """``out[k]``: ``N(centres[k], sd)`` with probability ``data_weight`` where the
+    """``out[k]``: ``N(centres[k], sd[k])`` with probability ``data_weight`` where the
     centre is known, else a prior draw (:func:`prior_height`, ``nan`` when rejected);
     returns how many were rejected.  ``u`` (3, n) uniforms, ``z`` (2, n) normals."""
     missing = 0
     for k in range(out.shape[0]):
         if u[0, k] < data_weight and math.isfinite(centres[k]):
-            out[k] = centres[k] + sd * z[0, k]
+            out[k] = centres[k] + sd[k] * z[0, k]
         else:
             out[k] = prior_height(u[1, k], u[2, k], z[1, k], prior_params)
             missing += math.isnan(out[k])
@@ -105,19 +128,18 @@ def _proposal_heights(centres, u, z, sd, data_weight, prior_params, out):
 
 @njit(cache=True)
 def _mixture_log_density(h, centres, sd, data_weight, prior_params, out):
-    """``out[k]``: log of ``w N(h[k]; centres[k], sd) + (1 - w) prior(h[k])``, the prior
-    alone where the centre is ``nan``.  Jitted: every birth, death and relocation
+    """``out[k]``: log of ``w N(h[k]; centres[k], sd[k]) + (1 - w) prior(h[k])``, the
+    prior alone where the centre is ``nan``.  Jitted: every birth, death and relocation
     asks for one or two heights, where Python's scalar maths cost ~30 us a call."""
     log_w = math.log(data_weight) if data_weight > 0 else -np.inf
     log_1w = math.log1p(-data_weight)
-    log_norm = 0.5 * math.log(2.0 * math.pi) + math.log(sd)
     for k in range(h.shape[0]):
         prior = height_log_pdf(h[k], prior_params)[0]
         if not math.isfinite(centres[k]):
             out[k] = prior
             continue
-        z = (h[k] - centres[k]) / sd
-        a = log_w - 0.5 * z * z - log_norm
+        z = (h[k] - centres[k]) / sd[k]
+        a = log_w - 0.5 * z * z - 0.5 * math.log(2.0 * math.pi) - math.log(sd[k])
         b = log_1w + prior
         hi = max(a, b)
         out[k] = hi if hi == -np.inf else hi + math.log(math.exp(a - hi) + math.exp(b - hi))
@@ -147,3 +169,4 @@ class HeightWalk(Move):
         h = r.height_of(k) + self.sd * ctx.rng.standard_normal()
         return Proposal("height", np.array([k]), r.positions[k:k + 1].copy(),
                         np.array([True]), 0.0, new_h=np.array([h]))
+
