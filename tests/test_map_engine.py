@@ -320,6 +320,6 @@ def test_known_count_finds_a_person_beside_another(seed):
 
     assert worst(MapEngine(model)) < 0.05
     refusing = MapEngine(model)
-    sep = refusing.config.min_separation
-    refusing._beside = lambda X, p: p if np.min(np.hypot(*(X[:, :2] - p).T)) >= sep else None
+    beside = refusing._beside
+    refusing._beside = lambda X, p, push: beside(X, p, push=False)
     assert worst(refusing) > 0.3

@@ -933,9 +933,7 @@ class MapEngine:
                 continue
             occ = occupancy_map(self.model.pack, obs.raw, mask, self.model.area)
             for p in occ.peaks(self.config.min_separation, min_evidence=floor):
-                p = self._beside(X, p) if anywhere else \
-                    (p if not len(X) or np.min(np.hypot(*(X[:, :2] - p).T)) >=
-                     self.config.min_separation else None)
+                p = self._beside(X, p, push=anywhere)
                 if p is not None:
                     return place(p)
         if anywhere:  # no foreground left at a distance: the spot of the area farthest
@@ -948,15 +946,18 @@ class MapEngine:
             return place(grid[int(np.argmax(far))])
         return None
 
-    def _beside(self, X: np.ndarray, p: np.ndarray) -> np.ndarray | None:
-        """``p``, or where it is within ``min_separation`` of someone but more than
-        half of it away, ``p`` pushed straight away from them to ``min_separation``;
-        ``None`` if that is still too near anyone.  What a neighbour's body leaves of
-        a person beside them is their far side, so the unexplained foreground's peak
-        sits nearer the neighbour than they stand: on the reference scene a person
-        0.54 m from another left their peak 0.39 m from the other's estimate, it was
-        refused at 0.4 m, and with the count given the tenth person went to the
-        area's far corner (benchmarks/bench_map.py's cold start)."""
+    def _beside(self, X: np.ndarray, p: np.ndarray, push: bool) -> np.ndarray | None:
+        """``p`` if it is at least ``min_separation`` from everyone; else, with
+        ``push`` and more than half of that from the nearest person, ``p`` pushed
+        straight away from them to ``min_separation``; else ``None``.  What a
+        neighbour's body leaves of a person beside them is their far side, so the
+        unexplained foreground's peak sits nearer the neighbour than they stand: on
+        the reference scene a person 0.54 m from another left their peak 0.39 m from
+        the other's estimate, it was refused at 0.4 m, and with the count given the
+        tenth person went to the area's far corner (benchmarks/bench_map.py's cold
+        start).  Only a given count pushes: with the count unknown, a second cylinder
+        pushed beside a realistic body was accepted (crowds of 8, seeds 1-4: 5-22
+        false positives)."""
         sep = self.config.min_separation
         if not len(X):
             return p
@@ -964,7 +965,7 @@ class MapEngine:
         k = int(np.argmin(d))
         if d[k] >= sep:
             return p
-        if d[k] <= 0.5 * sep:
+        if not push or d[k] <= 0.5 * sep:
             return None
         q = X[k, :2] + (p - X[k, :2]) * (sep / d[k])
         return q if np.min(np.hypot(*(X[:, :2] - q).T)) >= sep * (1 - 1e-9) else None

@@ -18,8 +18,8 @@ from scipy import ndimage
 from bayestrack.geometry import Area
 from bayestrack.render.pack import CameraPack
 
-__all__ = ["OccupancyMap", "occupancy_map", "point_heights", "free_above", "CLEARANCES", "HeightMap",
-           "height_map"]
+__all__ = ["OccupancyMap", "occupancy_map", "point_heights", "free_above", "CLEARANCES",
+           "HeightMap", "height_map"]
 
 
 @dataclass
@@ -387,17 +387,6 @@ class HeightMap:
     cell: float
     top: np.ndarray  # (ny, nx) metres, nan where nothing is seen
     cut: np.ndarray | None = None  # (ny, nx) bool: no camera sees above the top
-
-    def cut_at(self, xy: np.ndarray) -> np.ndarray:
-        """Whether (n,) the top of each ground point's cell is a lower bound only
-        (:func:`free_above`; ``False`` where unknown)."""
-        if self.cut is None:
-            return np.zeros(len(np.asarray(xy).reshape(-1, 2)), dtype=bool)
-        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
-        out = np.empty(len(xy))
-        _cells_at(np.ascontiguousarray(self.cut, dtype=np.float64), float(self.area.xmin),
-                  float(self.area.ymin), float(self.cell), xy, out)
-        return out == 1.0
 
     def at(self, xy: np.ndarray) -> np.ndarray:
         """The height (n,) of the cells of the ground points ``xy`` (n, 2); ``nan``

@@ -31,8 +31,8 @@ import numpy as np
 
 from bayestrack.geometry import Rig
 from bayestrack.models.observation import Observation, ObservationModel, empty_scene_depth
-from bayestrack.models.occupancy import (HeightMap, OccupancyMap, height_map, occupancy_map,
-                                         point_heights, free_above, CLEARANCES)
+from bayestrack.models.occupancy import (CLEARANCES, HeightMap, OccupancyMap, free_above,
+                                         height_map, occupancy_map, point_heights)
 from bayestrack.models.priors import (ScenePrior, box_residuals, distance_residuals,
                                       scene_prior_energy)
 from bayestrack.models.shape import PersonShape
@@ -332,11 +332,15 @@ class SceneModel:
         above as it is: started from the prior above a cut top instead, map's
         estimates moved by chance on realistic crowds (one track of eight seeds drifted
         30 cm), for a shape parameter that reports nothing."""
-        obs = self.frame(frame)
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        top = point_heights(self.pack, obs.raw, obs.foreground, xy, **kwargs)
+        obs, xy, top = self._tops(frame, xy, **kwargs)
         hp = self.prior.height
         return hp.clip(np.where(np.isfinite(top), top, hp.mode))
+
+    def _tops(self, frame, xy, **kwargs):
+        """The frame, the ground points (n, 2) and the measured top over each (n,)."""
+        obs = self.frame(frame)
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        return obs, xy, point_heights(self.pack, obs.raw, obs.foreground, xy, **kwargs)
 
     def statures(self, frame: int | Observation, xy, **kwargs
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -367,9 +371,7 @@ class SceneModel:
         heights, sd : numpy.ndarray, shape (n,)
             Heights and their sd, metres.
         """
-        obs = self.frame(frame)
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        top = point_heights(self.pack, obs.raw, obs.foreground, xy, **kwargs)
+        obs, xy, top = self._tops(frame, xy, **kwargs)
         hp = self.prior.height
         seen = np.isfinite(top)
         sd = np.where(seen, self.observation_model.stature_sd or hp.sd, hp.sd)

@@ -169,4 +169,3 @@ class HeightWalk(Move):
         h = r.height_of(k) + self.sd * ctx.rng.standard_normal()
         return Proposal("height", np.array([k]), r.positions[k:k + 1].copy(),
                         np.array([True]), 0.0, new_h=np.array([h]))
-
