@@ -450,11 +450,20 @@ class FrameProblem:
     DOUBLE_RATIO = (0.75, 3.0)
     TRIALS = (1.0, 0.25, 4.0)
 
-    def _line_search(self, k, start, e0, p, g, H, near, max_length, doublings, tether=None):
+    def _line_search(self, k, start, e0, p, g, H, near, max_length, doublings, tether=None,
+                     commit=False):
         """The best point ``start + t p`` for ``t`` in 1 (else 1/4), then 2, 4, ...
         while the cost keeps falling: ``(cost change, point, evaluations, whether it
         was the last proposal priced, agreement with the model at the first accepted
-        t)``; the point is ``None`` when no step helps."""
+        t, whether the point is committed)``; the point is ``None`` when no step helps.
+
+        With ``commit``, a step about to be doubled is committed first and each
+        longer stride priced from the last one committed, so that the one that fails
+        needs no pricing again to go back (on the reference scene's warm frames 13 of
+        a frame's ~119 proposals were such re-pricings); the decisions are the same up
+        to rounding (each stride compared with the best so far either way).  Used for
+        the Gauss-Newton direction only: a stride that doubles agreed with its model
+        (``rho`` >= 0.75), so no Cauchy step is tried after it from the same start."""
         r = self.renderer
         n_eval = 0
         for t in self.TRIALS:
@@ -466,13 +475,29 @@ class FrameProblem:
             if d < 0:
                 break
         else:
-            return 0.0, None, n_eval, False, 0.0
+            return 0.0, None, n_eval, False, 0.0, False
         q = t * p
         predicted = -(g @ q + 0.5 * q @ H @ q)
         rho = -d / predicted if predicted > 0 else 0.0
         best, best_y, last = d, y, True
         if not self.DOUBLE_RATIO[0] <= rho <= self.DOUBLE_RATIO[1]:
-            return best, best_y, n_eval, last, rho
+            return best, best_y, n_eval, last, rho, False
+        if commit:
+            r.accept()
+            e_best = self._person_prior(k, best_y, near, tether)
+            for _ in range(doublings):
+                t *= 2
+                if t * math.hypot(*p) > max_length:
+                    break
+                y = start + t * p
+                n_eval += 1
+                e_y = self._person_prior(k, y, near, tether)
+                d = _propose_one(r, k, y, e_best - e_y) + e_y - e_best
+                if not d < 0:
+                    break
+                r.accept()
+                best, best_y, e_best = best + d, y, e_y
+            return best, best_y, n_eval, True, rho, True
         for _ in range(doublings):
             t *= 2
             if t * math.hypot(*p) > max_length:
@@ -485,7 +510,7 @@ class FrameProblem:
                 last = False
                 break
             best, best_y, last = d, y, True
-        return best, best_y, n_eval, last, rho
+        return best, best_y, n_eval, last, rho, False
 
     def choose(self, X: np.ndarray, alternative: np.ndarray) -> np.ndarray:
         """``X`` (n, 2) with each person moved to its row of ``alternative`` where that
@@ -566,7 +591,7 @@ class FrameProblem:
                 close[k] = False
                 near = X[close, :2]
                 e0 = self._person_prior(k, start, near, tether)
-                best, best_y, last, rho = 0.0, None, False, 0.0
+                best, best_y, last, rho, committed = 0.0, None, False, 0.0, False
                 directions = [p_gn]
                 gHg = float(g @ H @ g)
                 if gHg > 0:
@@ -582,8 +607,10 @@ class FrameProblem:
                         length = radius
                     if length < xtol:
                         continue
-                    d, y, n_eval, was_last, rho_i = self._line_search(
-                        k, start, e0, p, g, H, near, radius, doublings, tether)
+                    # the Gauss-Newton stride may commit its doublings: one that
+                    # doubles has rho >= 0.75, so the Cauchy step is not tried after
+                    d, y, n_eval, was_last, rho_i, committed = self._line_search(
+                        k, start, e0, p, g, H, near, radius, doublings, tether, i == 0)
                     evaluations += n_eval
                     if i == 0:
                         rho = rho_i
@@ -593,10 +620,11 @@ class FrameProblem:
                         last = False
                 if best_y is None:
                     continue
-                if not last:
-                    _propose_one(r, k, best_y)
-                    evaluations += 1
-                r.accept()
+                if not committed:
+                    if not last:
+                        _propose_one(r, k, best_y)
+                        evaluations += 1
+                    r.accept()
                 X[k] = best_y
                 moved[k] = math.hypot(*(best_y - start))
             movers = moved >= wake
