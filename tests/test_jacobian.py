@@ -97,6 +97,31 @@ def test_prior_jacobian_is_exact(seed):
     np.testing.assert_allclose(Jfull[-len(r):], J)
 
 
+@pytest.mark.parametrize("heights", [False, True])
+def test_prior_normal_equations_are_those_of_the_prior_jacobian(heights):
+    """``prior_normal_equations`` sums its terms in a kernel: the ``J^T J``, ``J^T r``
+    and ``0.5 |r|^2`` of :func:`prior_jacobian`'s rows, on states with people outside
+    the area, pairs closer than the prior's range and heights off the prior's mode."""
+    from bayestrack.models.jacobian import prior_normal_equations
+
+    rng = np.random.default_rng(5)
+    model = SceneModel(overhead_rig(1, 40, 30))
+    for n in (0, 1, 2, 7):
+        X = rng.uniform([-0.5, -0.5], [6.5, 4.5], (n, 2))
+        if n > 1:
+            X[0] = [-0.3, 2.0]  # outside the area
+            X[1] = X[0] + [0.3, 0.2]
+        if heights:
+            X = np.c_[X, rng.uniform(0.9, 2.1, n)]
+        r, J = prior_jacobian(model, X)
+        H, g, cost = prior_normal_equations(model, X)
+        if n > 1:  # the pairs and the box take part (the comparison can fail)
+            assert np.any(J[2 * n:2 * n + n * (n - 1) // 2] != 0) and np.any(J[:2 * n] != 0)
+        np.testing.assert_allclose(H, J.T @ J, rtol=1e-12, atol=1e-12 * (np.abs(H).max(initial=0) + 1))
+        np.testing.assert_allclose(g, J.T @ r, rtol=1e-12, atol=1e-12 * (np.abs(g).max(initial=0) + 1))
+        assert cost == pytest.approx(0.5 * r @ r, rel=1e-12, abs=1e-300)
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_block_normal_equations_exact_for_visited_people(seed):
     """Visiting a subset of people gives their rows of J^T J and J^T r exactly."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 import weakref
 
 import numpy as np
+from numba import njit
 from scipy import sparse
 
 from bayestrack.models.priors import box_residuals, distance_residuals
@@ -95,8 +96,61 @@ def prior_normal_equations(model, X: np.ndarray) -> tuple[np.ndarray, np.ndarray
     cost : float
         ``0.5 |r|^2``.
     """
-    r, J = prior_jacobian(model, X)
-    return J.T @ J, J.T @ r, 0.5 * float(r @ r)
+    heights = has_heights(X)
+    A = np.asarray(X, dtype=np.float64)
+    P = np.ascontiguousarray(A[:, :2] if heights else A.reshape(-1, 2))
+    n, d = len(P), 3 if heights else 2
+    sa, sb = _prior_scales(model)
+    rb, db = box_residuals(P, model.area)
+    rd, _, _, grad = distance_residuals(P, model.prior.delta)
+    rh, dr = model.prior.height.residuals(A[:, 2]) if heights else (np.zeros(0), np.zeros(0))
+    JtJ = np.zeros((d * n, d * n))
+    Jtr = np.zeros(d * n)
+    cost = _prior_normal(rb, db, rd, grad, np.ascontiguousarray(rh, dtype=np.float64),
+                         np.ascontiguousarray(dr, dtype=np.float64), float(sa), float(sb), d,
+                         JtJ, Jtr)
+    return JtJ, Jtr, cost
+
+
+@njit(cache=True)
+def _prior_normal(rb, db, rd, grad, rh, dr, sa, sb, d, JtJ, Jtr):
+    """:func:`prior_normal_equations` from the residuals and derivatives of
+    :func:`prior_jacobian`'s rows, summed term by term into ``JtJ`` and ``Jtr``
+    (each box row touches one column, each pair's two people's, each height one):
+    the dense ``J^T J`` of a (3n + pairs, 3n) matrix cost ~0.3 ms of numpy calls a
+    round of the person solver, 5 % of a warm frame; the sums are the same up to
+    rounding.  Returns ``0.5 |r|^2``."""
+    n = rb.shape[0] // 2
+    cost = 0.0
+    for k in range(n):
+        for c in range(2):
+            jb = sa * db[2 * k + c]
+            rr = sa * rb[2 * k + c]
+            JtJ[d * k + c, d * k + c] += jb * jb
+            Jtr[d * k + c] += jb * rr
+            cost += rr * rr
+    q = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            rr = sb * rd[q]
+            cost += rr * rr
+            if rr != 0.0 or grad[q, 0] != 0.0 or grad[q, 1] != 0.0:
+                for a in range(2):
+                    ga = sb * grad[q, a]
+                    Jtr[d * i + a] += ga * rr
+                    Jtr[d * j + a] -= ga * rr
+                    for b in range(2):
+                        gg = ga * (sb * grad[q, b])
+                        JtJ[d * i + a, d * i + b] += gg
+                        JtJ[d * j + a, d * j + b] += gg
+                        JtJ[d * i + a, d * j + b] -= gg
+                        JtJ[d * j + a, d * i + b] -= gg
+            q += 1
+    for k in range(rh.shape[0]):
+        JtJ[3 * k + 2, 3 * k + 2] += dr[k] * dr[k]
+        Jtr[3 * k + 2] += dr[k] * rh[k]
+        cost += rh[k] * rh[k]
+    return 0.5 * cost
 
 
 def _kernel_args(renderer: SceneRenderer):
