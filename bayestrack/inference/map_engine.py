@@ -133,7 +133,19 @@ class MapConfig:
     solver : {"person", "dogleg"}, optional
         The solver.
     xtol, level_xtol, hessian_reuse : float, optional
-        Tolerances, metres (``level_xtol`` a factor per level).
+        Tolerances, metres (``level_xtol`` a factor per level).  ``xtol`` is 1 mm on
+        warm frames too: a looser step test in metres lost accuracy on the realistic
+        simulator (``benchmarks/bench_map_accuracy.py``, 8 people at 376x240, 20
+        frames a seed), though it saved rounds (5 -> 3 a warm frame at 3 mm):
+        3 mm on warm frames lowered the 50 % ellipse coverage from 0.561 to 0.509
+        on held-out seeds 10-24 (14 of 15 seeds lower; xtol 1.1 mm, a change that
+        should not matter, moved it by -0.024 +- 0.011), 2 mm raised MOTP by 0.08 cm
+        and lowered the 90 % coverage from 0.849 to 0.826 on seeds 25-34, while the
+        errors in metres barely moved (likely: stopping short matters along a person's
+        well-determined direction, across which its reported ellipse is narrow).  A
+        test on the cost decrease (a person stopping once a step gains less than
+        1e-7 of the cost) did not lessen the work on ``bench_map.py``'s scene (12.2
+        normal-equation passes a warm frame either way).
     polish : int, optional
         Joint dogleg iterations after the person solver.
     polish_radius : float, optional
