@@ -7,15 +7,18 @@ Per seed: ``--people`` people seen by 3 cameras at ``--size``, ``--frames`` fram
 tracked by :meth:`MapEngine.track` with the count known (the first frame cold, the
 rest warm).  Reported per seed and pooled: MOTA, MOTP (cm), the worst error per frame
 (median, cm; the truth matched to the estimate by assignment), the share of frames
-whose worst error is over 3 cm (and 5 cm), and the 50 % / 90 % ellipse coverage of the reported
-covariances (:func:`bayestrack.eval.ellipse_coverage` over the matched people).
+whose worst error is over 3 cm (and 5 cm), and the 50 % / 90 % ellipse coverage of
+the reported covariances (:func:`bayestrack.eval.ellipse_coverage` over the matched
+people).
 
 ``--against DIR`` runs the code in ``DIR`` (e.g. an export of main) on the same seeds
 in a subprocess and prints both, with the per-seed paired differences (this minus
 base): their mean and its standard error over the seeds is how a difference is set
 against the seeds' spread.  The figures are deterministic (the MAP is), so one run
 per tree suffices.  ``--set NAME=VALUE`` changes this tree's ``MapConfig`` (to try a
-setting against the defaults).
+setting against the defaults).  A change that should not matter sets the noise: main
+with ``xtol=0.0011`` for 0.001 moved the pooled 50 % coverage by -0.024 +- 0.011 on
+seeds 10-24 (MOTP, MOTA and the worst errors within their standard errors).
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_map_accuracy.py --seeds 10-19 \\
         [--against /tmp/base] [--people 8] [--frames 20] [--size 376x240] \\
