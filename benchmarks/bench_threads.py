@@ -1,16 +1,19 @@
 """Speed-up from 1 to 2 numba threads (issue 17) on the reference scene: full
 likelihood evaluations (``SceneRenderer.set_people``, Gaussian and robust loss),
 whose rows run on the threads (``kernels.render``), with the results' identity across
-thread counts, and point-cloud detection of one 640x480 frame (its outlier removal's
-neighbour queries run on the threads).  The thread counts alternate round by round and each figure is the
+thread counts; RJMCMC frames (``RJMCMC.run_frame``, its 4 chains on the threads),
+cold and warm, with the frames' identity; and point-cloud detection of one 640x480
+frame (its outlier removal's neighbour queries run on the threads).  The thread counts alternate round by round and each figure is the
 median of the rounds, because the machine may be shared: the load average is
 printed with them.
 
-    python benchmarks/bench_threads.py
+    python benchmarks/bench_threads.py           # everything
+    python benchmarks/bench_threads.py rjmcmc    # RJMCMC's frames only
 """
 from __future__ import annotations
 
 import os
+import sys
 import time
 
 import numba
@@ -24,6 +27,10 @@ from common import reference_renderer, thread_rates
 def main() -> None:
     if numba.config.NUMBA_NUM_THREADS < 2:
         print("needs NUMBA_NUM_THREADS >= 2 (the pool's size is fixed at start)")
+        return
+    if sys.argv[1:] == ["rjmcmc"]:
+        print(f"load average {os.getloadavg()[0]:.1f} at start, {os.cpu_count()} cores")
+        rjmcmc_rates()
         return
     rng = np.random.default_rng(0)
     renderer, truth, hypotheses, obs, empty, weight = reference_renderer(rng)
@@ -52,6 +59,7 @@ def main() -> None:
         print(f"full evaluations/s ({name:8s}): 1 thread {r[1]:7.0f}   2 threads {r[2]:7.0f}"
               f"   speed-up {r[2] / r[1]:4.2f}x   (target >= 1.7x)   identical costs and "
               f"depths: {same}")
+    rjmcmc_rates()
     from bench_pointcloud import _frame
     from bayestrack.pointcloud import PointCloudDetector
 
@@ -65,6 +73,53 @@ def main() -> None:
           f"halves numba gives 2 threads: {100 * split:.0f} % / {100 * (1 - split):.0f} %, "
           f"so 2 threads on idle cores can reach {1 / max(split, 1 - split):.2f}x")
     print(f"load average {os.getloadavg()[0]:.1f} at end")
+
+
+#: RJMCMC frames of the benchmark: the default moves and 4 chains, a shorter budget
+#: than the default (500 + 50 x 4 proposals a chain cold, 200 + 50 x 4 warm) so that
+#: rounds alternate often
+RJMCMC_FRAME = dict(burn_in=500, warm_burn_in=200, n_draws=50, thin=4)
+
+
+def rjmcmc_rates(rounds: int = 5) -> None:
+    """Frames/s of ``RJMCMC.run_frame`` on bench_rjmcmc's reference scene (10
+    people, robust loss), cold (each frame from the occupancy peaks) and warm (from
+    the last frame's states), at 1 and 2 threads; and whether the frames' results are
+    the same at both."""
+    from bench_rjmcmc import scene
+    from bayestrack.inference.rjmcmc import RJMCMC, RJMCMCConfig
+
+    model, obs, _ = scene(0)
+    cfg = RJMCMCConfig(**RJMCMC_FRAME)
+    results = {}
+    for t in (1, 2):
+        numba.set_num_threads(t)
+        sampler = RJMCMC(model, cfg, rng=3)
+        results[t] = [sampler.run_frame(obs) for _ in range(2)]  # cold, then warm
+    same = all(_same_frame(a, b) for a, b in zip(results[1], results[2]))
+    sampler = RJMCMC(model, cfg, rng=3)
+
+    def cold():
+        sampler.reset()
+        return sampler.run_frame(obs)
+
+    per_frame = {"cold": cfg.n_chains * (cfg.burn_in + cfg.n_draws * cfg.thin),
+                 "warm": cfg.n_chains * (cfg.warm_burn_in + cfg.n_draws * cfg.thin)}
+    for name, fn in (("cold", cold), ("warm", lambda: sampler.run_frame(obs))):
+        r = thread_rates(fn, rounds=rounds, min_time=1.0)
+        print(f"RJMCMC {name} frames/s ({cfg.n_chains} chains, {per_frame[name]} proposals): "
+              f"1 thread {r[1]:5.2f}   2 threads {r[2]:5.2f}   speed-up {r[2] / r[1]:4.2f}x   "
+              f"(target >= 1.7x)   identical frames: {same}   load average "
+              f"{os.getloadavg()[0]:.1f}")
+
+
+def _same_frame(a, b) -> bool:
+    """Two FrameResults equal to the bit (all but the wall time)."""
+    return (np.array_equal(a.count_probs, b.count_probs)
+            and all(np.array_equal(x, y) for x, y in zip(a.samples, b.samples))
+            and np.array_equal(a.map_positions, b.map_positions)
+            and all(np.array_equal(a.traces[k], b.traces[k]) for k in a.traces)
+            and a.acceptance == b.acceptance and len(a.samples) == len(b.samples))
 
 
 def work_split(renderer, hypotheses) -> float:

@@ -247,3 +247,95 @@ def test_no_kernel_calls_a_parallel_kernel():
          "def outer(x):\n"
          "    inner(x)\n", vars(control))
     assert _kernels_calling_parallel([control]) == ["bayestrack._control.outer -> inner"]
+
+
+# -- RJMCMC's chains on threads ---------------------------------------------------------
+class _ThreadSpy:
+    """A move that proposes as ``inner`` does and notes the threads it ran on (the
+    negative control that the chains did run on several)."""
+
+    def __init__(self, inner, threads: set):
+        self.inner, self.kinds, self.threads = inner, inner.kinds, threads
+
+    def propose(self, ctx, state):
+        import threading
+
+        self.threads.add(threading.get_ident())
+        return self.inner.propose(ctx, state)
+
+
+_SCENES: dict = {}
+
+
+def _rjmcmc_runs(seed: int, threads: int, scene: int = 7):
+    """The rjmcmc method's sampler (its model and moves; 4 chains, short) of seed
+    ``seed`` on a realistic simulated recording (3 people, 3 frames, seed ``scene``):
+    the first frame cold, the next ones warm, at ``threads`` numba threads; returns
+    the frames' results, the observer's draws in the order it was told of them, and
+    the threads the moves ran on."""
+    from bayestrack.inference.rjmcmc import RJMCMC, RJMCMCConfig, Observer
+
+    from test_rjmcmc_sim import METHOD_SPEC, simulated
+
+    class Draws(Observer):
+        def __init__(self):
+            self.calls = []
+
+        def on_draw(self, frame, chain, draw, n, log_posterior, positions):
+            self.calls.append((frame, chain, draw, n, log_posterior, positions.tobytes()))
+
+    if scene not in _SCENES:
+        _SCENES[scene] = simulated(scene, people=3, frames=3, spec=METHOD_SPEC)
+    model, obs, _ = _SCENES[scene]
+    cfg = RJMCMCConfig(burn_in=300, warm_burn_in=100, n_draws=20, thin=5)
+    spies: set = set()
+    draws = Draws()
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(threads)
+        sampler = RJMCMC(model, cfg, rng=seed, observers=[draws],
+                         moves=[(_ThreadSpy(m, spies), w) for m, w in cfg.moves()])
+        assert sampler.threads() == threads
+        results = list(sampler.run(obs))
+    finally:
+        numba.set_num_threads(before)
+    return results, draws.calls, spies
+
+
+def _same_results(a, b) -> bool:
+    """Whether two frames' results are the same to the bit (all but wall time)."""
+    return (np.array_equal(a.count_probs, b.count_probs)
+            and len(a.samples) == len(b.samples)
+            and all(np.array_equal(x, y) for x, y in zip(a.samples, b.samples))
+            and np.array_equal(a.sample_chain, b.sample_chain)
+            and np.array_equal(a.map_positions, b.map_positions)
+            and np.array_equal(a.map_seen, b.map_seen)
+            and a.map_log_posterior == b.map_log_posterior
+            and a.traces.keys() == b.traces.keys()
+            and all(np.array_equal(a.traces[k], b.traces[k]) for k in a.traces)
+            and a.acceptance == b.acceptance and a.proposals == b.proposals
+            and a.rhat == b.rhat and a.ess == b.ess)
+
+
+def check_rjmcmc_identical():
+    """RJMCMC's 4 chains on 1, 2 and 3 threads: the same frames' results (count
+    posterior, samples, MAP, traces, acceptance) and the observer told of the same
+    draws in the same order (chain after chain), on a cold frame and two warm ones;
+    with more threads the chains ran on more than one.  Negative control: another
+    sampler seed's chains differ on every frame."""
+    ref, ref_calls, ref_threads = _rjmcmc_runs(7, 1)
+    assert len(ref_threads) == 1
+    assert [c[1] for c in ref_calls[:len(ref_calls) // 3]] == sorted(
+        c[1] for c in ref_calls[:len(ref_calls) // 3])  # chain-major, as serial chains
+    assert max(r.mode for r in ref) >= 2
+    for t in THREADS[1:]:
+        out, calls, spies = _rjmcmc_runs(7, t)
+        assert len(spies) > 1, t  # the chains did run on several threads
+        assert all(_same_results(a, b) for a, b in zip(out, ref)), t
+        assert calls == ref_calls, t
+    other, _, _ = _rjmcmc_runs(8, 2)  # the same recording
+    assert not any(_same_results(a, b) for a, b in zip(other, ref))
+
+
+def test_rjmcmc_chains_identical_whatever_the_thread_count():
+    _in_enough_threads("check_rjmcmc_identical")

@@ -22,11 +22,14 @@ gated Hungarian assignment).
 from __future__ import annotations
 
 import math
+import threading
 import time
 from bisect import bisect_right
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
+import numba
 import numpy as np
 
 from numba import njit
@@ -696,19 +699,19 @@ class _InImageShares:
         for image in p.split(self.middle):
             h, w = image.shape[0] // 3, image.shape[1] // 3
             image[h:2 * h, w:2 * w] = 1.0
-        self._box = np.empty((len(p), 1, 4), dtype=np.int64)
-        self._all = np.empty(len(p), dtype=np.int64)
-        self._inside = np.empty(len(p), dtype=np.int64)
 
     def __call__(self, position: np.ndarray, shape: np.ndarray) -> np.ndarray:
         p = self.pack
         position = np.ascontiguousarray(position, dtype=np.float64).reshape(1, 2)
         shape = np.ascontiguousarray(shape, dtype=np.float64).reshape(1, 3)
-        compute_bboxes(p.proj, p.dims, position, shape, np.ones(1, dtype=np.bool_), self._box)
-        for mask, out in ((self.everywhere, self._all), (self.middle, self._inside)):
+        # buffers of this call: chains on several threads ask at once
+        box = np.empty((len(p), 1, 4), dtype=np.int64)
+        every, inside = np.empty(len(p), dtype=np.int64), np.empty(len(p), dtype=np.int64)
+        compute_bboxes(p.proj, p.dims, position, shape, np.ones(1, dtype=np.bool_), box)
+        for mask, out in ((self.everywhere, every), (self.middle, inside)):
             silhouette_pixels(p.ray_xyz, p.basis, p.row_planes, p.centers, p.dims, position,
-                              shape, self._box, mask, 0, out)
-        return np.where(self._all > 0, self._inside / np.maximum(self._all, 1), 0.0)
+                              shape, box, mask, 0, out)
+        return np.where(every > 0, inside / np.maximum(every, 1), 0.0)
 
 
 class Observer:
@@ -830,6 +833,22 @@ class FrameResult:
         return diagnostics.to_inference_data(self.traces)
 
 
+@dataclass
+class _ChainRun:
+    """What one chain of a frame leaves (:meth:`RJMCMC._run_chain`), merged with the
+    other chains' in chain order: proposals tried and accepted per kind, the recorded
+    draws with their log posteriors and counts seen, its best state and its last."""
+
+    tried: dict[str, int]
+    taken: dict[str, int]
+    log_post: np.ndarray
+    n_seen: np.ndarray
+    draws: list[np.ndarray] = field(default_factory=list)
+    best_lp: float = -np.inf
+    best_x: np.ndarray | None = None
+    state: np.ndarray | None = None
+
+
 def _summaries(draws: list[list[np.ndarray]], log_post: np.ndarray, seen: np.ndarray, area
                ) -> dict[str, np.ndarray]:
     n = np.array([[len(x) for x in chain] for chain in draws], dtype=float)
@@ -911,6 +930,7 @@ class RJMCMC:
         self._alone: dict[tuple[float, float], np.ndarray] = {}
         self._alone_for: Observation | None = None
         self._unbounded = None  # (pack, its _InImageShares): _in_image
+        self._unbounded_lock = threading.Lock()
 
     def height_proposal(self, obs: Observation) -> HeightProposal | None:
         """The frame's proposal of new people's heights (``None`` without heights)."""
@@ -1008,9 +1028,13 @@ class RJMCMC:
         at_edge = self._at_edge(r, slot)
         if not at_edge.any():
             return np.ones(len(at_edge))
-        if self._unbounded is None or self._unbounded[0] is not p:
-            self._unbounded = (p, _InImageShares(p.cameras))
-        return np.where(at_edge, self._unbounded[1](r.positions[slot], r.shapes[slot]), 1.0)
+        unbounded = self._unbounded
+        if unbounded is None or unbounded[0] is not p:
+            with self._unbounded_lock:  # built once, by the first chain to ask
+                unbounded = self._unbounded
+                if unbounded is None or unbounded[0] is not p:
+                    unbounded = self._unbounded = (p, _InImageShares(p.cameras))
+        return np.where(at_edge, unbounded[1](r.positions[slot], r.shapes[slot]), 1.0)
 
     def _count_seen(self, r) -> int:
         return int(np.count_nonzero(self._seen(r)))
@@ -1026,75 +1050,62 @@ class RJMCMC:
         self.model.show(r, X)
         return self._seen(r)
 
+    def threads(self) -> int:
+        """The threads the chains of a frame run on: numba's thread count in the
+        calling thread (``NUMBA_NUM_THREADS``, :func:`numba.set_num_threads`), at most
+        one per chain."""
+        return max(1, min(numba.get_num_threads(), self.config.n_chains))
+
     def run_frame(self, frame: int | Observation, init: Sequence[np.ndarray] | None = None
                   ) -> FrameResult:
         """Sample one frame.  ``init`` (one (n, 2) array per chain) overrides the
         starting states; otherwise chains continue from the previous frame or start
-        from the occupancy peaks."""
+        from the occupancy peaks.
+
+        The chains run on :meth:`threads` threads at once (see :class:`RJMCMC`); the
+        result is the same, bit for bit, whatever their number."""
         cfg = self.config
         start = time.perf_counter()
         obs = self.model.frame(frame)
         index = frame if not isinstance(frame, Observation) else -1
         q = self.birth(obs)
         hq = self.height_proposal(obs)
-        d = 3 if self.heights else 2
         self._alone, self._alone_for = {}, obs
         warm = init is None and self.states is not None
         starts = list(init) if init is not None else self.states
         burn = cfg.warm_burn_in if warm else cfg.burn_in
-        total = burn + cfg.n_draws * cfg.thin
         kinds = sorted({k for m in self.moves for k in m.kinds})
-        tried = dict.fromkeys(kinds, 0)
-        taken = dict.fromkeys(kinds, 0)
-        draws: list[list[np.ndarray]] = []
-        log_post = np.zeros((cfg.n_chains, cfg.n_draws))
-        n_seen = np.zeros((cfg.n_chains, cfg.n_draws))
-        best_lp, best_x = -np.inf, np.zeros((0, d))
-        new_states = []
         # every chain's renderer a copy of one set to the frame (a new one per chain
-        # was ~25 ms of pixel passes each, on the reference scene)
+        # was ~25 ms of pixel passes each, on the reference scene), all made before
+        # any chain draws into the original
         fresh = self.model.renderer(obs, capacity=self.capacity, shared=False)
-        for c in range(cfg.n_chains):
-            rng = self.chain_rngs[c]
-            r = fresh.copy() if c < cfg.n_chains - 1 else fresh
-            x0 = self._as_state(starts[c] if starts is not None else self._initial(q, c, rng),
-                                hq)
-            lp0 = self.log_prior(x0) if len(x0) <= self.capacity else -np.inf
-            if not lp0 > -np.inf:
-                x0, lp0 = np.zeros((0, d)), self.log_prior(np.zeros((0, d)))
-            r.set_people(x0)
-            state = ChainState(lp0)
-            ctx = MoveContext(r, self.log_prior, q, rng, hq)
-            chain: list[np.ndarray] = []
-            current = lp0 - r.cost - r.empty_cost
-            if current > best_lp:
-                best_lp, best_x = current, self._state(r)
-            seen_now, changed = 0, True
-            for step in range(total):
-                move = self.moves[bisect_right(self._cumulative, rng.random())]
-                kind, accepted = move.propose(ctx, state)
-                tried[kind] += 1
-                if accepted:
-                    taken[kind] += 1
-                    changed = True
-                    current = state.log_prior - r.cost - r.empty_cost
-                    if current > best_lp:
-                        best_lp, best_x = current, self._state(r)
-                done = step + 1 - burn
-                if done > 0 and done % cfg.thin == 0:
-                    d_ = done // cfg.thin - 1
-                    x = self._state(r)
-                    chain.append(x)
-                    log_post[c, d_] = current
-                    if changed:  # near the mode most draws repeat the last state
-                        seen_now = self._count_seen(r)
-                        changed = False
-                    n_seen[c, d_] = seen_now
-                    for o in self.observers:
-                        o.on_draw(index, c, d_, len(x), current, x)
-            draws.append(chain)
-            new_states.append(self._state(r))
-        self.states = new_states
+        renderers = [fresh.copy() for _ in range(cfg.n_chains - 1)] + [fresh]
+        threads = self.threads()
+
+        def chain(c: int) -> _ChainRun:
+            return self._run_chain(c, renderers[c], None if starts is None else starts[c],
+                                   q, hq, burn, kinds, serial_render=threads > 1)
+
+        if threads == 1:
+            runs = [chain(c) for c in range(cfg.n_chains)]
+        else:
+            with ThreadPoolExecutor(threads, thread_name_prefix="rjmcmc-chain") as pool:
+                runs = list(pool.map(chain, range(cfg.n_chains)))
+        # merged in chain order, as one chain after another would have left them
+        tried = {k: sum(run.tried[k] for run in runs) for k in kinds}
+        taken = {k: sum(run.taken[k] for run in runs) for k in kinds}
+        best_lp, best_x = -np.inf, np.zeros((0, 3 if self.heights else 2))
+        for run in runs:  # the first chain's on a tie, as a serial scan keeps it
+            if run.best_lp > best_lp:
+                best_lp, best_x = run.best_lp, run.best_x
+        draws = [run.draws for run in runs]
+        log_post = np.stack([run.log_post for run in runs])
+        n_seen = np.stack([run.n_seen for run in runs])
+        self.states = [run.state for run in runs]
+        for o in self.observers:  # in the order of one chain after another
+            for c, run in enumerate(runs):
+                for d_, x in enumerate(run.draws):
+                    o.on_draw(index, c, d_, len(x), float(run.log_post[d_]), x)
         best_x, best_lp = self._without_idle(obs, best_x, best_lp)
         traces = _summaries(draws, log_post, n_seen, self.model.area)
         counts = np.bincount(traces["n_seen"].astype(int).ravel(),
@@ -1116,6 +1127,61 @@ class RJMCMC:
         for o in self.observers:
             o.on_frame(result)
         return result
+
+    def _run_chain(self, c: int, r, start: np.ndarray | None, q, hq, burn: int,
+                   kinds: Sequence[str], serial_render: bool) -> "_ChainRun":
+        """Chain ``c`` of a frame on its renderer ``r``, from ``start`` (``None``:
+        :meth:`_initial`), with ``burn`` proposals of burn-in.  It touches nothing
+        another chain writes: its renderer and generator are its own, and what it
+        shares (the frame's proposals and caches) gives every chain the same values
+        whoever asks first.  On a worker thread (``serial_render``) numba runs on this
+        thread alone: chains are the parallel work, and a full render
+        (``set_people``) from several threads at once would nest numba's thread pool."""
+        cfg = self.config
+        if serial_render:
+            numba.set_num_threads(1)  # thread-local: this worker only
+            r.serial = True
+        d = 3 if self.heights else 2
+        rng = self.chain_rngs[c]
+        run = _ChainRun(dict.fromkeys(kinds, 0), dict.fromkeys(kinds, 0),
+                        np.zeros(cfg.n_draws), np.zeros(cfg.n_draws))
+        x0 = self._as_state(start if start is not None else self._initial(q, c, rng), hq)
+        lp0 = self.log_prior(x0) if len(x0) <= self.capacity else -np.inf
+        if not lp0 > -np.inf:
+            x0, lp0 = np.zeros((0, d)), self.log_prior(np.zeros((0, d)))
+        r.set_people(x0)
+        state = ChainState(lp0)
+        ctx = MoveContext(r, self.log_prior, q, rng, hq)
+        tried, taken, chain = run.tried, run.taken, run.draws
+        current = lp0 - r.cost - r.empty_cost
+        best_lp, best_x = -np.inf, np.zeros((0, d))
+        if current > best_lp:
+            best_lp, best_x = current, self._state(r)
+        seen_now, changed = 0, True
+        moves, cumulative, thin = self.moves, self._cumulative, cfg.thin
+        for step in range(burn + cfg.n_draws * thin):
+            move = moves[bisect_right(cumulative, rng.random())]
+            kind, accepted = move.propose(ctx, state)
+            tried[kind] += 1
+            if accepted:
+                taken[kind] += 1
+                changed = True
+                current = state.log_prior - r.cost - r.empty_cost
+                if current > best_lp:
+                    best_lp, best_x = current, self._state(r)
+            done = step + 1 - burn
+            if done > 0 and done % thin == 0:
+                d_ = done // thin - 1
+                chain.append(self._state(r))
+                run.log_post[d_] = current
+                if changed:  # near the mode most draws repeat the last state
+                    seen_now = self._count_seen(r)
+                    changed = False
+                run.n_seen[d_] = seen_now
+        run.best_lp, run.best_x = best_lp, best_x
+        run.state = self._state(r)
+        r.serial = False
+        return run
 
     def _without_idle(self, obs: Observation, X: np.ndarray, lp: float
                       ) -> tuple[np.ndarray, float]:

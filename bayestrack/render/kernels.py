@@ -297,7 +297,7 @@ def person_bbox(proj, dims, ci, px, py, r, hb, rh, out):
         out[1] = 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def compute_bboxes(proj, dims, positions, shapes, active, bboxes):
     """Fill ``bboxes`` (C, m, 4) for every active slot; inactive slots get empty boxes."""
     for ci in range(dims.shape[0]):
@@ -840,7 +840,7 @@ def render_serial(ray_xyz, basis, row_planes, centers, dims, positions, shapes, 
     return _segments_total(seg_cost, seg_n)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def owned_pixels(ids, weight, dims, bboxes, active, out):
     """Per camera and slot, the measured pixels (weight > 0) whose nearest surface the
     slot is, into ``out`` (C, m): how much of each person each camera actually sees.
@@ -892,7 +892,7 @@ def _alone_counts(ray_xyz, basis, row_planes, centers, dims, positions, shapes, 
                     out[ci] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def silhouette_pixels(ray_xyz, basis, row_planes, centers, dims, positions, shapes, bboxes,
                       weight, k, out):
     """Per camera, the measured pixels (weight > 0) that person ``k`` would cover with
@@ -1099,7 +1099,7 @@ def _lowest_change(n, i0, obs, weight, depth, pcost, keep, lowest):
     return total
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, active, bboxes,
             changed,
             new_xy, new_active, new_shapes, obs, empty, weight, loss, kappa, depth, ids, pcost,
@@ -1292,7 +1292,7 @@ def _copy_run(src0, dst0, n, src, dst):
         dst[d + j] = src[s + j]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def commit(dims, positions, shapes, active, bboxes, changed, new_xy, new_active, new_shapes,
            new_bboxes, regions, row_ranges, loss, depth, ids, pcost, scratch_depth,
            scratch_ids, scratch_pcost, drawn_rows):

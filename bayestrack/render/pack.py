@@ -132,6 +132,12 @@ class SceneRenderer:
         self._row_ranges = np.zeros((C, H, 2), dtype=np.int64)
         self._new_bboxes = np.zeros((C, capacity, 4), dtype=np.int64)
         self._pending = None
+        #: full renders on the calling thread alone (``kernels.render_serial``, the
+        #: same result to the bit): for a renderer driven from one of several Python
+        #: threads at once, such as an RJMCMC chain's, where numba's thread pool would
+        #: be entered from every thread (nested parallelism; the workqueue layer
+        #: aborts on it)
+        self.serial = False
         self.set_observation(np.zeros(P), np.full(P, np.inf), np.zeros(P))
         self.cost = 0.0
 
@@ -222,7 +228,8 @@ class SceneRenderer:
         # parallel kernel is called from Python (see kernels.render)
         kernels.compute_bboxes(p.proj, p.dims, self.positions, self.shapes, self.active,
                                self.bboxes)
-        self.cost = kernels.render(p.ray_xyz, p.basis, p.row_planes, p.centers, p.dims,
+        render = kernels.render_serial if self.serial else kernels.render
+        self.cost = render(p.ray_xyz, p.basis, p.row_planes, p.centers, p.dims,
                                    self.positions, self.shapes, self.active, self.bboxes,
                                    self.obs, self.empty, self.weight, self.loss, self.kappa,
                                    self._ecost, self.depth, self.ids, self._pcost,
