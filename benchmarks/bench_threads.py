@@ -75,26 +75,22 @@ def main() -> None:
     print(f"load average {os.getloadavg()[0]:.1f} at end")
 
 
-#: RJMCMC frames of the benchmark: the default moves and 4 chains, a shorter budget
-#: than the default (500 + 50 x 4 proposals a chain cold, 200 + 50 x 4 warm) so that
-#: rounds alternate often
-RJMCMC_FRAME = dict(burn_in=500, warm_burn_in=200, n_draws=50, thin=4)
-
-
-def rjmcmc_rates(rounds: int = 5) -> None:
-    """Frames/s of ``RJMCMC.run_frame`` on bench_rjmcmc's reference scene (10
-    people, robust loss), cold (each frame from the occupancy peaks) and warm (from
-    the last frame's states), at 1 and 2 threads; and whether the frames' results are
-    the same at both."""
+def rjmcmc_rates(rounds: int = 4) -> None:
+    """Frames/s of ``RJMCMC.run_frame`` with the default settings (4 chains, the
+    ``count --method rjmcmc`` budget) on bench_rjmcmc's reference scene (10 people,
+    robust loss), cold (each frame from the occupancy peaks) and warm (from the last
+    frame's states), at 1 and 2 threads; and whether the frames' results are the same
+    at both (on a shorter budget)."""
     from bench_rjmcmc import scene
     from bayestrack.inference.rjmcmc import RJMCMC, RJMCMCConfig
 
     model, obs, _ = scene(0)
-    cfg = RJMCMCConfig(**RJMCMC_FRAME)
+    cfg = RJMCMCConfig()
+    short = RJMCMCConfig(burn_in=500, warm_burn_in=200, n_draws=50, thin=4)
     results = {}
     for t in (1, 2):
         numba.set_num_threads(t)
-        sampler = RJMCMC(model, cfg, rng=3)
+        sampler = RJMCMC(model, short, rng=3)
         results[t] = [sampler.run_frame(obs) for _ in range(2)]  # cold, then warm
     same = all(_same_frame(a, b) for a, b in zip(results[1], results[2]))
     sampler = RJMCMC(model, cfg, rng=3)

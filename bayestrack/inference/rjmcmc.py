@@ -308,11 +308,12 @@ class DataDrivenProposal:
         return self.occupancy.peaks(*args, **kwargs)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _unexplained_cdf(counts, xmin, ymin, cell, people, radius, out):
     """Into ``out`` (ny * nx,) the cumulative sum of ``counts`` over the cells whose
     centre is at least ``radius`` from every row of ``people`` (n, 2); returns the
-    total (0 when everything is explained)."""
+    total (0 when everything is explained).  Releases the GIL: a pass over the grid
+    that the chains on other threads run beside (see :class:`RJMCMC`)."""
     ny, nx = counts.shape
     r2 = radius * radius
     total = 0.0
@@ -869,6 +870,22 @@ class RJMCMC:
     lattice for exact tests).  ``rng`` is normalised once; each chain owns a spawned
     child, so a seed reproduces every chain exactly.  ``capacity`` bounds the people
     a chain can hold (default ``prior.max_people``; a birth beyond it is rejected).
+
+    Every core (issue 17): a frame's chains run at once on a thread pool of numba's
+    thread count in the calling thread (``NUMBA_NUM_THREADS``, default every core, or
+    :func:`numba.set_num_threads`; at most one thread per chain, see
+    :meth:`threads`), with no setting of their own: the count changes no result, so
+    it is not a hyper-parameter, and code that already sets numba's count (a Dask
+    worker runs one, :func:`bayestrack.cluster.on_one_thread`) keeps its chains serial.  A
+    chain owns its renderer and generator; its proposals, acceptance counts, draws and
+    best state are its own and are merged in chain order, and the observers'
+    ``on_draw`` calls are replayed after the chains end, chain after chain, so the
+    :class:`FrameResult` and every observer call are the same to the bit whatever the
+    thread count (``tests/test_threads.py``).  The moves and the frame's proposals are
+    shared by the chains: a custom move must not keep state that changes its draws
+    (caches of values, as :class:`UnexplainedBirth`'s, are fine).  The kernels of a
+    proposal release the GIL (``kernels.propose``, ``commit``, the full render); the
+    Python around them holds it, so it bounds the speed-up (see the README).
 
     Parameters
     ----------
