@@ -102,11 +102,57 @@ def rjmcmc_rates(rounds: int = 4) -> None:
     per_frame = {"cold": cfg.n_chains * (cfg.burn_in + cfg.n_draws * cfg.thin),
                  "warm": cfg.n_chains * (cfg.warm_burn_in + cfg.n_draws * cfg.thin)}
     for name, fn in (("cold", cold), ("warm", lambda: sampler.run_frame(obs))):
+        held = gil_share(fn)
+        print(f"RJMCMC {name}: the GIL is held for {100 * held:.0f} % of a frame's CPU time "
+              f"(one thread), so any number of threads can reach at most "
+              f"{1 / held:.2f}x")
         r = thread_rates(fn, rounds=rounds, min_time=1.0)
         print(f"RJMCMC {name} frames/s ({cfg.n_chains} chains, {per_frame[name]} proposals): "
               f"1 thread {r[1]:5.2f}   2 threads {r[2]:5.2f}   speed-up {r[2] / r[1]:4.2f}x   "
               f"(target >= 1.7x)   identical frames: {same}   load average "
               f"{os.getloadavg()[0]:.1f}")
+
+
+#: the kernels of a chain that release the GIL (``nogil=True``), by module
+NOGIL_KERNELS = {"bayestrack.render.kernels": ("propose", "commit", "compute_bboxes",
+                                              "owned_pixels", "silhouette_pixels",
+                                              "render", "render_serial"),
+                 "bayestrack.inference.rjmcmc": ("_unexplained_cdf",)}
+
+
+def gil_share(fn) -> float:
+    """The share of the CPU time of ``fn()`` on one thread spent outside the kernels
+    that release the GIL (:data:`NOGIL_KERNELS`, timed by wrapping them): the part
+    of the chains that threads cannot overlap, whatever the machine's load (CPU time
+    of this thread, not wall time)."""
+    import importlib
+
+    numba.set_num_threads(1)
+    inside = [0]
+    saved = []
+
+    def timed(kernel):
+        def call(*args):
+            t0 = time.thread_time_ns()
+            try:
+                return kernel(*args)
+            finally:
+                inside[0] += time.thread_time_ns() - t0
+        return call
+
+    for name, kernels_ in NOGIL_KERNELS.items():
+        module = importlib.import_module(name)
+        for k in kernels_:
+            saved.append((module, k, getattr(module, k)))
+            setattr(module, k, timed(getattr(module, k)))
+    try:
+        t0 = time.thread_time_ns()
+        fn()
+        total = time.thread_time_ns() - t0
+    finally:
+        for module, k, kernel in saved:
+            setattr(module, k, kernel)
+    return 1.0 - inside[0] / total
 
 
 def _same_frame(a, b) -> bool:

@@ -884,8 +884,14 @@ class RJMCMC:
     thread count (``tests/test_threads.py``).  The moves and the frame's proposals are
     shared by the chains: a custom move must not keep state that changes its draws
     (caches of values, as :class:`UnexplainedBirth`'s, are fine).  The kernels of a
-    proposal release the GIL (``kernels.propose``, ``commit``, the full render); the
-    Python around them holds it, so it bounds the speed-up (see the README).
+    chain that run for tens of microseconds or more release the GIL
+    (``kernels.propose``, ``commit``, the full render, the pixel counts of
+    :meth:`_seen`, the unexplained foreground's grid pass); the microsecond ones (the
+    changed state, the prior energy, the proposal densities) keep it, since releasing
+    it for a microsecond hands it to another chain's thread and then waits for it
+    back.  The Python around the kernels holds it for about 45 % of a chain's CPU time
+    (``benchmarks/bench_threads.py rjmcmc``), which bounds the speed-up on any number
+    of threads near 2.2x (see the README for what 2 threads gave).
 
     Parameters
     ----------
