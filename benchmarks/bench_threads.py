@@ -113,18 +113,27 @@ def rjmcmc_rates(rounds: int = 4) -> None:
               f"{os.getloadavg()[0]:.1f}")
 
 
-#: the kernels of a chain that release the GIL (``nogil=True``), by module
+#: the kernels of a chain that release the GIL (``nogil=True``), by the module whose
+#: globals its callers look them up in
 NOGIL_KERNELS = {"bayestrack.render.kernels": ("propose", "commit", "compute_bboxes",
                                               "owned_pixels", "silhouette_pixels",
                                               "render", "render_serial"),
-                 "bayestrack.inference.rjmcmc": ("_unexplained_cdf",)}
+                 "bayestrack.inference.rjmcmc": ("_unexplained_cdf", "_mixture_log_density",
+                                                 "_given_log_density", "_cell_points",
+                                                 "scene_prior_energy"),
+                 "bayestrack.inference.moves.base": ("_changed_state",),
+                 "bayestrack.inference.moves.height": ("_proposal_heights",
+                                                       "_mixture_log_density"),
+                 "bayestrack.models.shape": ("_shape_rows",),
+                 "bayestrack.models.occupancy": ("_cells_at",)}
 
 
 def gil_share(fn) -> float:
     """The share of the CPU time of ``fn()`` on one thread spent outside the kernels
     that release the GIL (:data:`NOGIL_KERNELS`, timed by wrapping them): the part
     of the chains that threads cannot overlap, whatever the machine's load (CPU time
-    of this thread, not wall time)."""
+    of this thread, not wall time; the wrappers' own Python, a few per cent, counts as
+    holding it)."""
     import importlib
 
     numba.set_num_threads(1)

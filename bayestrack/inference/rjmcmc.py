@@ -131,7 +131,7 @@ class FastLogPrior:
         return float(self._per_count[n] - scene_prior_energy(X, *self._params))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _mixture_log_density(xy, log_cells, xmin, ymin, cell, peaks, log_peak, peak_sd, sides, a,
                          log_z, log_prior_weight):
     """:meth:`DataDrivenProposal.log_density` in one pass (called for every birth,
@@ -168,7 +168,7 @@ def _mixture_log_density(xy, log_cells, xmin, ymin, cell, peaks, log_peak, peak_
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _cell_points(u, cdf, xmin, ymin, cell, nx):
     """Points drawn from a grid density: per row of uniforms ``u`` (n, 3), the cell
     whose CDF interval holds ``u[:, 0]``, then uniform within it."""
@@ -348,7 +348,7 @@ def _logaddexp(x, y):
     return t
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _given_log_density(xy, log_keep, log_part, nx, ny, xmin, ymin, cell, log_cells, fxmin,
                        fymin, fcell, peaks, log_peak, peak_sd, sides, a, log_z,
                        log_prior_weight):
@@ -883,15 +883,15 @@ class RJMCMC:
     :class:`FrameResult` and every observer call are the same to the bit whatever the
     thread count (``tests/test_threads.py``).  The moves and the frame's proposals are
     shared by the chains: a custom move must not keep state that changes its draws
-    (caches of values, as :class:`UnexplainedBirth`'s, are fine).  The kernels of a
-    chain that run for tens of microseconds or more release the GIL
-    (``kernels.propose``, ``commit``, the full render, the pixel counts of
-    :meth:`_seen`, the unexplained foreground's grid pass); the microsecond ones (the
-    changed state, the prior energy, the proposal densities) keep it, since releasing
-    it for a microsecond hands it to another chain's thread and then waits for it
-    back.  The Python around the kernels holds it for about 45 % of a chain's CPU time
-    (``benchmarks/bench_threads.py rjmcmc``), which bounds the speed-up on any number
-    of threads near 2.2x (see the README for what 2 threads gave).
+    (caches of values, as :class:`UnexplainedBirth`'s, are fine).  Every kernel a
+    chain calls releases the GIL (``kernels.propose``, ``commit``, the full render,
+    the pixel counts of :meth:`_seen`, the unexplained foreground's grid pass, and the
+    microsecond ones: the changed state, the prior energy, the proposal densities and
+    shapes; keeping the GIL in the latter measured no better, within the shared
+    machine's noise).  The Python around the kernels holds it for about 45 % of a
+    chain's CPU time (``benchmarks/bench_threads.py rjmcmc``), which bounds the
+    speed-up on any number of threads near 2.2x (see the README for what 2 threads
+    gave).
 
     Parameters
     ----------

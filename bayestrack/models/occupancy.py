@@ -316,7 +316,7 @@ class HeightMap:
         return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _cells_at(top, xmin, ymin, cell, xy, out):
     """``out[k]``: the value of the cell of ``top`` (ny, nx) under ground point
     ``xy[k]``, ``nan`` outside the grid."""

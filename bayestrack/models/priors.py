@@ -112,7 +112,7 @@ def person_prior_energy(state, others, params, height_params):
     return e
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def scene_prior_energy(X, params, height_params):
     """The prior energy of a whole configuration ``X`` (n, 2), or (n, 3) with heights:
     :func:`person_prior_energy` of each person with the people after it (every pair

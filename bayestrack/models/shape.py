@@ -140,7 +140,7 @@ def shapes_for_heights(base: PersonShape, heights) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _shape_rows(h, body_radius, body_height, head_radius, height, girth, shorter_only,
                 head_scaling, out):
     # jitted: samplers ask for one or two rows per proposal, where even plain Python

@@ -164,7 +164,7 @@ def birth_given(ctx: MoveContext, leaving_out: int | None = None) -> BirthPropos
 _NO_HEIGHTS = np.zeros(0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _changed_state(positions, shapes, active, slots, new_xy, new_h, new_active, out):
     """Into ``out`` (capacity, 2), or (capacity, 3) with heights, the rows of the
     configuration after the change of ``slots`` (see :class:`Proposal`; ``new_h``

@@ -88,7 +88,7 @@ class HeightProposal:
         return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _proposal_heights(centres, u, z, sd, data_weight, prior_params, out):
     """``out[k]``: ``N(centres[k], sd)`` with probability ``data_weight`` where the
     centre is known, else a prior draw (:func:`prior_height`, ``nan`` when rejected);
@@ -103,7 +103,7 @@ def _proposal_heights(centres, u, z, sd, data_weight, prior_params, out):
     return missing
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _mixture_log_density(h, centres, sd, data_weight, prior_params, out):
     """``out[k]``: log of ``w N(h[k]; centres[k], sd) + (1 - w) prior(h[k])``, the prior
     alone where the centre is ``nan``.  Jitted: every birth, death and relocation
