@@ -888,9 +888,9 @@ class RJMCMC:
     the pixel counts of :meth:`_seen`, the unexplained foreground's grid pass, and the
     microsecond ones: the changed state, the prior energy, the proposal densities and
     shapes; keeping the GIL in the latter measured no better, within the shared
-    machine's noise).  The Python around the kernels holds it for about 45 % of a
+    machine's noise).  The Python around the kernels holds it for about 40 % of a
     chain's CPU time (``benchmarks/bench_threads.py rjmcmc``), which bounds the
-    speed-up on any number of threads near 2.2x (see the README for what 2 threads
+    speed-up on any number of threads near 2.5x (see the README for what 2 threads
     gave).
 
     Parameters
