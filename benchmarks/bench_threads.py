@@ -170,7 +170,10 @@ def _same_frame(a, b) -> bool:
             and all(np.array_equal(x, y) for x, y in zip(a.samples, b.samples))
             and np.array_equal(a.map_positions, b.map_positions)
             and all(np.array_equal(a.traces[k], b.traces[k]) for k in a.traces)
-            and a.acceptance == b.acceptance and len(a.samples) == len(b.samples))
+            and a.acceptance.keys() == b.acceptance.keys()
+            and np.array_equal(list(a.acceptance.values()), list(b.acceptance.values()),
+                               equal_nan=True)  # NaN: a move never tried
+            and len(a.samples) == len(b.samples))
 
 
 def work_split(renderer, hypotheses) -> float:

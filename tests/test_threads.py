@@ -313,8 +313,16 @@ def _same_results(a, b) -> bool:
             and a.map_log_posterior == b.map_log_posterior
             and a.traces.keys() == b.traces.keys()
             and all(np.array_equal(a.traces[k], b.traces[k]) for k in a.traces)
-            and a.acceptance == b.acceptance and a.proposals == b.proposals
-            and a.rhat == b.rhat and a.ess == b.ess)
+            and a.proposals == b.proposals
+            and all(_same_numbers(x, y) for x, y in ((a.acceptance, b.acceptance),
+                                                     (a.rhat, b.rhat), (a.ess, b.ess))))
+
+
+def _same_numbers(x: dict, y: dict) -> bool:
+    """Dicts of floats equal to the bit, NaN equal to NaN (a move never tried has
+    acceptance NaN)."""
+    return x.keys() == y.keys() and np.array_equal([x[k] for k in x], [y[k] for k in x],
+                                                   equal_nan=True)
 
 
 def check_rjmcmc_identical():

@@ -720,7 +720,9 @@ class Observer:
 
     def on_draw(self, frame: int, chain: int, draw: int, n: int, log_posterior: float,
                 positions: np.ndarray) -> None:
-        """After every recorded draw."""
+        """After every recorded draw: told once a frame's chains have ended (they may
+        run on several threads), chain after chain and draw after draw, before
+        :meth:`on_frame`."""
 
     def on_frame(self, result: "FrameResult") -> None:
         """After every frame."""

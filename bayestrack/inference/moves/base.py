@@ -38,7 +38,7 @@ import numpy as np
 from numba import njit
 
 from bayestrack.render.kernels import shape_height
-from bayestrack.render.pack import SceneRenderer, _is_array
+from bayestrack.render.pack import SceneRenderer
 
 __all__ = ["BirthProposal", "MoveContext", "ChainState", "Proposal", "Move", "birth_given"]
 
@@ -234,21 +234,13 @@ class Move(ABC):
         if not p.log_ratio > -np.inf:
             return p.kind, False
         r = ctx.renderer
-        slots, new_xy, new_active, new_h = p.slots, p.new_xy, p.new_active, p.new_h
-        if not (_is_array(slots, np.int64, 1) and _is_array(new_xy, np.float64, 2)
-                and new_xy.shape[1] == 2 and _is_array(new_active, np.bool_, 1)
-                and len(new_active) == len(slots)
-                and (new_h is None or _is_array(new_h, np.float64, 1))):
-            # the default moves build these ready-made: ~5 us of numpy calls saved
-            # per proposal, all of it holding the GIL the other chains' threads wait on
-            slots = np.asarray(slots, dtype=np.int64).reshape(-1)
-            new_xy = np.asarray(new_xy, dtype=np.float64).reshape(-1, 2)
-            new_active = np.asarray(new_active, dtype=np.bool_).reshape(-1)
-            if len(new_active) != len(slots):
-                new_active = np.ascontiguousarray(np.broadcast_to(new_active, slots.shape))
-            if new_h is not None:
-                new_h = np.asarray(new_h, dtype=np.float64).reshape(-1)
-        new_h = _NO_HEIGHTS if new_h is None else new_h
+        slots = np.asarray(p.slots, dtype=np.int64).reshape(-1)
+        new_xy = np.asarray(p.new_xy, dtype=np.float64).reshape(-1, 2)
+        new_active = np.asarray(p.new_active, dtype=np.bool_).reshape(-1)
+        if len(new_active) != len(slots):
+            new_active = np.ascontiguousarray(np.broadcast_to(new_active, slots.shape))
+        new_h = _NO_HEIGHTS if p.new_h is None else \
+            np.asarray(p.new_h, dtype=np.float64).reshape(-1)
         after = np.empty((r.capacity, 2 if ctx.heights is None else 3))
         n = _changed_state(r.positions, r.shapes, r.active, slots, new_xy, new_h, new_active,
                            after)
