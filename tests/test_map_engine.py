@@ -11,6 +11,7 @@ from bayestrack.inference.map_engine import MapConfig, MapEngine
 from bayestrack.methods import get_method
 from bayestrack.models import SceneModel
 from bayestrack.sim import BodyVariation, SimulationConfig, build_scene, simulate
+from conftest import reference_rig
 
 EXACT = BodyVariation(radius_std=0.0, height_std=0.0, head_std=0.0)
 
@@ -286,3 +287,39 @@ def test_person_steps_are_the_numpy_solves():
     other = _person_steps(JtJ, Jtr, Hp, gp, np.ones(n, bool), dim, 1e-1)[2]
     assert not np.array_equal(other, _person_steps(JtJ, Jtr, Hp, gp, np.ones(n, bool), dim,
                                                    1e-6)[2])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_known_count_finds_a_person_beside_another(seed):
+    """Ten people of the model's shape, two of them 0.54 m apart (a frame of
+    benchmarks/bench_map.py's walking crowd).  The occupancy peaks merge the pair;
+    after the fit, what the neighbour's body leaves of the second person peaks 0.39 m
+    from the neighbour's estimate, under ``min_separation``.  The candidate is pushed
+    out to that distance and the fit finds everyone in view within 5 cm.  Negative
+    control: refusing it (the rule before) sends the tenth person to the area's far
+    corner and leaves the second of the pair unexplained."""
+    from bayestrack.models import PersonShape
+    from bayestrack.render import render_depth
+
+    truth = np.array([[3.76, 1.37], [0.62, 0.51], [4.48, 3.13], [3.34, 2.84], [3.33, 3.6],
+                      [4.62, 0.52], [4.31, 0.96], [4.8, 2.36], [1.72, 1.71], [5.49, 3.55]])
+    rig = reference_rig()
+    model = SceneModel(rig)
+    rng = np.random.default_rng(seed)
+    depths = [np.where(d > 0, d, np.minimum(c.ground_depth(), 10.0)) +
+              rng.normal(0, 0.02, d.shape)
+              for d, c in zip(render_depth(rig, PersonShape(), truth), rig.cameras)]
+    obs = model.observe(depths)
+    in_view = truth[:9]  # the tenth, at the corner, is in no image
+
+    def worst(engine):
+        est = engine.fit(obs, people=10)
+        d = cdist(in_view, est.positions)
+        r, c = linear_sum_assignment(d)
+        return d[r, c].max()
+
+    assert worst(MapEngine(model)) < 0.05
+    refusing = MapEngine(model)
+    beside = refusing._beside
+    refusing._beside = lambda X, p, push: beside(X, p, push=False)
+    assert worst(refusing) > 0.3

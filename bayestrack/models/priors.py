@@ -417,6 +417,27 @@ class HeightPrior:
         """Heights moved into the prior's support (optimisers' steps may leave it)."""
         return np.clip(h, *self.range)
 
+    def above(self, lower) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and sd (each (n,)) of the prior truncated below at each of ``lower``
+        (n,): what is known of a height the data bound from below only (a crown no
+        camera sees, :func:`~bayestrack.models.occupancy.free_above`).  On a 5 mm grid
+        over the support; a bound at or above the support's top gives that top with
+        sd 0."""
+        lower = np.atleast_1d(np.asarray(lower, dtype=np.float64))
+        lo, hi = self.range
+        grid = np.linspace(lo, hi, int(round((hi - lo) / 0.005)) + 1)
+        w = np.exp(self.log_pdf(grid))
+        # sums over the grid from each point up: the truncations' moments in one pass
+        s0, s1, s2 = (np.cumsum((w * grid ** k)[::-1])[::-1] for k in range(3))
+        first = np.searchsorted(grid, lower, side="left")
+        mean, sd = np.full(len(lower), hi), np.zeros(len(lower))
+        ok = first < len(grid)
+        ok[ok] = s0[first[ok]] > 0
+        f = first[ok]
+        mean[ok] = s1[f] / s0[f]
+        sd[ok] = np.sqrt(np.maximum(s2[f] / s0[f] - mean[ok] ** 2, 0.0))
+        return mean, sd
+
 
 @dataclass(frozen=True)
 class ScenePrior:
