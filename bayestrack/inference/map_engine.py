@@ -497,11 +497,7 @@ class FrameProblem:
         if commit:
             r.accept()
             e_best = self._person_prior(k, best_y, near, tether)
-            for _ in range(doublings):
-                t *= 2
-                if t * math.hypot(*p) > max_length:
-                    break
-                y = start + t * p
+            for y in _doubled(start, p, t, doublings, max_length):
                 n_eval += 1
                 e_y = self._person_prior(k, y, near, tether)
                 d = _propose_one(r, k, y, e_best - e_y) + e_y - e_best
@@ -510,11 +506,7 @@ class FrameProblem:
                 r.accept()
                 best, best_y, e_best = best + d, y, e_y
             return best, best_y, n_eval, True, rho, True
-        for _ in range(doublings):
-            t *= 2
-            if t * math.hypot(*p) > max_length:
-                break
-            y = start + t * p
+        for y in _doubled(start, p, t, doublings, max_length):
             n_eval += 1
             prior = self._person_prior(k, y, near, tether) - e0
             d = _propose_one(r, k, y, best - prior) + prior
@@ -647,6 +639,16 @@ class FrameProblem:
             cost += float(np.sum(tether[0] * np.sum((X[:, :2] - tether[1]) ** 2, axis=1)))
         return DescentResult(X.ravel(), cost, rounds,
                              evaluations, not moving.any(), *(full or (None, None)))
+
+
+def _doubled(start, p, t, doublings, max_length):
+    """The points ``start + t p`` with ``t`` doubled up to ``doublings`` times, while the
+    stride stays within ``max_length``: the longer steps a line search tries."""
+    for _ in range(doublings):
+        t *= 2
+        if t * math.hypot(*p) > max_length:
+            return
+        yield start + t * p
 
 
 @njit(cache=True)
