@@ -55,16 +55,8 @@ def prior_jacobian(model, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     J : numpy.ndarray, shape (n_prior, 2n) or (n_prior, 3n)
         Their Jacobian.
     """
-    heights = has_heights(X)
-    H = np.asarray(X, dtype=np.float64)[:, 2] if heights else None
-    X = np.asarray(X, dtype=np.float64)[:, :2] if heights else \
-        np.asarray(X, dtype=np.float64).reshape(-1, 2)
-    n = len(X)
-    d = 3 if heights else 2
-    sa, sb = _prior_scales(model)
-    rb, db = box_residuals(X, model.area)
-    rd, i, j, grad = distance_residuals(X, model.prior.delta)
-    rh, dr = model.prior.height.residuals(H) if heights else (np.zeros(0), np.zeros(0))
+    n, d, sa, sb, rb, db, rd, i, j, grad, rh, dr = _prior_terms(model, X)
+    heights = d == 3
     J = np.zeros((2 * n + len(rd) + len(rh), d * n))
     xy_cols = (d * np.arange(n)[:, None] + np.arange(2)).ravel()
     J[np.arange(2 * n), xy_cols] = sa * db
@@ -96,27 +88,38 @@ def prior_normal_equations(model, X: np.ndarray) -> tuple[np.ndarray, np.ndarray
     cost : float
         ``0.5 |r|^2``.
     """
-    heights = has_heights(X)
-    A = np.asarray(X, dtype=np.float64)
-    P = np.ascontiguousarray(A[:, :2] if heights else A.reshape(-1, 2))
-    n, d = len(P), 3 if heights else 2
-    sa, sb = _prior_scales(model)
-    rb, db = box_residuals(P, model.area)
-    rd, _, _, grad = distance_residuals(P, model.prior.delta)
-    rh, dr = model.prior.height.residuals(A[:, 2]) if heights else (np.zeros(0), np.zeros(0))
+    n, d, sa, sb, rb, db, rd, i, j, grad, rh, dr = _prior_terms(model, X)
     JtJ = np.zeros((d * n, d * n))
     Jtr = np.zeros(d * n)
-    cost = _prior_normal(rb, db, rd, grad, np.ascontiguousarray(rh, dtype=np.float64),
+    cost = _prior_normal(rb, db, rd, np.ascontiguousarray(i, dtype=np.int64),
+                         np.ascontiguousarray(j, dtype=np.int64), grad,
+                         np.ascontiguousarray(rh, dtype=np.float64),
                          np.ascontiguousarray(dr, dtype=np.float64), float(sa), float(sb), d,
                          JtJ, Jtr)
     return JtJ, Jtr, cost
 
 
+def _prior_terms(model, X):
+    """The prior's residuals and derivatives at ``X`` that :func:`prior_jacobian` and
+    :func:`prior_normal_equations` assemble: ``n, d`` (2, or 3 with heights), the
+    scales ``sa, sb``, the box's ``rb, db``, the pairs' ``rd, i, j, grad`` and the
+    heights' ``rh, dr`` (empty without heights)."""
+    heights = has_heights(X)
+    A = np.asarray(X, dtype=np.float64)
+    P = np.ascontiguousarray(A[:, :2]) if heights else A.reshape(-1, 2)
+    sa, sb = _prior_scales(model)
+    rb, db = box_residuals(P, model.area)
+    rd, i, j, grad = distance_residuals(P, model.prior.delta)
+    rh, dr = model.prior.height.residuals(A[:, 2]) if heights else (np.zeros(0), np.zeros(0))
+    return len(P), 3 if heights else 2, sa, sb, rb, db, rd, i, j, grad, rh, dr
+
+
 @njit(cache=True)
-def _prior_normal(rb, db, rd, grad, rh, dr, sa, sb, d, JtJ, Jtr):
+def _prior_normal(rb, db, rd, pi, pj, grad, rh, dr, sa, sb, d, JtJ, Jtr):
     """:func:`prior_normal_equations` from the residuals and derivatives of
     :func:`prior_jacobian`'s rows, summed term by term into ``JtJ`` and ``Jtr``
-    (each box row touches one column, each pair's two people's, each height one):
+    (each box row touches one column, each pair ``pi[q], pj[q]`` its two people's,
+    each height one):
     the dense ``J^T J`` of a (3n + pairs, 3n) matrix cost ~0.3 ms of numpy calls a
     round of the person solver, 5 % of a warm frame; the sums are the same up to
     rounding.  Returns ``0.5 |r|^2``."""
@@ -129,23 +132,21 @@ def _prior_normal(rb, db, rd, grad, rh, dr, sa, sb, d, JtJ, Jtr):
             JtJ[d * k + c, d * k + c] += jb * jb
             Jtr[d * k + c] += jb * rr
             cost += rr * rr
-    q = 0
-    for i in range(n):
-        for j in range(i + 1, n):
-            rr = sb * rd[q]
-            cost += rr * rr
-            if rr != 0.0 or grad[q, 0] != 0.0 or grad[q, 1] != 0.0:
-                for a in range(2):
-                    ga = sb * grad[q, a]
-                    Jtr[d * i + a] += ga * rr
-                    Jtr[d * j + a] -= ga * rr
-                    for b in range(2):
-                        gg = ga * (sb * grad[q, b])
-                        JtJ[d * i + a, d * i + b] += gg
-                        JtJ[d * j + a, d * j + b] += gg
-                        JtJ[d * i + a, d * j + b] -= gg
-                        JtJ[d * j + a, d * i + b] -= gg
-            q += 1
+    for q in range(rd.shape[0]):
+        i, j = pi[q], pj[q]
+        rr = sb * rd[q]
+        cost += rr * rr
+        if rr != 0.0 or grad[q, 0] != 0.0 or grad[q, 1] != 0.0:
+            for a in range(2):
+                ga = sb * grad[q, a]
+                Jtr[d * i + a] += ga * rr
+                Jtr[d * j + a] -= ga * rr
+                for b in range(2):
+                    gg = ga * (sb * grad[q, b])
+                    JtJ[d * i + a, d * i + b] += gg
+                    JtJ[d * j + a, d * j + b] += gg
+                    JtJ[d * i + a, d * j + b] -= gg
+                    JtJ[d * j + a, d * i + b] -= gg
     for k in range(rh.shape[0]):
         JtJ[3 * k + 2, 3 * k + 2] += dr[k] * dr[k]
         Jtr[3 * k + 2] += dr[k] * rh[k]
