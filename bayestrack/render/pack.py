@@ -230,10 +230,9 @@ class SceneRenderer:
                                self.bboxes)
         render = kernels.render_serial if self.serial else kernels.render
         self.cost = render(p.ray_xyz, p.basis, p.row_planes, p.centers, p.dims,
-                                   self.positions, self.shapes, self.active, self.bboxes,
-                                   self.obs, self.empty, self.weight, self.loss, self.kappa,
-                                   self._ecost, self.depth, self.ids, self._pcost,
-                                   self._drawn_rows)
+                           self.positions, self.shapes, self.active, self.bboxes,
+                           self.obs, self.empty, self.weight, self.loss, self.kappa,
+                           self._ecost, self.depth, self.ids, self._pcost, self._drawn_rows)
         self._pending = None
         return self.cost
 
