@@ -325,21 +325,23 @@ def test_person_tempering_divides_the_reachable_pixels():
         assert np.all(out.weight[r.ids >= 0] < obs.weight[r.ids >= 0])
 
 
-@pytest.mark.slow  # three realistic frames, each sampled three times: ~30 s
+@pytest.mark.slow  # six realistic frames, each sampled three times: ~40 s
 def test_blocked_ellipses_cover_realistic_errors(tmp_path):
-    """Issue 21: on realistic simulations (5 people, 3 cameras, map's model) the
-    ensemble's 90 % ellipses hold about 90 % of the true positions: each person's
-    likelihood and prior tempered by the shape-bias factor of the sampled posterior
-    (``n_eff`` 0.1, :mod:`bayestrack.models.tempering`).  Two negative controls: at
-    map's ``n_eff`` (0.03, calibrated on its Laplace covariance, not on a sampled
-    posterior) the ellipses are too wide (mean NEES well under 1), and untempered they
-    cover almost nobody.  The tempered posterior's mode is map's (prior and likelihood
-    tempered alike), so its means are within a fraction of an sd of map's estimate.
-    Measured (benchmarks/bench_ensemble.py, 30 people per 6 seeds): 90 % ellipses
-    0.90 (seeds 0-5, where 0.1 was chosen), 0.93 and 0.93 (held-out seeds 6-11 and
-    12-17), 50 % 0.77-0.87, NEES 1.5 (seeds 12-17); at 0.03 1.00 and NEES 0.34-0.44;
-    untempered 0.13, NEES 1e4.  Here (seeds 10-12, 15 people): 90 % 0.87, 50 % 0.73,
-    NEES 2.3; at 0.03 NEES 0.51 (1.00, 0.87); untempered 0.27, NEES 1e3."""
+    """Issues 21 and 13: on realistic simulations (5 people, 3 cameras, map's model)
+    the ensemble's 90 % ellipses hold about 90 % of the true positions and its 50 %
+    ones about half: each person's likelihood and prior tempered by the shape-bias
+    factor of the sampled posterior (``n_eff`` 0.1, :mod:`bayestrack.models.tempering`),
+    its draws then mapped from that one factor to map's weights of its views
+    (``view_reshaping``).  Negative controls: the draws as sampled (the same runs)
+    over-cover at 50 %; at map's ``n_eff`` (0.03, calibrated on its Laplace
+    covariance, not on a sampled posterior) the sampled ellipses are too wide (mean
+    NEES well under 1); untempered they cover almost nobody.  The tempered
+    posterior's mode is map's (prior and likelihood tempered alike), so its means are
+    a fraction of an sd from map's estimate (median; at most 1.6 sd here).  Measured
+    (one frame per seed, map's count; the module's notes), 50 % / 90 %: mapped
+    0.50-0.60 / 0.88-0.93 at 188 x 120 (seeds 0-59), 0.53-0.57 / 0.82-0.88 at
+    376 x 240 (seeds 6-53); as sampled 0.72-0.87 at 50 %.
+    Here (seeds 10-15, 30 people): mapped 0.53 / 0.90, as sampled 0.80 / 0.90."""
     from scipy.optimize import linear_sum_assignment
 
     from bayestrack.eval import ellipse_coverage
@@ -354,8 +356,9 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
             "untempered": EnsembleTrackConfig(sampler=EnsembleConfig(min_ess=None,
                                                                      n_steps=150),
                                               effective_pixels=None)}
-    pooled = {name: ([], []) for name in runs}
-    for seed in (10, 11, 12):
+    pooled = {name: ([], []) for name in [*runs, "as sampled"]}
+    offsets = []
+    for seed in range(10, 16):
         simulate(tmp_path / f"rec{seed}", SimulationConfig(people=5, frames=1, size=(188, 120),
                                                            rgb=False), rng=seed)
         rec = load_recording(tmp_path / f"rec{seed}")
@@ -365,20 +368,71 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
         for name, cfg in runs.items():
             est = next(iter(EnsembleAdapter(model, cfg, rng=seed).run(rec.frames, people=5)))
             res = est.posterior.result
-            if name == "tempered":  # the mode is map's: its mean within about an sd
-                off = np.abs(res.mean - res.reference) / np.sqrt(np.einsum("nii->ni", res.cov))
-                assert np.all(off < 1.5), off
             i, j = linear_sum_assignment(np.linalg.norm(truth[:, None] - est.positions[None],
                                                         axis=2))
             pooled[name][0].append(truth[i] - est.positions[j])
             pooled[name][1].append(est.covariances[j])
-    cov, wide, neg = (ellipse_coverage(np.concatenate(e), np.concatenate(c))
-                      for e, c in pooled.values())
-    assert cov["num_calibration_pairs"] == 15
-    assert 0.7 <= cov["ellipse_coverage_90"] and cov["ellipse_coverage_50"] >= 0.4, cov
+            if name == "tempered":
+                assert est.posterior.diagnostics["views"]
+                offsets.append(np.abs(res.mean - res.reference)
+                               / np.sqrt(np.einsum("nii->ni", res.cov)))
+                # the mapped draws keep the sampled means and are what is reported
+                drawn = np.asarray(est.posterior.samples)
+                assert np.allclose(drawn.mean(axis=0)[:, :2], est.positions)
+                assert np.allclose(np.cov(drawn[:, 0, :2].T), est.covariances[0])
+                pooled["as sampled"][0].append(truth[i] - est.positions[j])
+                pooled["as sampled"][1].append(res.cov[j][:, :2, :2])
+    # the mode is map's: the means a fraction of an sd from its estimate (the
+    # fitted heights' a little more, below map's: the guide's ensemble page)
+    off = np.concatenate(offsets)
+    assert np.all(np.median(off, axis=0) < [0.5, 0.5, 1.0]), off
+    assert np.all(off.max(axis=0) < [2.5, 2.5, 3.0]), off
+    cov, wide, neg, sampled = (ellipse_coverage(np.concatenate(e), np.concatenate(c))
+                               for e, c in pooled.values())
+    assert cov["num_calibration_pairs"] == 30
+    assert 0.75 <= cov["ellipse_coverage_90"] <= 0.99, cov
+    assert 0.35 <= cov["ellipse_coverage_50"] <= 0.68, cov
     assert 0.6 < cov["mean_nees"] < 5, cov
+    assert sampled["ellipse_coverage_50"] >= cov["ellipse_coverage_50"] + 0.1, sampled
+    assert sampled["ellipse_coverage_50"] > 0.68, sampled
     assert wide["mean_nees"] < 0.6, wide
     assert neg["ellipse_coverage_90"] < 0.35 and neg["mean_nees"] > 50, neg
+
+
+def test_view_reshaping_turns_the_single_factor_into_views():
+    """``view_reshaping``'s map takes a spread k times the single factor's covariance
+    to k times the view covariance (checked against ``view_covariance`` and
+    ``shape_bias_covariance`` computed apart), and is the identity where one view
+    holds all the information and the two models agree."""
+    from bayestrack.models.tempering import (shape_bias_covariance, view_covariance,
+                                             view_reshaping)
+
+    rng = np.random.default_rng(3)
+    n, cams, d = 4, 3, 3
+    J = rng.normal(size=(cams, n, 50, d))
+    Hv = np.einsum("cnki,cnkj->cnij", J, J) * 1e3
+    P = np.broadcast_to(np.eye(d) * 0.1, (n, d, d)).copy()
+    pixels = rng.uniform(300, 900, size=(n, cams))
+    seen = rng.uniform(0.6, 1.0, size=(n, cams))
+    A = view_reshaping(Hv, P, pixels, seen, 0.037, 0.03, 1e-3, 6.0, 1e-9)
+    Cv = view_covariance(Hv, P, pixels, seen, 0.037, 1e-3, 6.0, 1e-9)
+    C1 = shape_bias_covariance(np.linalg.inv(Hv.sum(axis=0) + P), pixels.sum(axis=1),
+                               0.03, 1e-3)
+    for k in (0.5, 2.0):
+        assert np.allclose(A @ (k * C1) @ np.swapaxes(A, 1, 2), k * Cv, rtol=1e-6)
+    # the positions' marginals alone
+    A2 = view_reshaping(Hv, P, pixels, seen, 0.037, 0.03, 1e-3, 6.0, 1e-9, coordinates=2)
+    assert np.allclose(A2 @ C1[:, :2, :2] @ np.swapaxes(A2, 1, 2), Cv[:, :2, :2], rtol=1e-6)
+    # one camera only, fully seen, the single factor's n_eff equal to the view's:
+    # both models are that view's information divided by one factor
+    one = Hv.copy()
+    one[1:] = 0.0
+    px = pixels.copy()
+    px[:, 1:] = 0.0
+    A1 = view_reshaping(one, P * 0, px, np.ones((n, cams)), 0.03, 0.03, 1e-3, 6.0, 1e-9)
+    assert np.allclose(A1, np.eye(d), atol=1e-6)
+    # negative control: different views' weights do move it
+    assert not np.allclose(A, np.eye(d), atol=0.05)
 
 
 @pytest.mark.parametrize("seed", [0, 2])

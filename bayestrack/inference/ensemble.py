@@ -42,7 +42,8 @@ from bayestrack.methods import Method, register
 from bayestrack.models.observation import Observation
 from bayestrack.models.priors import scene_prior_energies
 from bayestrack.models.scene import auto_level
-from bayestrack.models.tempering import SAMPLED_SHAPE_BIAS_PIXELS, shape_bias_factor
+from bayestrack.models.tempering import (SAMPLED_SHAPE_BIAS_PIXELS, shape_bias_factor,
+                                         view_reshaping)
 from bayestrack.random import as_generator
 from bayestrack.tracking.motion import ConstantVelocityModel
 
@@ -844,6 +845,12 @@ class EnsembleTrackConfig:
         reports; None: untempered.
     reach : float, optional
         The blocked scheme's truncation, in standard deviations of map's covariance.
+    views : bool, optional
+        Weigh each person's views in the reported spread (the blocked scheme, when
+        map's covariance weighs them, ``map.view_pixels``): each person's draws about
+        its mean mapped by :func:`~bayestrack.models.tempering.view_reshaping`, from
+        the one factor it was sampled with to map's weights of its views; False
+        reports the draws as sampled (their 50 % ellipses over-cover).
     """
 
     sampler: EnsembleConfig = field(default_factory=EnsembleConfig)
@@ -857,6 +864,7 @@ class EnsembleTrackConfig:
     scheme: str = "auto"
     effective_pixels: float | None = SAMPLED_SHAPE_BIAS_PIXELS
     reach: float = 5.0
+    views: bool = True
 
     def __post_init__(self):
         if self.tempering is not None and not 0 < self.tempering <= 1:
@@ -938,6 +946,36 @@ def laplace_covariance(model, obs, X: np.ndarray, damping: float = 1e-9) -> np.n
     return np.linalg.inv(H)
 
 
+def reshaped(samples: np.ndarray, mean: np.ndarray, cov: np.ndarray, A: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Draws (S, n, d) and per-person covariances (n, d, d) with each person's first
+    ``k`` coordinates' deviations from ``mean`` (n, d) mapped by ``A`` (n, k, k).
+
+    Parameters
+    ----------
+    samples : np.ndarray
+        (S, n, d) aligned draws.
+    mean : np.ndarray
+        (n, d) their means.
+    cov : np.ndarray
+        (n, d, d) their covariances.
+    A : np.ndarray
+        (n, k, k) one linear map per person, k <= d.
+
+    Returns
+    -------
+    tuple of np.ndarray
+        The mapped draws and their covariances (``B cov B^T``, ``B`` being ``A`` on
+        the first ``k`` coordinates and the identity on the rest).
+    """
+    n, d = mean.shape
+    k = A.shape[-1]
+    B = np.broadcast_to(np.eye(d), (n, d, d)).copy()
+    B[:, :k, :k] = A
+    out = mean[None] + np.einsum("nij,snj->sni", B, samples - mean[None])
+    return out, B @ cov @ np.swapaxes(B, 1, 2)
+
+
 class EnsembleAdapter:
     """The ``ensemble`` method's :class:`~bayestrack.inference.base.Engine`.
 
@@ -957,7 +995,10 @@ class EnsembleAdapter:
     estimate: the user guide's ensemble page).  The one declared difference is that
     factor's ``effective_pixels`` (0.1 against map's 0.03), calibrated on the
     sampled posterior's coverage: at map's the ellipses cover 1.00 where map's cover
-    0.9 (:mod:`bayestrack.models.tempering`).
+    0.9 (:mod:`bayestrack.models.tempering`).  The draws reported are then weighed
+    by view as map's covariance is (``views``,
+    :func:`~bayestrack.models.tempering.view_reshaping`): sampled with one factor a
+    person, their 50 % ellipses over-cover.
     On the counting methods' robust loss the shape-bias factor is not calibrated and
     ``"auto"`` falls back to the joint sampler (the user guide's ensemble page).
 
@@ -1014,6 +1055,19 @@ class EnsembleAdapter:
                                ).reshape(n, d, n, d)
         cov = C[np.arange(n), :, np.arange(n), :]
         return cov * factors[:, None, None], factors
+
+    def _view_reshaping(self, mapper: MapEngine, frame, X: np.ndarray) -> np.ndarray | None:
+        """(n, 2, 2) each person's :func:`~bayestrack.models.tempering.view_reshaping`
+        of its position at map's estimate ``X``, with map's view and single-factor
+        ``n_eff``; None where the spread is reported as sampled."""
+        mc = self.config.map
+        if not self.config.views or mc.view_pixels is None or mc.effective_pixels is None \
+                or not len(X) or self.config.effective_pixels is None:
+            return None
+        views, prior, pixels, seen = mapper.view_information(self.model.frame(frame), X)
+        return view_reshaping(views, prior, pixels, seen, mc.view_pixels,
+                              mc.effective_pixels, self.model.observation_model.tempering,
+                              mc.seen_exponent, mc.dogleg.damping, coordinates=2)
 
     def _warm_start(self, previous, X: np.ndarray, dt: float, rng) -> np.ndarray | None:
         """The previous frame's walkers (aligned, W x n x d) moved to ``X``: each
@@ -1075,16 +1129,21 @@ class EnsembleAdapter:
                 velocity = np.zeros((len(mean), 2))
                 velocity[cols] = (res.mean[cols, :2] - mean[rows, :2]) / dt
             previous = (res.walkers, res.mean, f)
-            posterior = Posterior(samples=list(res.samples),
+            samples, cov = res.samples, res.cov
+            A = self._view_reshaping(mapper, f, X) if scheme == "blocked" else None
+            if A is not None:
+                samples, cov = reshaped(res.samples, res.mean, res.cov, A)
+            posterior = Posterior(samples=list(samples),
                                   diagnostics={"acceptance": res.acceptance,
                                                "ess": res.min_ess, "steps": res.steps,
                                                "converged": res.converged,
                                                "tempering": self.tempering,
                                                "warm": start is not None,
-                                               "level": self.level, "scheme": scheme},
+                                               "level": self.level, "scheme": scheme,
+                                               "views": A is not None},
                                   result=res)
             mean = res.mean.reshape(len(res.mean), -1)
-            cov = res.cov.reshape(len(mean), mean.shape[1], mean.shape[1])
+            cov = cov.reshape(len(mean), mean.shape[1], mean.shape[1])
             hs = mean[:, 2] if mean.shape[1] == 3 else None
             height_sd = np.sqrt(np.maximum(cov[:, 2, 2], 0.0)) if hs is not None else None
             yield report_statures(

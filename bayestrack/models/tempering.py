@@ -160,6 +160,37 @@ view"), were measured (seeds 0-5, 30 people, against the single factor's 50 % / 
   view weights keep: ``n_eff`` 0.06 gave 0.63 / 0.90 (0.12: 0.47 / 0.67), but the
   narrower posteriors of well-seen people mix slowly on the rough likelihood, so a
   frame took 3.4 s and chains stopped at the step cap short of 200 samples.
+
+Sampled, then weighed by view.  What the sampler needs weighed is only the spread it
+reports, not the posterior it mixes on.  The ensemble engine samples with the one
+factor, then maps each person's draws about their mean by
+``A = Cv^(1/2) C1^(-1/2)`` (:func:`view_reshaping`), ``Cv`` the person's view
+covariance and ``C1`` the single factor's, both from the same Hessian blocks at map's
+estimate: where the sampled spread ``S`` is ``k C1`` the reported ``A S A^T`` is
+``k Cv``, so what the sampler adds to the Laplace width (``k``, the pixel-rough
+likelihood's) stays, and the views are weighed as map weighs them.  No constant is
+fitted for it: ``n_eff`` are map's (0.037 a view, 0.03 the single factor) and the
+sampler's stays 0.1.  Map's focal-length factor is left out: it corrects the Laplace
+curvature of a full-resolution image, which cancels in ``A`` (both covariances have
+it), while the sampled spread is that of the sampling level, which the automatic
+level keeps about 100 pixels wide at any resolution (kept in, the 376 x 240
+ellipses covered 0.72-0.73 / 0.97, seeds 6-41).  Measured (one frame a seed, 5
+people, 3 cameras, map's count; 50 % / 90 % coverage, mapped against as sampled):
+
+    size        seeds    people  mapped          as sampled
+    188 x 120   0-5      30      0.57 / 0.93     0.77 / 0.90
+                6-11     30      0.57 / 0.93     0.80 / 0.93
+                12-17    30      0.50 / 0.90     0.87 / 0.93
+                18-41    119     0.58 / 0.88     0.76 / 0.91
+                42-59    90      0.60 / 0.93     0.79 / 0.92
+    376 x 240   6-17     60      0.53 / 0.82     0.72 / 0.92
+                18-41    120     0.53 / 0.88     0.76 / 0.87
+                42-53    60      0.57 / 0.87     0.78 / 0.90
+
+(map's own views on the same frames: 0.43-0.73 / 0.85-1.00; the mapped means are the
+sampled ones.)  The 50 % ellipses come into their band, or to its edge (0.60 on
+seeds 42-59, where map's own cover 0.62); the 90 % ones stay in theirs but for one
+set at 376 x 240 (0.82, map's own 0.85).
 """
 from __future__ import annotations
 
@@ -169,6 +200,7 @@ from numba import njit
 __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
            "nees_tempering", "shape_bias_factor", "shape_bias_covariance",
            "border_outline_fractions", "view_weights", "view_covariance",
+           "view_reshaping",
            "SHAPE_BIAS_PIXELS", "SAMPLED_SHAPE_BIAS_PIXELS", "VIEW_PIXELS",
            "SEEN_EXPONENT", "VIEW_FOCAL"]
 
@@ -484,3 +516,63 @@ def view_covariance(view_hessians, prior_hessians, pixels, seen,
     lam = damping * np.maximum(diag, 1e-12) + 1e-12
     cov = np.linalg.inv(info + lam[:, None, None] * np.eye(d))
     return 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+
+def _sqrt_psd(C: np.ndarray) -> np.ndarray:
+    """The symmetric square root of each (.., d, d) positive semi-definite matrix."""
+    w, V = np.linalg.eigh(0.5 * (C + np.swapaxes(C, -1, -2)))
+    return (V * np.sqrt(np.maximum(w, 0.0))[..., None, :]) @ np.swapaxes(V, -1, -2)
+
+
+def view_reshaping(view_hessians, prior_hessians, pixels, seen,
+                   effective_pixels=VIEW_PIXELS, single_pixels: float = SHAPE_BIAS_PIXELS,
+                   tempering: float = 1.0, exponent: float = SEEN_EXPONENT,
+                   damping: float = 1e-6, coordinates: int | None = None) -> np.ndarray:
+    """Per person, the linear map ``A`` that turns a spread sampled with one
+    shape-bias factor into one whose views are weighed as :func:`view_covariance`
+    weighs them (module notes, "Sampled, then weighed by view").
+
+    ``A = Cv^(1/2) C1^(-1/2)`` with ``Cv`` the person's :func:`view_covariance` and
+    ``C1`` the single factor's covariance of the same Hessian blocks
+    (``(sum_c H_c + P)^-1`` widened by :func:`shape_bias_factor` of the person's pixels
+    with ``single_pixels``): a draw ``x`` about the posterior mean ``m`` becomes
+    ``m + A (x - m)``, and a sampled covariance ``S`` becomes ``A S A^T``, which is
+    ``k Cv`` where ``S`` is ``k C1``.  Both covariances are built from the same
+    Hessians, so the curvature of the full-resolution image cancels in ``A``, and
+    ``effective_pixels`` is taken as it is, without map's focal-length factor.
+
+    Parameters
+    ----------
+    view_hessians, prior_hessians, pixels, seen
+        As :func:`view_covariance` takes them.
+    effective_pixels : float or array_like
+        ``n_eff`` of one view (or one per camera).
+    single_pixels : float
+        ``n_eff`` of the single factor.
+    tempering : float
+        The likelihood's tempering tau.
+    exponent : float
+        The power of ``seen``.
+    damping : float
+        Relative damping of the inverses.
+    coordinates : int or None
+        Map the marginal of the first this many coordinates (2: the positions of
+        states with heights); None: all ``d``.
+
+    Returns
+    -------
+    np.ndarray
+        (n, k, k) maps, ``k`` = ``coordinates`` or ``d``.
+    """
+    Hv = np.asarray(view_hessians, float)
+    P = np.asarray(prior_hessians, float)
+    pixels = np.asarray(pixels, float)
+    Cv = view_covariance(Hv, P, pixels, seen, effective_pixels, tempering, exponent, damping)
+    info = Hv.sum(axis=0) + P
+    d = info.shape[-1]
+    diag = np.abs(np.einsum("nii->n", info)) / max(d, 1)
+    lam = damping * np.maximum(diag, 1e-12) + 1e-12
+    C1 = shape_bias_covariance(np.linalg.inv(info + lam[:, None, None] * np.eye(d)),
+                               pixels.sum(axis=1), single_pixels, tempering)
+    k = d if coordinates is None else coordinates
+    return _sqrt_psd(Cv[:, :k, :k]) @ np.linalg.inv(_sqrt_psd(C1[:, :k, :k]))
