@@ -27,7 +27,8 @@ per coordinate (x, y, height) the largest |mean - map| in centimetres and in pos
 sds; over the seeds, per coordinate, the median |mean - map|, |mode - map| (the
 marginal's peak) and mean - median, in sds, and, pooled, the distance of the
 reported positions (map's estimate, the posterior means) to the truth and the 50 % and
-90 % ellipse coverage of the true positions (map's too, its per-view covariance).
+90 % ellipse coverage of the true positions (map's too, its per-view covariance; and
+"as sampled", each run's draws before they are weighed by view, ``engine.views``).
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_ensemble.py [seeds] [WIDTHxHEIGHT] \\
         [joint seeds] [runs]
@@ -121,6 +122,9 @@ def main(seeds, size=(188, 120), joint_seeds=None, runs=tuple(RUNS)):
                 e, j = truth_errors(rec, frame, est.positions)
                 pooled[name][0].append(e)
                 pooled[name][1].append(est.covariances[j])
+                if est.posterior.diagnostics.get("views"):  # the draws before the mapping
+                    pooled[name + " as sampled"][0].append(e)
+                    pooled[name + " as sampled"][1].append(res.cov[j][:, :2, :2])
                 mode, median = marginal_modes(res.samples), np.median(res.samples, axis=0)
                 rows.append(dict(seed=seed, name=name, secs=secs, ratio_map=secs / map_secs,
                                  ess=res.min_ess, ess_s=res.min_ess / secs,
@@ -161,7 +165,7 @@ def main(seeds, size=(188, 120), joint_seeds=None, runs=tuple(RUNS)):
                     f"{np.round(np.median(mode_sd, axis=0), 2)}, (mean - median) / sd "
                     f"{np.round(np.median(skew_sd, axis=0), 2)}  ")
         err = 100 * np.linalg.norm(np.concatenate(pooled[name][0]), axis=1)
-        print(f"{name:>10}: {line}error to the truth median {np.median(err):.1f} cm, "
+        print(f"{name:>21}: {line}error to the truth median {np.median(err):.1f} cm, "
               f"mean {err.mean():.1f} cm  coverage 50 % {cov['ellipse_coverage_50']:.2f} 90 % "
               f"{cov['ellipse_coverage_90']:.2f} ({cov['num_calibration_pairs']} people)  "
               f"NEES {cov['mean_nees']:.2f}", flush=True)

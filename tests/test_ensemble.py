@@ -339,8 +339,8 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
     posterior's mode is map's (prior and likelihood tempered alike), so its means are
     a fraction of an sd from map's estimate (median; at most 1.6 sd here).  Measured
     (one frame per seed, map's count; the module's notes), 50 % / 90 %: mapped
-    0.50-0.60 / 0.88-0.93 at 188 x 120 (seeds 0-59), 0.53-0.57 / 0.82-0.88 at
-    376 x 240 (seeds 6-53); as sampled 0.72-0.87 at 50 %.
+    0.50-0.60 / 0.88-0.93 at 188 x 120 (seeds 0-59), 0.50-0.57 / 0.82-0.88 at
+    376 x 240 (seeds 0-53); as sampled 0.72-0.87 at 50 %.
     Here (seeds 10-15, 30 people): mapped 0.53 / 0.90, as sampled 0.80 / 0.90."""
     from scipy.optimize import linear_sum_assignment
 
