@@ -13,8 +13,9 @@ and turns the estimates into the rows commands write, frame by frame:
 - ``track(...)``: rows are dicts with ``id, x, y`` and optionally
   ``sxx, sxy, syy, score``;
 - ``count(...)``: one row ``{"n": k, "p": array}`` where ``p[k]`` is the posterior
-  probability of k people (``p`` is ``None`` for an engine without a count posterior,
-  ``n`` is then its number of people).
+  probability of k people in view (``p`` is ``None`` for an engine without a count
+  posterior, ``n`` is then the number of its people in view, by the count
+  posterior's rule, :meth:`RJMCMC.in_view <bayestrack.inference.rjmcmc.RJMCMC.in_view>`).
 
 Keyword ``options`` are settings by name (``n_chains=2``, ``loss="robust"``, or dotted
 keys as ``**{"model.prior.beta": 1.0}``), checked like ``--set``.  Engines register
@@ -50,7 +51,8 @@ ROLES = ("detect", "track", "count")
 def count_row(estimate) -> dict:
     """The count table's row of a :class:`FrameEstimate`: the posterior's most probable
     count and the probabilities where the engine has a count posterior, else its number
-    of people.
+    of people in view (``estimate.seen``, where :meth:`Method.estimates` set it with
+    ``in_view``), else its number of people.
 
     Parameters
     ----------
@@ -66,6 +68,8 @@ def count_row(estimate) -> dict:
     if post is not None and post.count_probs is not None:
         p = np.asarray(post.count_probs, dtype=float)
         return {"n": int(np.argmax(p)), "p": p}
+    if estimate.seen is not None:
+        return {"n": int(np.count_nonzero(estimate.seen)), "p": None}
     return {"n": int(estimate.n), "p": None}
 
 
@@ -179,12 +183,22 @@ class Method:
         return self.engine.linker(settings.engine)
 
     def estimates(self, rec, frames, people: int | None = None, rng=None, settings=None,
-                  detect: bool = False, built=None, **options):
+                  detect: bool = False, built=None, in_view: bool = False, **options):
         """The engine's :class:`FrameEstimate` of every frame (``detect``: per-frame
         detection where the engine has it, each frame on its own).  ``built`` is an
         engine :meth:`build` made with these settings, to reuse (a Dask worker keeps
         its engine from one chunk of frames to the next); ``engine=`` stays the
-        engine's configuration, as a setting."""
+        engine's configuration, as a setting.
+
+        With ``in_view``, an estimate without a count posterior on a static rig gets
+        ``seen``: which of its people the count posterior would count (inside the area
+        and seen, :meth:`RJMCMC.in_view <bayestrack.inference.rjmcmc.RJMCMC.in_view>`
+        on the engine's model with :class:`~bayestrack.inference.rjmcmc.RJMCMCConfig`'s
+        thresholds).  A count table counts those, as ``gt_counts.csv`` does: an engine
+        keeps people no camera sees (a person who walked out of the views stays at the
+        area's edge in map's warm start, paid for by the count prior), and counting
+        them is what made ``count --method map`` wrong on 18 frames of oak-topview's
+        200-300.  (A moving rig's estimates hold only the people in view already.)"""
         if people is not None and people < 0:
             raise UsageError(f"must not be negative, got {people}", field="--people")
         settings = self.settings(base=settings, moving=getattr(rec, "moving", False),
@@ -196,6 +210,8 @@ class Method:
         if getattr(rec, "moving", False) and self.uses_model:
             estimates = (in_view_estimate(rec, est, settings.model.shape)
                          for est in estimates)
+        elif in_view and self.uses_model:
+            estimates = _with_seen(engine, frames, estimates)
         return zip(frames, estimates)
 
     def detect(self, rec, frames, people=None, rng=None, settings=None, **options) -> FrameRows:
@@ -208,8 +224,31 @@ class Method:
             yield frame, est.track_rows()
 
     def count(self, rec, frames, people=None, rng=None, settings=None, **options) -> FrameRows:
-        for frame, est in self.estimates(rec, frames, people, rng, settings, **options):
+        for frame, est in self.estimates(rec, frames, people, rng, settings, in_view=True,
+                                         **options):
             yield frame, [count_row(est)]
+
+
+def _with_seen(engine, frames, estimates):
+    """``estimates`` with ``seen`` set where they have no count posterior (see
+    :meth:`Method.estimates`).  The engine's model is its ``model``, or its inner
+    engine's (map's and batch's adapters)."""
+    from dataclasses import replace
+
+    from bayestrack.inference.rjmcmc import RJMCMC, RJMCMCConfig
+
+    model = getattr(engine, "model", None)
+    if model is None:
+        model = getattr(getattr(engine, "engine", None), "model", None)
+    judge = None
+    for frame, est in zip(frames, estimates):
+        post = est.posterior
+        if model is not None and (post is None or post.count_probs is None):
+            if judge is None:
+                judge = RJMCMC(model, RJMCMCConfig())
+            seen = judge.in_view(frame, est.state) if est.n else np.zeros(0, dtype=bool)
+            est = replace(est, seen=seen)
+        yield est
 
 
 def in_view_estimate(rec, est, shape=None):

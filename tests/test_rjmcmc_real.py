@@ -140,3 +140,35 @@ def test_pcl_five_people_count(five_people_model, seed):
     dist = np.linalg.norm(X[:, None, :] - gt[None, :, :], axis=2)
     rows, cols = linear_sum_assignment(dist)
     assert np.all(dist[rows, cols] < 0.3), dist[rows, cols]
+
+
+def test_count_tables_count_only_the_people_in_view(shared_data):
+    """A count table counts the people the cameras see inside the area, for every
+    method, as ``gt_counts.csv`` does and the count posterior's rule says
+    (``RJMCMC.in_view``).  map keeps oak-topview's walker after they leave the view
+    (frame 269): its warm start holds them at the area's edge, where no camera sees
+    them and the count prior pays for them (a Poisson rate of 3).  Its count rows say
+    nobody is there; its track rows, the same estimates, still hold the person (the
+    control: the rule, not the estimate, made the count right).  Measured with
+    ``count --method map --frames 200:300``: 44 -> 62 of the 83 frames at least 5
+    from a labelled change (the rest, 231-251, a walker map does not find), pf 39 ->
+    47; unchanged (72 of 72) on realistic simulations (seeds 1-6, 12 frames)."""
+    from bayestrack.methods import count_row, get_method
+
+    rec = load_recording(shared_data / "oak-topview")
+    truth = rec.ground_truth_counts().set_index("frame")["n"]
+    frames = list(range(252, 292))
+    m = get_method("map")
+    counts = {f: rows[0]["n"] for f, rows in m.count(rec, frames, rng=0)}
+    tracks = {f: len(rows) for f, rows in m.track(rec, frames, rng=0)}
+    gone = [f for f in frames if f >= 276]  # at least 7 frames after the label's change
+    assert all(truth[f] == 0 for f in gone)
+    assert sum(tracks[f] > 0 for f in gone) >= 10, tracks  # the kept, unseen walker
+    assert sum(counts[f] == 0 for f in gone) >= len(gone) - 1, counts
+    # in view while there: the rule does not drop a person the camera shows
+    there = [f for f in frames if 255 <= f <= 263]
+    assert all(truth[f] == 1 for f in there)
+    assert sum(counts[f] == 1 for f in there) >= len(there) - 1, counts
+    # an estimate without ``seen`` (no rule asked) counts its people
+    est = next(iter(m.build(rec, m.default_settings(), rng=0).run([260])))
+    assert est.seen is None and count_row(est)["n"] == est.n

@@ -9,8 +9,9 @@ from bayestrack.methods import get_method
 def add_parser(sub):
     p = sub.add_parser("count", help="count people in every frame, with a posterior",
                        description="Write frame,n[,p0,p1,...]: n the most probable count "
-                                   "and pk the posterior probability of k people. Methods "
-                                   "without a count posterior report the number of tracks.")
+                                   "and pk the posterior probability of k people in view. "
+                                   "Methods without a count posterior report the number of "
+                                   "their people in view, by the same rule.")
     add_method_args(p, default_method="rjmcmc", people=False)
     return p
 

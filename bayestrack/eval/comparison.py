@@ -266,7 +266,7 @@ def execute_run(spec: RunSpec, method=None) -> tuple[dict, dict[str, pd.DataFram
         detect_only = not method.can("track") and method.can("detect")
         estimates = list(method.estimates(rec, frames, spec.people,
                                           np.random.default_rng(track_ss), settings,
-                                          detect=detect_only))
+                                          detect=detect_only, in_view=method.can("count")))
         if detect_only:
             tables["detections"] = rows_to_detections((f, e.detect_rows())
                                                       for f, e in estimates)

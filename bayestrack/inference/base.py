@@ -130,6 +130,10 @@ class FrameEstimate:
         The fitted shape heights, where ``heights`` are measured statures.
     girths : numpy.ndarray, shape (n,), optional
         The body-radius factors each person was drawn with.
+    seen : numpy.ndarray of bool, shape (n,), optional
+        Which people are inside the area and seen by the cameras, where set: whom a
+        count table counts (the rule of the count posterior,
+        :meth:`RJMCMC.in_view <bayestrack.inference.rjmcmc.RJMCMC.in_view>`).
     """
 
     frame: int
@@ -146,6 +150,7 @@ class FrameEstimate:
     posterior: Posterior | None = None
     model_heights: np.ndarray | None = None
     girths: np.ndarray | None = None
+    seen: np.ndarray | None = None
 
     def __post_init__(self):
         self.positions = np.asarray(self.positions, dtype=np.float64).reshape(-1, 2)
@@ -161,6 +166,8 @@ class FrameEstimate:
             self.model_heights = np.asarray(self.model_heights, dtype=np.float64).reshape(n)
         if self.girths is not None:
             self.girths = np.asarray(self.girths, dtype=np.float64).reshape(n)
+        if self.seen is not None:
+            self.seen = np.asarray(self.seen, dtype=bool).reshape(n)
 
     @property
     def n(self) -> int:
@@ -184,7 +191,8 @@ class FrameEstimate:
         return replace(self, positions=self.positions[keep], ids=self.ids[keep],
                        covariances=self.covariances[keep], scores=self.scores[keep],
                        heights=pick(self.heights), height_sd=pick(self.height_sd),
-                       model_heights=pick(self.model_heights), girths=pick(self.girths))
+                       model_heights=pick(self.model_heights), girths=pick(self.girths),
+                       seen=pick(self.seen))
 
     @property
     def state(self) -> np.ndarray:
