@@ -320,3 +320,37 @@ def test_camera_normal_equations_are_each_cameras_alone(heights):
         Hc, gc = pixel_normal_equations(r, heights=heights)
         assert np.array_equal(H[c], Hc) and np.array_equal(g[c], gc)
         assert not np.array_equal(H[(c + 1) % 3], Hc)
+
+
+@pytest.mark.parametrize("heights", [False, True])
+def test_slot_normal_equations_by_camera_are_the_cameras_blocks(heights):
+    """The per-camera diagonal blocks that ``slot_normal_equations`` gathers in its one
+    pass are, for the visited people, ``camera_normal_equations``' diagonal blocks (up
+    to rounding: each is the block after its camera less the block before), and its
+    ``J^T J`` is the plain pass's bit for bit; an unvisited person's blocks stay zero
+    (negative control)."""
+    from bayestrack.models.jacobian import camera_normal_equations, slot_normal_equations
+
+    rng = np.random.default_rng(12)
+    model, obs = _scene(rng)
+    X = TRUTH + rng.normal(0, 0.05, TRUTH.shape)
+    if heights:
+        X = np.column_stack([X, rng.uniform(1.6, 1.9, len(X))])
+    r = model.renderer(obs, capacity=8, shared=False)
+    model.show(r, X)
+    d = 3 if heights else 2
+    visit = np.zeros(8, dtype=bool)
+    visit[[0, 2, 3]] = True
+    H, g, views = slot_normal_equations(r, visit, heights=heights, by_camera=True)
+    H0, g0 = slot_normal_equations(r, visit, heights=heights)
+    assert np.array_equal(H, H0) and np.array_equal(g, g0)
+    Hc, _ = camera_normal_equations(r, heights=heights)
+    assert views.shape == (3, 8, d, d)
+    for k in range(len(X)):
+        block = Hc[:, d * k:d * k + d, d * k:d * k + d]
+        if visit[k]:
+            np.testing.assert_allclose(views[:, k], block, rtol=0,
+                                       atol=1e-12 * np.abs(block.sum(axis=0)).max())
+            assert np.abs(block).max() > 0
+        else:
+            assert not np.any(views[:, k])

@@ -323,3 +323,30 @@ def test_known_count_finds_a_person_beside_another(seed):
     beside = refusing._beside
     refusing._beside = lambda X, p, push: beside(X, p, push=False)
     assert worst(refusing) > 0.3
+
+
+def test_covariance_views_from_the_search():
+    """The per-camera blocks the full-resolution search hands the covariance are each
+    camera's blocks at the estimate, from the search's last visit of each person (a
+    fraction of a per cent off a fresh pass over the estimate), so the reported
+    covariances match a fresh computation's; and they are used only for the state the
+    search ended at (negative control: at another state the engine computes afresh)."""
+    scene, model, obs = sim_scene(5, 5, 4)
+    engine = MapEngine(model)
+    prev = engine.fit(obs[0], 5).state  # cold: the girth fit may redraw everyone after
+    for o in obs[1:]:
+        est = engine.fit(o, 5, init=prev)
+        prev = X = est.state
+        views = engine.view_information(o, X)[0]
+        assert engine._views is not None and np.array_equal(engine._views[1], X)
+        fresh = MapEngine(model, engine.config)
+        fresh.set_girth(engine.girth)
+        ref = fresh.view_information(o, X)[0]
+        scale = np.abs(ref.sum(axis=0)).max(axis=(1, 2))  # each person's whole block
+        assert np.all(np.abs(views - ref).max(axis=(0, 2, 3)) <= 0.02 * scale)
+        np.testing.assert_allclose(engine.covariances(o, X), fresh.covariances(o, X),
+                                   rtol=0.05)
+    moved = X.copy()
+    moved[0, 0] += 0.05
+    assert np.array_equal(engine.view_information(o, moved)[0],
+                          fresh.view_information(o, moved)[0])

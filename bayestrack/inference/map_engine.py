@@ -537,7 +537,8 @@ class FrameProblem:
 
     def descend(self, x0: np.ndarray, radius: float, config: DoglegConfig = DoglegConfig(),
                 max_rounds: int = 20, doublings: int = 4, xtol: float | None = None,
-                wake: float | None = None, tether=None) -> "DescentResult":
+                wake: float | None = None, tether=None, views: bool = False
+                ) -> "DescentResult":
         """Minimise ``0.5 |r|^2`` from ``x0`` one person at a time (block coordinate
         descent with Gauss-Newton blocks).
 
@@ -554,7 +555,14 @@ class FrameProblem:
         round cover only the moving people's boxes.  ``tether = (W (n,), C (n, 2))``
         adds ``W[k] |x_k - C[k]|^2`` to the objective (the batch engine's temporal
         prior, whose terms to the neighbouring frames sum to one such quadratic); the
-        returned cost includes it.  The renderer is left at the result."""
+        returned cost includes it.  With ``views`` the result also holds each camera's
+        part of each person's block of ``J^T J`` (what
+        :meth:`MapEngine.view_information` needs) from the last round that visited
+        them, in the pass that round makes anyway: built within ``xtol`` of where the
+        person ends (a longer move is visited again) and before neighbours' moves
+        shorter than ``wake`` (a longer one wakes them), as the Laplace covariance
+        reuses a Hessian built within ``MapConfig.hessian_reuse`` of the result.  The
+        renderer is left at the result."""
         dim = self.d
         X = np.asarray(x0, dtype=np.float64).reshape(-1, dim).copy()
         n = len(X)
@@ -567,11 +575,15 @@ class FrameProblem:
         visit = np.zeros(r.capacity, dtype=bool)
         rounds = evaluations = 0
         full = None
+        by_camera = np.zeros((len(r.pack), r.capacity, dim, dim)) if views else None
         while moving.any() and rounds < max_rounds:
             rounds += 1
             visit[:] = False
             visit[:n] = moving
-            JtJ, Jtr = slot_normal_equations(r, visit, self.edge_scale, self.heights)
+            JtJ, Jtr, *blocks = slot_normal_equations(r, visit, self.edge_scale, self.heights,
+                                                      views)
+            if views:
+                by_camera[:, visit] = blocks[0][:, visit]
             Hp, gp, _ = prior_normal_equations(self.model, X)
             if tether is not None:  # residuals sqrt(2 W) (x - C), on positions only
                 w2 = np.zeros((n, dim))
@@ -638,7 +650,8 @@ class FrameProblem:
         if tether is not None:
             cost += float(np.sum(tether[0] * np.sum((X[:, :2] - tether[1]) ** 2, axis=1)))
         return DescentResult(X.ravel(), cost, rounds,
-                             evaluations, not moving.any(), *(full or (None, None)))
+                             evaluations, not moving.any(), *(full or (None, None)),
+                             None if by_camera is None else by_camera[:, :n])
 
 
 def _doubled(start, p, t, doublings, max_length):
@@ -768,6 +781,10 @@ class DescentResult:
         Where ``H`` was built.
     H : numpy.ndarray, shape (dn, dn), optional
         The Gauss-Newton Hessian.
+    views : numpy.ndarray, shape (C, n, d, d), optional
+        Each camera's part of each person's diagonal block of ``J^T J`` (the
+        optimiser's edge scale) from the last round that visited them, when asked
+        for.
     """
 
     x: np.ndarray
@@ -777,6 +794,7 @@ class DescentResult:
     converged: bool
     H_at: np.ndarray | None = None
     H: np.ndarray | None = None
+    views: np.ndarray | None = None
 
 
 class MapEngine:
@@ -798,6 +816,9 @@ class MapEngine:
         self._observed: dict[int, Observation] = {}
         self._reference: float | None = None
         self._hessian = None  # (observation, positions, H) of the last full round
+        #: (observation, state, per-camera blocks) of the last full-resolution search
+        #: (:meth:`view_information`)
+        self._views = None
         #: the fitted body-radius factor of the model's shape (:meth:`fit_girth`) and
         #: the shape every renderer of the engine draws
         self.girth = 1.0
@@ -837,7 +858,7 @@ class MapEngine:
         for r in self._renderers.values():
             r.set_base(self.shape)
         self._observed.clear()  # re-render with the new shape at the next question
-        self._hessian = None
+        self._hessian = self._views = None
 
     def fit_girth(self, X: np.ndarray, obs: Observation) -> np.ndarray:
         """The girth of the highest posterior among ``MapConfig.girths``, from ``X``
@@ -899,11 +920,17 @@ class MapEngine:
         problem = FrameProblem(m, self._renderer(level, obs), cfg.edge_scale, _dims(X) == 3)
         x0 = np.asarray(X, float).ravel()
         if cfg.solver == "person":
+            # the covariance's per-camera blocks come with the full-resolution search
+            # when they are its own (plain J^T J)
+            views = level == 0 and cfg.edge_scale == 1.0 and cfg.view_pixels is not None \
+                and cfg.effective_pixels is not None
             res = problem.descend(x0, cfg.dogleg.initial_radius if radius is None else radius,
                                   cfg.dogleg, cfg.max_rounds,
-                                  xtol=cfg.xtol * cfg.level_xtol ** level)
+                                  xtol=cfg.xtol * cfg.level_xtol ** level, views=views)
             if level == 0 and res.H is not None and cfg.edge_scale == 1.0:
                 self._hessian = (obs, res.H_at, res.H)
+            if views:
+                self._views = (obs, res.x.reshape(-1, _dims(X)).copy(), res.views)
             return res
         return dogleg(x0, problem.cost, problem.normal, cfg.dogleg, radius,
                       problem.extrapolate if cfg.extrapolate else None)
@@ -1201,7 +1228,11 @@ class MapEngine:
         Returns
         -------
         views : numpy.ndarray
-            (cameras, n, d, d) each person's block of each camera's ``J^T J``.
+            (cameras, n, d, d) each person's block of each camera's ``J^T J``; at the
+            state the last full-resolution search ended at, the search's own (each
+            person's from its last visit, see :meth:`FrameProblem.descend`: within
+            0.5 % of a fresh pass on ``bench_map.py``'s frames; the pass it saves was 7 %
+            of a warm frame).
         prior : numpy.ndarray
             (n, d, d) each person's block of the prior's.
         pixels : numpy.ndarray
@@ -1223,9 +1254,13 @@ class MapEngine:
         # rendering it alone (slots 0..n-1 are X's people)
         alone = r.drawn_alone_pixels()[:, :n].sum(axis=0)
         blocks = np.arange(d)[None, :] + d * np.arange(n)[:, None]
-        H, _ = camera_normal_equations(r, heights=d == 3)  # one pass, split by camera
-        # C order, as view_covariance's einsum sums in the order the layout gives
-        views = np.ascontiguousarray(H[:, blocks[:, :, None], blocks[:, None, :]])
+        if self._views is not None and self._views[0] is obs and \
+                np.array_equal(self._views[1], X):  # the search's, for X
+            views = np.ascontiguousarray(self._views[2])
+        else:
+            H, _ = camera_normal_equations(r, heights=d == 3)  # one pass, split by camera
+            # C order, as view_covariance's einsum sums in the order the layout gives
+            views = np.ascontiguousarray(H[:, blocks[:, :, None], blocks[:, None, :]])
         pixels = np.ascontiguousarray(r.owned_pixels()[:, :n].T, dtype=np.float64)
         P = prior_normal_equations(m, X)[0]
         prior = P[blocks[:, :, None], blocks[:, None, :]]

@@ -258,7 +258,7 @@ def camera_normal_equations(renderer: SceneRenderer, edge_scale: float = 1.0,
 
 
 def slot_normal_equations(renderer: SceneRenderer, visit: np.ndarray, edge_scale: float = 1.0,
-                          heights: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                          heights: bool = False, by_camera: bool = False):
     """``J^T J`` (2m, 2m) and ``J^T r`` (2m) over all ``m`` slots of the renderer
     (slot k's x, y at 2k, 2k+1; with ``heights`` (3m, 3m), x, y, h at 3k .. 3k + 2),
     from the pixels of the slots with ``visit`` (m,) set only: the rows and columns of
@@ -275,6 +275,9 @@ def slot_normal_equations(renderer: SceneRenderer, visit: np.ndarray, edge_scale
         Scale of the silhouette terms of ``J^T J``.
     heights : bool, optional
         Include each slot's height as a third column.
+    by_camera : bool, optional
+        Also return each camera's part of each slot's diagonal block (what
+        :func:`camera_normal_equations` gives on its diagonal, in the same pass).
 
     Returns
     -------
@@ -282,16 +285,20 @@ def slot_normal_equations(renderer: SceneRenderer, visit: np.ndarray, edge_scale
         ``J^T J`` over all slots.
     Jtr : numpy.ndarray, shape (2m,) or (3m,)
         ``J^T r``.
+    views : numpy.ndarray, shape (C, m, d, d)
+        With ``by_camera``: each camera's part of each slot's diagonal block, exact
+        for the visited slots (d = 3 with ``heights``, else 2).
     """
     m = renderer.capacity
     d = 3 if heights else 2
     JtJ = np.zeros((d * m, d * m))
     Jtr = np.zeros(d * m)
+    views = np.zeros((len(renderer.pack), m, d, d) if by_camera else (0, 0, 0, 0))
     args = _kernel_args(renderer)
     gradient.block_normal_equations(*args[:8], np.ascontiguousarray(visit, dtype=np.bool_),
                                     *args[8:], float(edge_scale), *_stamp(renderer), JtJ, Jtr,
-                                    *_height_args(renderer, heights))
-    return JtJ, Jtr
+                                    views, *_height_args(renderer, heights))
+    return (JtJ, Jtr, views) if by_camera else (JtJ, Jtr)
 
 
 def _active_columns(renderer: SceneRenderer, d: int = 2) -> np.ndarray:

@@ -103,8 +103,8 @@ def residual_secant(r, s, e, e_to, loss, kappa):
 
 @njit(cache=True)
 def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, visit, bboxes, obs,
-                weight, depth, ids, loss, kappa, edge_scale, stamp, gen, JtJ, Jtr, pix, col,
-                val, entries, heights, dhb, drh, drb):
+                weight, depth, ids, loss, kappa, edge_scale, stamp, gen, JtJ, Jtr, views, pix,
+                col, val, entries, heights, dhb, drh, drb):
     """Visit once each pixel that sees, or is next to a pixel that sees, one of the
     active people with ``visit`` set; add its Jacobian row to the normal equations, or
     with ``entries`` write it as COO triplets.  Returns the number of rows (normal
@@ -117,7 +117,12 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
     either side.  ``stamp`` (P,) marks visited pixels with ``gen``, which must differ
     from every value ``stamp`` holds (a counter kept with the array), so it need not
     be cleared.  With ``heights`` every person has three columns ``x, y, h`` (at
-    ``3k .. 3k + 2``) instead of two (see the module docstring)."""
+    ``3k .. 3k + 2``) instead of two (see the module docstring).  A non-empty
+    ``views`` (C, m, d, d) receives each camera's part of each visited person's
+    diagonal block of ``J^T J``: what the camera's pixels added to the block (the
+    block after the camera less the block before it; the pixel loop keeps its
+    speed, where summing each product twice cost 20 %)."""
+    by_camera = views.shape[0] > 0
     ks = np.empty(5, dtype=np.int64)  # at most the interior term and four edges
     dx = np.empty(5)
     dy = np.empty(5)
@@ -128,6 +133,8 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
     m = positions.shape[0]
     count = 0
     for ci in range(dims.shape[0]):
+        if by_camera and ci > 0:
+            _camera_blocks(JtJ, visit, npar, ci - 1, views)
         off = dims[ci, 0]
         width = dims[ci, 1]
         height = dims[ci, 2]
@@ -356,7 +363,25 @@ def _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, vis
                             JtJ[pa, pb + 1] += ja_x * jb_y
                             JtJ[pa + 1, pb] += ja_y * jb_x
                             JtJ[pa + 1, pb + 1] += ja_y * jb_y
+    if by_camera and dims.shape[0] > 0:
+        _camera_blocks(JtJ, visit, npar, dims.shape[0] - 1, views)
     return count
+
+
+@njit(cache=True)
+def _camera_blocks(JtJ, visit, d, ci, views):
+    """``views[ci, k]``: the visited slots' diagonal blocks of ``JtJ`` now less the
+    blocks of the cameras before ``ci`` (what camera ``ci`` added)."""
+    for k in range(visit.shape[0]):
+        if not visit[k]:
+            continue
+        o = d * k
+        for a in range(d):
+            for b in range(d):
+                acc = JtJ[o + a, o + b]
+                for c in range(ci):
+                    acc -= views[c, k, a, b]
+                views[ci, k, a, b] = acc
 
 
 @njit(cache=True)
@@ -380,24 +405,28 @@ def normal_equations(rays, basis, centers, proj, dims, positions, shapes, active
     none_i = np.empty(0, dtype=np.int64)
     return _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, active,
                        bboxes, obs, weight, depth, ids, loss, kappa, edge_scale, stamp, gen,
-                       JtJ, Jtr, none_i, none_i, np.empty(0), False, heights, dhb, drh, drb)
+                       JtJ, Jtr, np.zeros((0, 0, 0, 0)), none_i, none_i, np.empty(0), False,
+                       heights, dhb, drh, drb)
 
 
 @njit(cache=True)
 def block_normal_equations(rays, basis, centers, proj, dims, positions, shapes, active, visit,
                            bboxes, obs, weight, depth, ids, loss, kappa, edge_scale, stamp, gen,
-                           JtJ, Jtr, heights=False, dhb=1.0, drh=0.0, drb=0.0):
+                           JtJ, Jtr, views, heights=False, dhb=1.0, drh=0.0, drb=0.0):
     """:func:`normal_equations` over the pixels of the slots with ``visit`` set only.
 
     Every pixel whose Jacobian row touches a visited person ``k`` is visited, so
     ``k``'s rows and columns of ``J^T J`` (and its entries of ``J^T r``) are exact;
     entries between two unvisited people are incomplete.  An optimiser taking one
     person's step at a time needs only the diagonal blocks of the people still
-    moving, at a fraction of the cost of all of them."""
+    moving, at a fraction of the cost of all of them.  A non-empty ``views`` (C, m, d,
+    d; else (0, 0, 0, 0)) also receives each camera's part of each visited person's diagonal block
+    (exact for the visited, as their rows are)."""
     none_i = np.empty(0, dtype=np.int64)
     return _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, visit,
                        bboxes, obs, weight, depth, ids, loss, kappa, edge_scale, stamp, gen,
-                       JtJ, Jtr, none_i, none_i, np.empty(0), False, heights, dhb, drh, drb)
+                       JtJ, Jtr, views, none_i, none_i, np.empty(0), False, heights, dhb, drh,
+                       drb)
 
 
 @njit(cache=True)
@@ -411,4 +440,5 @@ def jacobian_entries(rays, basis, centers, proj, dims, positions, shapes, active
     15 per visited pixel)."""
     return _accumulate(rays, basis, centers, proj, dims, positions, shapes, active, active,
                        bboxes, obs, weight, depth, ids, loss, kappa, 1.0, stamp, gen,
-                       np.empty((0, 0)), np.empty(0), pix, col, val, True, heights, dhb, drh, drb)
+                       np.empty((0, 0)), np.empty(0), np.zeros((0, 0, 0, 0)), pix, col, val,
+                       True, heights, dhb, drh, drb)
