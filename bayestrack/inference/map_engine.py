@@ -924,9 +924,14 @@ class MapEngine:
             # when they are its own (plain J^T J)
             views = level == 0 and cfg.edge_scale == 1.0 and cfg.view_pixels is not None \
                 and cfg.effective_pixels is not None
+            # on a coarse level nobody is woken by a neighbour's move, only their own
+            # (full resolution refines everyone after): on bench_map.py's 58 warm
+            # frames of seeds 0-1, 1,195 of level 1's 2,700 visits were such wakings,
+            # and 20 of them moved the person woken
             res = problem.descend(x0, cfg.dogleg.initial_radius if radius is None else radius,
                                   cfg.dogleg, cfg.max_rounds,
-                                  xtol=cfg.xtol * cfg.level_xtol ** level, views=views)
+                                  xtol=cfg.xtol * cfg.level_xtol ** level,
+                                  wake=np.inf if level > 0 else None, views=views)
             if level == 0 and res.H is not None and cfg.edge_scale == 1.0:
                 self._hessian = (obs, res.H_at, res.H)
             if views:
