@@ -350,3 +350,27 @@ def test_covariance_views_from_the_search():
     moved[0, 0] += 0.05
     assert np.array_equal(engine.view_information(o, moved)[0],
                           fresh.view_information(o, moved)[0])
+
+
+def test_candidate_bound_on_the_occupancy_peak():
+    """No cell of the occupancy evidence exceeds the smoothing kernel's peak weight
+    times the sum of the points' depth^2 (what lets ``_candidate`` skip the map), and
+    the bound is reached by a single point (negative control: 0.99 of it is not an
+    upper bound)."""
+    from bayestrack.inference.map_engine import _OCCUPANCY_PEAK_WEIGHT
+    from bayestrack.models.occupancy import occupancy_map
+
+    scene, model, obs = sim_scene(3, 4, 1)
+    o = obs[0]
+    mask = o.foreground & (o.weight > 0)
+    occ = occupancy_map(model.pack, o.raw, mask, model.area)
+    assert 0 < occ.evidence.max() <= _OCCUPANCY_PEAK_WEIGHT * np.sum(o.raw[mask] ** 2)
+    for i in np.flatnonzero(mask)[::97]:  # a point in the area's height band
+        one = np.zeros_like(mask)
+        one[i] = True
+        single = occupancy_map(model.pack, o.raw, one, model.area).evidence.max()
+        if single > 0:
+            break
+    bound = _OCCUPANCY_PEAK_WEIGHT * np.sum(o.raw[one] ** 2)
+    assert single == pytest.approx(bound, rel=1e-12)
+    assert single > 0.99 * bound
