@@ -323,3 +323,54 @@ def test_known_count_finds_a_person_beside_another(seed):
     beside = refusing._beside
     refusing._beside = lambda X, p, push: beside(X, p, push=False)
     assert worst(refusing) > 0.3
+
+
+def test_covariance_views_from_the_search():
+    """The per-camera blocks the full-resolution search hands the covariance are each
+    camera's blocks at the estimate, from the search's last visit of each person (a
+    fraction of a per cent off a fresh pass over the estimate), so the reported
+    covariances match a fresh computation's; and they are used only for the state the
+    search ended at (negative control: at another state the engine computes afresh)."""
+    scene, model, obs = sim_scene(5, 5, 4)
+    engine = MapEngine(model)
+    prev = engine.fit(obs[0], 5).state  # cold: the girth fit may redraw everyone after
+    for o in obs[1:]:
+        est = engine.fit(o, 5, init=prev)
+        prev = X = est.state
+        views = engine.view_information(o, X)[0]
+        assert engine._views is not None and np.array_equal(engine._views[1], X)
+        fresh = MapEngine(model, engine.config)
+        fresh.set_girth(engine.girth)
+        ref = fresh.view_information(o, X)[0]
+        scale = np.abs(ref.sum(axis=0)).max(axis=(1, 2))  # each person's whole block
+        assert np.all(np.abs(views - ref).max(axis=(0, 2, 3)) <= 0.02 * scale)
+        np.testing.assert_allclose(engine.covariances(o, X), fresh.covariances(o, X),
+                                   rtol=0.05)
+    moved = X.copy()
+    moved[0, 0] += 0.05
+    assert np.array_equal(engine.view_information(o, moved)[0],
+                          fresh.view_information(o, moved)[0])
+
+
+def test_candidate_bound_on_the_occupancy_peak():
+    """No cell of the occupancy evidence exceeds the smoothing kernel's peak weight
+    times the sum of the points' depth^2 (what lets ``_candidate`` skip the map), and
+    the bound is reached by a single point (negative control: 0.99 of it is not an
+    upper bound)."""
+    from bayestrack.inference.map_engine import _OCCUPANCY_PEAK_WEIGHT
+    from bayestrack.models.occupancy import occupancy_map
+
+    scene, model, obs = sim_scene(3, 4, 1)
+    o = obs[0]
+    mask = o.foreground & (o.weight > 0)
+    occ = occupancy_map(model.pack, o.raw, mask, model.area)
+    assert 0 < occ.evidence.max() <= _OCCUPANCY_PEAK_WEIGHT * np.sum(o.raw[mask] ** 2)
+    for i in np.flatnonzero(mask)[::97]:  # a point in the area's height band
+        one = np.zeros_like(mask)
+        one[i] = True
+        single = occupancy_map(model.pack, o.raw, one, model.area).evidence.max()
+        if single > 0:
+            break
+    bound = _OCCUPANCY_PEAK_WEIGHT * np.sum(o.raw[one] ** 2)
+    assert single == pytest.approx(bound, rel=1e-12)
+    assert single > 0.99 * bound
