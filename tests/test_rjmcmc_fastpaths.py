@@ -106,3 +106,52 @@ def test_without_idle_matches_full_renders(scene):
             assert np.array_equal(got[0], want[0]) and got[1] == want[1]
             removed += len(X) - len(got[0])
     assert removed > 0  # the cases exercise removals, not only the screening
+
+
+@pytest.mark.parametrize("blind", [False, True])
+def test_kernel_test_of_a_proposal_is_the_move_s(scene, blind):
+    """The chain kernel's Metropolis-Hastings test of a proposal Python drew
+    (``rjmcmc_kernels.chain_steps`` with a pending proposal) decides, prices and
+    commits as ``Move.propose`` does, to the bit: two renderers driven by the same
+    draws, one through each, stay identical over every move family (the uniform
+    ``Move.propose`` draws after the proposal is handed to the kernel).  Blind (no
+    depth), the decisions rest on the prior and the proposal ratios alone, so a
+    wrong ratio shows; with the frame, on the rendering."""
+    from bayestrack.inference.moves import ChainState, MoveContext
+    from bayestrack.inference.rjmcmc import _KernelLoop
+
+    model, obs, truth = scene
+    if blind:
+        obs = model.observe([None] * len(model.rig.cameras))
+    s = RJMCMC(model, RJMCMCConfig(n_chains=1), rng=0)
+    q, hq = s.birth(obs), s.height_proposal(obs)
+    start = s._as_state(truth[1:] + 0.15, hq)  # one person short, off their places
+    lp0 = s.log_prior(start)
+    a, b = (model.renderer(obs, capacity=s.capacity, shared=False) for _ in range(2))
+    a.set_people(start)
+    b.set_people(start)
+    state = ChainState(lp0)
+    loop = _KernelLoop(s, b, np.random.default_rng(99), 3, lp0)
+    pick = np.random.default_rng(5)
+    accepted = 0
+    for step in range(400):
+        move = s.moves[pick.integers(len(s.moves))]
+        seed = int(pick.integers(2 ** 32))
+        ga, gb = np.random.default_rng(seed), np.random.default_rng(seed)
+        kind, ok = move.propose(MoveContext(a, s.log_prior, q, ga, hq), state)
+        p = move.get_proposal(MoveContext(b, s.log_prior, q, gb, hq))
+        assert p.kind == kind
+        if not p.log_ratio > -np.inf:
+            assert not ok
+            continue
+        loop.block.uniforms[0] = gb.random()
+        loop.block.cursor[:] = 0
+        loop.set_pending(p)
+        assert loop.steps(1) == (-1, 1)
+        assert bool(loop.state_i[2]) == ok, (step, kind)
+        loop.pending = None
+        accepted += ok
+        assert loop.state_f[0] == a.cost and loop.state_f[1] == state.log_prior
+        for name in ("positions", "shapes", "active", "bboxes", "depth", "ids", "_pcost"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), (step, name)
+    assert accepted >= 20  # the comparison saw the commits, not only rejections

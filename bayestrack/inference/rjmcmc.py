@@ -34,8 +34,9 @@ import numpy as np
 
 from numba import njit
 
-from bayestrack.inference import diagnostics
+from bayestrack.inference import diagnostics, rjmcmc_kernels
 from bayestrack.inference.base import FrameEstimate, Linker, Posterior, report_statures
+from bayestrack.inference.moves.base import _NO_HEIGHTS
 from bayestrack.inference.moves import (BirthDeath, ChainState, DiscSplit, GaussianStep,
                                         HeightProposal, HeightWalk, Move, MoveContext,
                                         RandomWalk, Relocate, SplitMerge)
@@ -49,6 +50,7 @@ from bayestrack.models.priors import scene_prior_energy
 from bayestrack.random import as_generator, frame_generator, spawn
 from bayestrack.render.kernels import compute_bboxes, silhouette_pixels
 from bayestrack.render.pack import CameraPack
+from bayestrack.inference.rjmcmc_kernels import RandomBlock
 
 __all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "RJMCMC",
            "FrameResult",
@@ -119,6 +121,11 @@ class FastLogPrior:
         cap = max(capacity or p.max_people, p.max_people)
         norm = p.log_position_normaliser(a, scale)
         self._per_count = np.array([p.log_count_prior(n) - n * norm for n in range(cap + 1)])
+
+    def kernel_args(self) -> tuple:
+        """The per-count terms and the energy kernel's parameters: this density for
+        jitted code (``rjmcmc_kernels._log_prior``)."""
+        return (self._per_count, *self._params)
 
     def __call__(self, X) -> float:
         X = np.ascontiguousarray(X, dtype=np.float64)
@@ -853,6 +860,89 @@ class _ChainRun:
     state: np.ndarray | None = None
 
 
+class _KernelLoop:
+    """One chain's side of :func:`~bayestrack.inference.rjmcmc_kernels.chain_steps`:
+    the renderer's arrays and the sampler's settings as its arguments, the random
+    block, the counts of the moves it draws, the chain's cost, log prior and best state
+    (``state_f``, ``state_i``, ``best``, see there) and the proposal Python drew for it
+    to test (``pending``: its kind).
+
+    The kernel prices with :class:`FastLogPrior` and the body family
+    :class:`~bayestrack.models.PersonShape`; with any other log prior or family (the
+    exact tests' lattice priors) every move is drawn and tested by its own
+    :meth:`~bayestrack.inference.moves.Move.propose`, as is a move that overrides it,
+    and the kernel only chooses the moves."""
+
+    def __init__(self, sampler: "RJMCMC", r, rng: np.random.Generator, d: int,
+                 log_prior: float):
+        fast = type(sampler.log_prior) is FastLogPrior and type(r.base) is PersonShape
+        coded = [rjmcmc_kernels.move_code(m, sampler.heights) if fast
+                 else (rjmcmc_kernels.PYTHON, 0.0) for m in sampler.moves]
+        self.codes = np.array([c for c, _ in coded], dtype=np.int64)
+        #: per move: whether the kernel tests the proposals Python draws for it
+        self.priced = [fast and type(m).propose is Move.propose for m in sampler.moves]
+        self.block = b = RandomBlock(rng)
+        n = len(sampler.moves)
+        self.tried, self.taken = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+        self.state_f = np.array([r.cost, log_prior, -np.inf, r.empty_cost])
+        self.state_i = np.zeros(3, dtype=np.int64)
+        self.state_i[1] = 1  # the first draw counts the people seen
+        self.best = np.zeros((r.capacity, d))
+        self.pending: str | None = None
+        p = r.pack
+        prior = sampler.log_prior.kernel_args() if fast else (np.zeros(1), np.zeros(9),
+                                                              np.zeros(9))
+        sp = rjmcmc_kernels.shape_params(r.base if fast else PersonShape())
+        self._head = (p.ray_xyz, p.basis, p.row_planes, p.centers, p.proj, p.dims,
+                      r.positions, r.shapes, r.active, r.bboxes, r.obs, r.empty, r.weight,
+                      r.loss, r.kappa, r.depth, r.ids, r._pcost, r._new_bboxes, r._regions,
+                      r._row_ranges, r._scratch_depth, r._scratch_ids, r._scratch_pcost,
+                      r._drawn_rows)
+        self._tail = (np.array(sampler._cumulative), self.codes,
+                      np.array([s for _, s in coded]), sp, *prior, b.uniforms, b.normals,
+                      b.cursor)
+        self._out = (self.tried, self.taken, self.state_f, self.state_i, self.best,
+                     np.empty((r.capacity, d)))
+        self._none = (np.zeros(0, dtype=np.int64), np.zeros((0, 2)),
+                      np.zeros(0, dtype=np.bool_), _NO_HEIGHTS, 0.0)
+        self._proposal = self._none
+        self._r = r
+
+    def steps(self, steps: int) -> tuple[int, int]:
+        """:func:`chain_steps` for up to ``steps`` steps (the pending proposal first)."""
+        out = rjmcmc_kernels.chain_steps(*self._head, *self._proposal, *self._tail, steps,
+                                         *self._out)
+        if self.pending is not None and out[1] > 0:
+            self._proposal = self._none
+        self._r._pending = None
+        return out
+
+    def set_pending(self, p) -> None:
+        """The proposal ``p`` (a :class:`~bayestrack.inference.moves.Proposal`) for the
+        next :meth:`steps` to test, in the arrays the kernel takes."""
+        slots = np.asarray(p.slots, dtype=np.int64).reshape(-1)
+        new_active = np.asarray(p.new_active, dtype=np.bool_).reshape(-1)
+        if len(new_active) != len(slots):
+            new_active = np.ascontiguousarray(np.broadcast_to(new_active, slots.shape))
+        new_h = _NO_HEIGHTS if p.new_h is None else \
+            np.ascontiguousarray(p.new_h, dtype=np.float64).reshape(-1)
+        self._proposal = (slots, np.ascontiguousarray(p.new_xy, dtype=np.float64).reshape(-1, 2),
+                          new_active, new_h, float(p.log_ratio))
+        self.pending = p.kind
+
+    def after_python_move(self, log_prior: float, cost: float, accepted: bool) -> None:
+        """The chain's log prior and cost after a move Python tested (its renderer may
+        have re-rendered: the cost is the renderer's)."""
+        self.state_f[0], self.state_f[1] = cost, log_prior
+        if accepted:
+            self.state_i[1] = 1
+
+    def keep_best(self, x: np.ndarray, lp: float) -> None:
+        self.best[:len(x)] = x
+        self.state_i[0] = len(x)
+        self.state_f[2] = lp
+
+
 def _summaries(draws: list[list[np.ndarray]], log_post: np.ndarray, seen: np.ndarray, area
                ) -> dict[str, np.ndarray]:
     n = np.array([[len(x) for x in chain] for chain in draws], dtype=float)
@@ -1180,31 +1270,59 @@ class RJMCMC:
         state = ChainState(lp0)
         ctx = MoveContext(r, self.log_prior, q, rng, hq)
         tried, taken, chain = run.tried, run.taken, run.draws
-        current = lp0 - r.cost - r.empty_cost
-        best_lp, best_x = -np.inf, np.zeros((0, d))
-        if current > best_lp:
-            best_lp, best_x = current, self._state(r)
-        seen_now, changed = 0, True
-        moves, cumulative, thin = self.moves, self._cumulative, cfg.thin
-        for step in range(burn + cfg.n_draws * thin):
-            move = moves[bisect_right(cumulative, rng.random())]
-            kind, accepted = move.propose(ctx, state)
-            tried[kind] += 1
-            if accepted:
-                taken[kind] += 1
-                changed = True
-                current = state.log_prior - r.cost - r.empty_cost
-                if current > best_lp:
-                    best_lp, best_x = current, self._state(r)
-            done = step + 1 - burn
-            if done > 0 and done % thin == 0:
-                d_ = done // thin - 1
+        loop = _KernelLoop(self, r, rng, d, lp0)
+        if lp0 - r.cost - r.empty_cost > -np.inf:
+            loop.keep_best(self._state(r), lp0 - r.cost - r.empty_cost)
+        seen_now = 0
+        moves, thin, total = self.moves, cfg.thin, burn + cfg.n_draws * cfg.thin
+        step = 0
+        while step < total:
+            # steps to the next recorded draw: the kernel stops there
+            record = burn + thin * max(1, (step - burn) // thin + 1)
+            code, done = loop.steps(record - step)
+            step += done
+            r.cost, state.log_prior = float(loop.state_f[0]), float(loop.state_f[1])
+            if loop.pending is not None and done > 0:  # tested: its step is done
+                if loop.state_i[2]:
+                    taken[loop.pending] += 1
+                loop.pending = None
+            if code == rjmcmc_kernels.REFILL:
+                loop.block.refill()
+                continue
+            if code >= 0:  # a move Python draws
+                move = moves[code]
+                if loop.priced[code]:  # the kernel tests it
+                    p = move.get_proposal(ctx)
+                    tried[p.kind] += 1
+                    if p.log_ratio > -np.inf:
+                        loop.set_pending(p)
+                    else:
+                        step += 1  # impossible from here: a rejection
+                else:
+                    kind, accepted = move.propose(ctx, state)
+                    step += 1
+                    tried[kind] += 1
+                    loop.after_python_move(state.log_prior, r.cost, accepted)
+                    if accepted:
+                        taken[kind] += 1
+                        current = state.log_prior - r.cost - r.empty_cost
+                        if current > loop.state_f[2]:
+                            loop.keep_best(self._state(r), current)
+            done_draws = step - burn
+            if loop.pending is None and done_draws > 0 and done_draws % thin == 0:
+                d_ = done_draws // thin - 1
                 chain.append(self._state(r))
-                run.log_post[d_] = current
-                if changed:  # near the mode most draws repeat the last state
+                run.log_post[d_] = state.log_prior - r.cost - r.empty_cost
+                if loop.state_i[1]:  # near the mode most draws repeat the last state
                     seen_now = self._count_seen(r)
-                    changed = False
+                    loop.state_i[1] = 0
                 run.n_seen[d_] = seen_now
+        for j, move in enumerate(moves):
+            if loop.codes[j] != rjmcmc_kernels.PYTHON:
+                tried[move.kinds[0]] += int(loop.tried[j])
+                taken[move.kinds[0]] += int(loop.taken[j])
+        best_lp = float(loop.state_f[2])
+        best_x = loop.best[:loop.state_i[0]].copy() if best_lp > -np.inf else np.zeros((0, d))
         run.best_lp, run.best_x = best_lp, best_x
         run.state = self._state(r)
         r.serial = False

@@ -229,7 +229,13 @@ class Move(ABC):
     def propose(self, ctx: MoveContext, state: ChainState) -> tuple[str, bool]:
         """Draw, price and accept or reject one proposal (Metropolis-Hastings-Green):
         accept with probability ``min(1, exp(d log prior + d log lik + log_ratio))``.
-        Returns the sub-move's kind and whether it was accepted."""
+        Returns the sub-move's kind and whether it was accepted.
+
+        :class:`~bayestrack.inference.rjmcmc.RJMCMC` runs the same test after
+        :meth:`get_proposal` in its chain kernel
+        (:func:`~bayestrack.inference.rjmcmc_kernels.chain_steps`) for a move that
+        does not override this method; the two decide alike to the bit
+        (``tests/test_rjmcmc_fastpaths.py``), so a change here is made there too."""
         p = self.get_proposal(ctx)
         if not p.log_ratio > -np.inf:
             return p.kind, False
