@@ -155,3 +155,61 @@ def test_kernel_test_of_a_proposal_is_the_move_s(scene, blind):
         for name in ("positions", "shapes", "active", "bboxes", "depth", "ids", "_pcost"):
             assert np.array_equal(getattr(a, name), getattr(b, name)), (step, name)
     assert accepted >= 20  # the comparison saw the commits, not only rejections
+
+
+class _Stream:
+    """A stand-in generator replaying given uniforms and normals, ``integers(n)`` as
+    the chain kernel picks (``floor(u n)``)."""
+
+    def __init__(self, u, z):
+        self.u, self.z = list(u), list(z)
+
+    def random(self):
+        return self.u.pop(0)
+
+    def integers(self, n):
+        return min(int(self.u.pop(0) * n), n - 1)
+
+    def standard_normal(self):
+        return self.z.pop(0)
+
+
+@pytest.mark.parametrize("heights", [False, True])
+def test_kernel_split_merge_is_the_move_s(scene, heights):
+    """The chain kernel's split and merge (``rjmcmc_kernels._split_merge``) propose
+    what ``SplitMerge(DiscSplit)`` proposes from the same draws, with the same ratio:
+    splits and merges of 0-5 people standing close, some pairs mergeable and some
+    not."""
+    from bayestrack.inference.moves import DiscSplit, MoveContext, SplitMerge
+    from bayestrack.inference.rjmcmc_kernels import _split_merge, move_code
+
+    model, obs, truth = scene
+    move = SplitMerge(DiscSplit(0.4), split_probability=0.4, height_sd=0.07)
+    code, settings = move_code(move, heights)
+    settings = np.array(settings)
+    r = model.renderer(obs, capacity=6, shared=False)
+    rng = np.random.default_rng(3)
+    seen = {"split": 0, "merge": 0}
+    for trial in range(300):
+        n = int(rng.integers(0, 6))
+        xy = rng.uniform(0, 1.5, (n, 2))
+        r.set_people(np.column_stack([xy, rng.uniform(1.1, 1.9, n)]))
+        u, z = rng.random(4), rng.standard_normal(1)
+        p = move.get_proposal(MoveContext(r, None, None, _Stream(u, z),
+                                          object() if heights else None))
+        people = np.flatnonzero(r.active)
+        slots, new_xy = np.zeros(2, dtype=np.int64), np.empty((2, 2))
+        on, h = np.ones(2, dtype=np.bool_), np.empty(2)
+        kind, ratio = _split_merge(r.positions, r.shapes, r.active, settings, u, 0, z[0],
+                                   heights, people, n, slots, new_xy, on, h)
+        assert ("split", "merge")[kind] == p.kind
+        if not p.log_ratio > -np.inf:
+            assert ratio == -np.inf
+            continue
+        seen[p.kind] += 1
+        assert ratio == pytest.approx(p.log_ratio, rel=1e-12, abs=1e-12)
+        assert np.array_equal(slots, p.slots) and np.array_equal(on, p.new_active)
+        assert np.allclose(new_xy, p.new_xy, rtol=0, atol=1e-15)
+        if heights:
+            assert np.allclose(h, p.new_h, rtol=0, atol=1e-15)
+    assert min(seen.values()) >= 30

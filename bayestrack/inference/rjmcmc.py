@@ -877,13 +877,17 @@ class _KernelLoop:
                  log_prior: float):
         fast = type(sampler.log_prior) is FastLogPrior and type(r.base) is PersonShape
         coded = [rjmcmc_kernels.move_code(m, sampler.heights) if fast
-                 else (rjmcmc_kernels.PYTHON, 0.0) for m in sampler.moves]
+                 else (rjmcmc_kernels.PYTHON, ()) for m in sampler.moves]
         self.codes = np.array([c for c, _ in coded], dtype=np.int64)
+        settings = np.zeros((len(coded), 4))
+        for j, (_, values) in enumerate(coded):
+            settings[j, :len(values)] = values
         #: per move: whether the kernel tests the proposals Python draws for it
         self.priced = [fast and type(m).propose is Move.propose for m in sampler.moves]
         self.block = b = RandomBlock(rng)
         n = len(sampler.moves)
-        self.tried, self.taken = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+        self.tried = np.zeros((n, 2), dtype=np.int64)  # per move and sub-move
+        self.taken = np.zeros((n, 2), dtype=np.int64)
         self.state_f = np.array([r.cost, log_prior, -np.inf, r.empty_cost])
         self.state_i = np.zeros(3, dtype=np.int64)
         self.state_i[1] = 1  # the first draw counts the people seen
@@ -899,7 +903,7 @@ class _KernelLoop:
                       r._row_ranges, r._scratch_depth, r._scratch_ids, r._scratch_pcost,
                       r._drawn_rows)
         self._tail = (np.array(sampler._cumulative), self.codes,
-                      np.array([s for _, s in coded]), sp, *prior, b.uniforms, b.normals,
+                      settings, sp, *prior, b.uniforms, b.normals,
                       b.cursor)
         self._out = (self.tried, self.taken, self.state_f, self.state_i, self.best,
                      np.empty((r.capacity, d)))
@@ -1319,8 +1323,9 @@ class RJMCMC:
                 run.n_seen[d_] = seen_now
         for j, move in enumerate(moves):
             if loop.codes[j] != rjmcmc_kernels.PYTHON:
-                tried[move.kinds[0]] += int(loop.tried[j])
-                taken[move.kinds[0]] += int(loop.taken[j])
+                for c, kind in enumerate(move.kinds):
+                    tried[kind] += int(loop.tried[j, c])
+                    taken[kind] += int(loop.taken[j, c])
         best_lp = float(loop.state_f[2])
         best_x = loop.best[:loop.state_i[0]].copy() if best_lp > -np.inf else np.zeros((0, d))
         run.best_lp, run.best_x = best_lp, best_x

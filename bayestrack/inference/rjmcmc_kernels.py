@@ -30,23 +30,25 @@ from numba import njit
 from bayestrack.inference.moves.base import _changed_state
 from bayestrack.inference.moves.height import HeightWalk
 from bayestrack.inference.moves.random_walk import GaussianStep, RandomWalk
+from bayestrack.inference.moves.split_merge import DiscSplit, SplitMerge
 from bayestrack.models.priors import scene_prior_energy
 from bayestrack.models.shape import HEAD_SCALING, PersonShape, _shape_rows
 from bayestrack.render import kernels
 
-__all__ = ["PYTHON", "WALK", "HEIGHT", "RandomBlock", "chain_steps", "move_code",
+__all__ = ["PYTHON", "WALK", "HEIGHT", "SPLIT", "RandomBlock", "chain_steps", "move_code",
            "shape_params"]
 
-#: move codes of :func:`chain_steps`: drawn by Python, a position step, a height step
-PYTHON, WALK, HEIGHT = 0, 1, 2
+#: move codes of :func:`chain_steps`: drawn by Python, a position step, a height step,
+#: a split or merge by a disc
+PYTHON, WALK, HEIGHT, SPLIT = 0, 1, 2, 3
 
 #: :func:`chain_steps`'s return codes besides a move's index: the step budget is spent,
 #: the random block needs refilling
 DONE, REFILL = -1, -2
 
-# uniforms and normals a kernel step may need: the move's choice, the person's, the
-# acceptance; two normals for a position step
-_STEP_U, _STEP_Z = 3, 2
+# uniforms and normals a kernel step may need at most: the move's choice, split or
+# merge, the person's, the disc's two, the acceptance; two normals for a position step
+_STEP_U, _STEP_Z = 6, 2
 
 
 class RandomBlock:
@@ -78,19 +80,24 @@ class RandomBlock:
         self.cursor[:] = 0
 
 
-def move_code(move, heights: bool) -> tuple[int, float]:
-    """The code and step (metres) :func:`chain_steps` draws ``move`` with: :data:`WALK`
-    for a :class:`~bayestrack.inference.moves.RandomWalk` of a
-    :class:`~bayestrack.inference.moves.GaussianStep`, :data:`HEIGHT` for a
-    :class:`~bayestrack.inference.moves.HeightWalk` in a chain with heights (the
-    kernel's draws are theirs: one uniformly chosen person, an isotropic Gaussian
-    step), :data:`PYTHON` for anything else, subclasses included (a subclass may
-    change the draw)."""
+def move_code(move, heights: bool) -> tuple[int, tuple[float, ...]]:
+    """The code and settings :func:`chain_steps` draws ``move`` with: :data:`WALK`
+    (step, metres) for a :class:`~bayestrack.inference.moves.RandomWalk` of a
+    :class:`~bayestrack.inference.moves.GaussianStep`, :data:`HEIGHT` (step) for a
+    :class:`~bayestrack.inference.moves.HeightWalk` in a chain with heights,
+    :data:`SPLIT` (disc radius, split probability, heights' spread, log Jacobian) for a
+    :class:`~bayestrack.inference.moves.SplitMerge` of a
+    :class:`~bayestrack.inference.moves.DiscSplit` (the kernel's draws and ratios are
+    theirs, see :func:`_split_merge`), :data:`PYTHON` for anything else, subclasses
+    included (a subclass may change the draw)."""
     if type(move) is RandomWalk and type(move.step) is GaussianStep:
-        return WALK, float(move.step.sd)
+        return WALK, (float(move.step.sd),)
     if type(move) is HeightWalk and heights:
-        return HEIGHT, float(move.sd)
-    return PYTHON, 0.0
+        return HEIGHT, (float(move.sd),)
+    if type(move) is SplitMerge and type(move.kernel) is DiscSplit:
+        return SPLIT, (float(move.kernel.radius), float(move.split_probability),
+                       float(move.height_sd), float(move.kernel.log_jacobian))
+    return PYTHON, ()
 
 
 def shape_params(shape: PersonShape) -> np.ndarray:
@@ -176,10 +183,111 @@ def _keep_best(positions, shapes, active, state_f, best, state_i):
 
 
 @njit(cache=True, nogil=True)
+def _split_merge(positions, shapes, active, settings, uniforms, u_at, z, heights, people, n,
+                 slots, xy, on, h):
+    """:meth:`SplitMerge.get_proposal` of a :class:`DiscSplit` (``settings``: radius,
+    split probability, heights' spread, log Jacobian) on the ``n`` occupied slots
+    ``people``, from the uniforms at ``u_at`` (four) and the normal ``z``: fills
+    ``slots``, ``xy``, ``on``, ``h`` (2,) and returns ``(kind, log ratio)``, kind 0 a
+    split and 1 a merge, the ratio ``-inf`` where impossible.  The same ratio terms
+    as the move's (see its docstring)."""
+    radius, p_split, h_sd, log_jac = settings[0], settings[1], settings[2], settings[3]
+    log_q = -math.log(math.pi * radius * radius)
+    log_odds = math.log1p(-p_split) - math.log(p_split)
+    if uniforms[u_at] < p_split:
+        free = -1
+        for i in range(positions.shape[0]):
+            if not active[i]:
+                free = i
+                break
+        if n == 0 or free < 0:
+            return 0, -np.inf
+        k = people[min(int(uniforms[u_at + 1] * n), n - 1)]
+        rho = radius * math.sqrt(uniforms[u_at + 2])
+        theta = 2.0 * math.pi * uniforms[u_at + 3]
+        ux = rho * math.cos(theta)
+        uy = rho * math.sin(theta)
+        slots[0], slots[1] = k, free
+        xy[0, 0], xy[0, 1] = positions[k, 0] + ux, positions[k, 1] + uy
+        xy[1, 0], xy[1, 1] = positions[k, 0] - ux, positions[k, 1] - uy
+        on[0], on[1] = True, True
+        # mergeable pairs of the state after the split: among the others, the others
+        # with the new two, and the new two
+        limit2 = (2.0 * radius) ** 2
+        pairs = 0
+        for a in range(n):
+            i = people[a]
+            if i == k:
+                continue
+            for b in range(a + 1, n):
+                j = people[b]
+                if j != k and (positions[i, 0] - positions[j, 0]) ** 2 \
+                        + (positions[i, 1] - positions[j, 1]) ** 2 < limit2:
+                    pairs += 1
+            for c in range(2):
+                if (positions[i, 0] - xy[c, 0]) ** 2 + (positions[i, 1] - xy[c, 1]) ** 2 \
+                        < limit2:
+                    pairs += 1
+        if (xy[0, 0] - xy[1, 0]) ** 2 + (xy[0, 1] - xy[1, 1]) ** 2 < limit2:
+            pairs += 1
+        if heights:
+            v = h_sd * z
+            hk = kernels.shape_height(shapes[k, 1], shapes[k, 2])
+            h[0], h[1] = hk + v, hk - v
+            log_q += _height_log_q(v, h_sd)
+        if pairs == 0:  # the pair itself is always mergeable; kept for safety
+            return 0, -np.inf
+        return 0, (log_odds + math.log((n + 1) * n / 2) - math.log(pairs) + log_jac
+                   - log_q)
+    if n < 2:
+        return 1, -np.inf
+    limit2 = (2.0 * radius) ** 2
+    pairs = 0
+    for a in range(n):
+        for b in range(a + 1, n):
+            i, j = people[a], people[b]
+            if (positions[i, 0] - positions[j, 0]) ** 2 \
+                    + (positions[i, 1] - positions[j, 1]) ** 2 < limit2:
+                pairs += 1
+    if pairs == 0:
+        return 1, -np.inf
+    pick = min(int(uniforms[u_at + 1] * pairs), pairs - 1)
+    seen = 0
+    for a in range(n):
+        for b in range(a + 1, n):
+            i, j = people[a], people[b]
+            if (positions[i, 0] - positions[j, 0]) ** 2 \
+                    + (positions[i, 1] - positions[j, 1]) ** 2 < limit2:
+                if seen == pick:
+                    slots[0], slots[1] = i, j
+                seen += 1
+    i, j = slots[0], slots[1]
+    for d in range(2):
+        mid = 0.5 * (positions[i, d] + positions[j, d])
+        xy[0, d] = mid
+        xy[1, d] = mid
+    on[0], on[1] = True, False
+    if heights:
+        hi = kernels.shape_height(shapes[i, 1], shapes[i, 2])
+        hj = kernels.shape_height(shapes[j, 1], shapes[j, 2])
+        h[0] = h[1] = 0.5 * (hi + hj)
+        log_q += _height_log_q(0.5 * (hi - hj), h_sd)
+    # the reverse split's ratio from n - 1 people, negated
+    return 1, -(log_odds + math.log(n * (n - 1) / 2) - math.log(pairs) + log_jac - log_q)
+
+
+@njit(cache=True)
+def _height_log_q(v, sd):
+    """:meth:`SplitMerge._height_log_q`: log N(v; 0, sd) and the log of the heights'
+    Jacobian, 2."""
+    return -0.5 * (v / sd) ** 2 - math.log(sd * math.sqrt(2.0 * math.pi)) - math.log(2.0)
+
+
+@njit(cache=True, nogil=True)
 def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, active,
                 bboxes, obs, empty, weight, loss, kappa, depth, ids, pcost, new_bboxes,
                 regions, row_ranges, scratch_depth, scratch_ids, scratch_pcost, drawn_rows,
-                p_slots, p_xy, p_active, p_h, p_log_ratio, cumulative, codes, sds, sp,
+                p_slots, p_xy, p_active, p_h, p_log_ratio, cumulative, codes, settings, sp,
                 per_count, params, height_params, uniforms, normals, cursor, steps, tried,
                 taken, state_f, state_i, best, after):
     """Up to ``steps`` steps of a chain on its renderer's arrays (see
@@ -190,9 +298,10 @@ def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
     :class:`~bayestrack.inference.moves.Proposal`) is tested and committed first, as
     the step it belongs to (its kind's counts are the caller's: ``state_i[2]`` says
     whether it was accepted).  Each further step draws its move from ``cumulative``;
-    a move of code :data:`WALK` or :data:`HEIGHT` (``codes``, step ``sds``) is drawn,
-    tested and counted here (``tried``, ``taken`` per move), any other ends the call
-    with the move's index, for Python to draw it.  ``state_f`` holds the cost, log
+    a move of code :data:`WALK`, :data:`HEIGHT` or :data:`SPLIT` (``codes``, with the
+    rows of ``settings`` of :func:`move_code`) is drawn, tested and counted here
+    (``tried``, ``taken`` per move and sub-move: column 0 the move's first kind, 1 its
+    second), any other ends the call with the move's index, for Python to draw it.  ``state_f`` holds the cost, log
     prior, best log posterior and empty cost, ``state_i`` the best state's size, a
     changed flag and the pending proposal's outcome; ``best`` the best state's rows.
 
@@ -225,6 +334,12 @@ def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
     h = np.empty(1)
     no_h = np.empty(0)
     row1 = np.empty((1, 3))
+    pair = np.zeros(2, dtype=np.int64)
+    pair_xy = np.empty((2, 2))
+    pair_on = np.ones(2, dtype=np.bool_)
+    pair_h = np.empty(2)
+    row2 = np.empty((2, 3))
+    heights = after.shape[1] == 3
     m = positions.shape[0]
     people = np.empty(m, dtype=np.int64)
     while done < steps:
@@ -241,26 +356,46 @@ def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
             cursor[0], cursor[1] = u_at, z_at
             return move, done
         done += 1
-        tried[move] += 1
         n = 0
         for i in range(m):
             if active[i]:
                 people[n] = i
                 n += 1
+        if code == SPLIT:
+            sub, ratio = _split_merge(positions, shapes, active, settings[move], uniforms,
+                                      u_at, normals[z_at], heights, people, n, pair, pair_xy,
+                                      pair_on, pair_h)
+            u_at += 4
+            z_at += 1
+            tried[move, sub] += 1
+            ph = pair_h if heights else no_h
+            if ratio > -np.inf:
+                if _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions,
+                               shapes, active, bboxes, obs, empty, weight, loss, kappa, depth,
+                               ids, pcost, new_bboxes, regions, row_ranges, scratch_depth,
+                               scratch_ids, scratch_pcost, drawn_rows, pair, pair_xy, pair_on,
+                               ph, ratio, sp, per_count, params,
+                               height_params, uniforms[u_at], after, row2, state_f):
+                    taken[move, sub] += 1
+                    _keep_best(positions, shapes, active, state_f, best, state_i)
+                u_at += 1
+            continue
+        tried[move, 0] += 1
         if n == 0:  # nobody to move: impossible, a rejection
             continue
         k = people[min(int(uniforms[u_at] * n), n - 1)]
         u_at += 1
         slot[0] = k
         if code == WALK:
-            xy[0, 0] = positions[k, 0] + sds[move] * normals[z_at]
-            xy[0, 1] = positions[k, 1] + sds[move] * normals[z_at + 1]
+            xy[0, 0] = positions[k, 0] + settings[move, 0] * normals[z_at]
+            xy[0, 1] = positions[k, 1] + settings[move, 0] * normals[z_at + 1]
             z_at += 2
             dh = no_h
         else:
             xy[0, 0] = positions[k, 0]
             xy[0, 1] = positions[k, 1]
-            h[0] = kernels.shape_height(shapes[k, 1], shapes[k, 2]) + sds[move] * normals[z_at]
+            h[0] = kernels.shape_height(shapes[k, 1], shapes[k, 2]) \
+                + settings[move, 0] * normals[z_at]
             z_at += 1
             dh = h
         if _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes,
@@ -268,7 +403,7 @@ def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
                        new_bboxes, regions, row_ranges, scratch_depth, scratch_ids,
                        scratch_pcost, drawn_rows, slot, xy, on, dh, 0.0, sp, per_count, params,
                        height_params, uniforms[u_at], after, row1, state_f):
-            taken[move] += 1
+            taken[move, 0] += 1
             _keep_best(positions, shapes, active, state_f, best, state_i)
         u_at += 1
     cursor[0], cursor[1] = u_at, z_at
