@@ -113,24 +113,28 @@ def rjmcmc_rates(rounds: int = 4) -> None:
               f"{os.getloadavg()[0]:.1f}")
 
 
-#: the kernels of a chain that release the GIL (``nogil=True``), by the module whose
-#: globals its callers look them up in
-NOGIL_KERNELS = {"bayestrack.render.kernels": ("propose", "commit", "compute_bboxes",
-                                              "owned_pixels", "silhouette_pixels",
-                                              "render", "render_serial"),
-                 "bayestrack.inference.rjmcmc": ("_unexplained_cdf", "_mixture_log_density",
-                                                 "_given_log_density", "_cell_points",
-                                                 "scene_prior_energy"),
-                 "bayestrack.inference.moves.base": ("_changed_state",),
-                 "bayestrack.inference.moves.height": ("_proposal_heights",
-                                                       "_mixture_log_density"),
-                 "bayestrack.models.shape": ("_shape_rows",),
-                 "bayestrack.models.occupancy": ("_cells_at",)}
+def nogil_kernels() -> dict[str, list[str]]:
+    """The kernels that release the GIL (numba dispatchers compiled with
+    ``nogil=True``), by every loaded ``bayestrack`` module whose globals hold them
+    (where its Python callers look them up): derived, so a new kernel is timed
+    without a hand list to keep.  Wrap them only once they have compiled: a jitted
+    caller resolves the kernels it calls when it compiles, and would find a wrapper."""
+    from numba.core.registry import CPUDispatcher
+
+    out = {}
+    for name, module in list(sys.modules.items()):
+        if name.split(".")[0] != "bayestrack" or module is None:
+            continue
+        found = [k for k, v in vars(module).items()
+                 if isinstance(v, CPUDispatcher) and v.targetoptions.get("nogil")]
+        if found:
+            out[name] = found
+    return out
 
 
 def gil_share(fn) -> float:
     """The share of the CPU time of ``fn()`` on one thread spent outside the kernels
-    that release the GIL (:data:`NOGIL_KERNELS`, timed by wrapping them): the part
+    that release the GIL (:func:`nogil_kernels`, timed by wrapping them): the part
     of the chains that threads cannot overlap, whatever the machine's load (CPU time
     of this thread, not wall time; the wrappers' own Python, a few per cent, counts as
     holding it)."""
@@ -149,7 +153,7 @@ def gil_share(fn) -> float:
                 inside[0] += time.thread_time_ns() - t0
         return call
 
-    for name, kernels_ in NOGIL_KERNELS.items():
+    for name, kernels_ in nogil_kernels().items():
         module = importlib.import_module(name)
         for k in kernels_:
             saved.append((module, k, getattr(module, k)))

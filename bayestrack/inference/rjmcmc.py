@@ -6,7 +6,9 @@ likelihood).  Proposals are the move objects of :mod:`bayestrack.inference.moves
 (birth/death from the data-driven occupancy proposal, random walk, relocation,
 split/merge of nearby pairs); each is priced by the chain's incremental renderer, so
 a proposal re-renders only the region it touches, and stops as soon as it is sure to
-be rejected (the uniform draw is made first; see ``SceneRenderer.propose``).
+be rejected (the uniform draw is made first; see ``SceneRenderer.propose``).  The
+chain's loop itself runs in a GIL-free kernel (:mod:`bayestrack.inference.rjmcmc_kernels`),
+which enters Python only for the moves whose proposals Python draws.
 
 :class:`RJMCMC` runs ``n_chains`` chains from spawned generators and returns, per
 frame, a :class:`FrameResult`: the count posterior P(n = k) of the people in view,
@@ -980,15 +982,17 @@ class RJMCMC:
     :class:`FrameResult` and every observer call are the same to the bit whatever the
     thread count (``tests/test_threads.py``).  The moves and the frame's proposals are
     shared by the chains: a custom move must not keep state that changes its draws
-    (caches of values, as :class:`UnexplainedBirth`'s, are fine).  Every kernel a
-    chain calls releases the GIL (``kernels.propose``, ``commit``, the full render,
-    the pixel counts of :meth:`_seen`, the unexplained foreground's grid pass, and the
-    microsecond ones: the changed state, the prior energy, the proposal densities and
-    shapes; keeping the GIL in the latter measured no better, within the shared
-    machine's noise).  The Python around the kernels holds it for about 40 % of a
-    chain's CPU time (``benchmarks/bench_threads.py rjmcmc``), which bounds the
-    speed-up on any number of threads near 2.5x (see the README for what 2 threads
-    gave).
+    (caches of values, as :class:`UnexplainedBirth`'s, are fine).  A chain's steps run
+    in one kernel that releases the GIL
+    (:func:`~bayestrack.inference.rjmcmc_kernels.chain_steps`: the move choice, the
+    random walks of positions and heights, splits and merges, and the test and commit
+    of every proposal), as does every other kernel a chain calls (the full render, the
+    pixel counts of :meth:`_seen`, the unexplained foreground's grid pass, the
+    proposal densities); Python draws only the births, deaths and relocations (their
+    proposals are the frame's Python objects) and records the draws.  That Python
+    holds the GIL for about 30 % of a chain's CPU time (37-43 % before the kernel;
+    ``benchmarks/bench_threads.py rjmcmc``), which bounds the speed-up on any number
+    of threads near 3.4x (see the README for what 2 threads gave).
 
     Parameters
     ----------

@@ -7,11 +7,12 @@ Metropolis-Hastings test, the renderer's wrappers) held the GIL for about 40 % o
 chain's time, which capped the chains' speed-up on threads near 1.25x.
 :func:`chain_steps` runs that loop in numba: it chooses each step's move, draws and
 prices the moves it knows (:data:`WALK`, a Gaussian step of one person's position,
-and :data:`HEIGHT`, one of one person's height: the random-walk moves, the most
-frequent ones, whose proposal needs no Python), and the Metropolis-Hastings test and
-commit of every move whose proposal Python drew (births, deaths, splits, merges,
-relocations: their proposals depend on the frame's Python-side proposal objects).
-Python is entered once per such move and at every recorded draw.
+:data:`HEIGHT`, one of one person's height, and :data:`SPLIT`, a split or merge by a
+disc: the most frequent ones, whose proposals need no Python), and the
+Metropolis-Hastings test and commit of every move whose proposal Python drew (births,
+deaths, relocations: their proposals come from the frame's Python-side proposal
+objects and their caches).  Python is entered once per such move and at every
+recorded draw.
 
 The acceptance test is :meth:`~bayestrack.inference.moves.Move.propose`'s, operation
 for operation (the same prior kernel, the same early-rejection limit, the same
