@@ -76,6 +76,7 @@ class RandomBlock:
         self.refill()
 
     def refill(self) -> None:
+        """Draw a new block of each kind (discarding what is left)."""
         self.uniforms[:] = self.rng.random(len(self.uniforms))
         self.normals[:] = self.rng.standard_normal(len(self.normals))
         self.cursor[:] = 0
@@ -90,7 +91,20 @@ def move_code(move, heights: bool) -> tuple[int, tuple[float, ...]]:
     :class:`~bayestrack.inference.moves.SplitMerge` of a
     :class:`~bayestrack.inference.moves.DiscSplit` (the kernel's draws and ratios are
     theirs, see :func:`_split_merge`), :data:`PYTHON` for anything else, subclasses
-    included (a subclass may change the draw)."""
+    included (a subclass may change the draw).
+
+    Parameters
+    ----------
+    move : bayestrack.inference.moves.Move
+        The move.
+    heights : bool
+        Whether the chain's state holds heights.
+
+    Returns
+    -------
+    tuple of (int, tuple of float)
+        The code and the move's settings.
+    """
     if type(move) is RandomWalk and type(move.step) is GaussianStep:
         return WALK, (float(move.step.sd),)
     if type(move) is HeightWalk and heights:
@@ -102,7 +116,19 @@ def move_code(move, heights: bool) -> tuple[int, tuple[float, ...]]:
 
 
 def shape_params(shape: PersonShape) -> np.ndarray:
-    """The body family's numbers :func:`_shape_rows` takes, as one array."""
+    """The body family's numbers :func:`_shape_rows` takes, as one array.
+
+    Parameters
+    ----------
+    shape : bayestrack.models.PersonShape
+        The body family.
+
+    Returns
+    -------
+    numpy.ndarray, shape (7,)
+        Body radius, body height, head radius, height, girth scaling, girth for
+        shorter people only (0 or 1) and the head's scaling.
+    """
     return np.array([shape.body_radius, shape.body_height, shape.head_radius, shape.height,
                      shape.girth_scaling, float(shape.girth_shorter_only), HEAD_SCALING])
 
