@@ -58,7 +58,7 @@ def test_oak_topview_counts(shared_data, observation):
     assert np.mean(modes == truth[frames].to_numpy()) >= 0.9, modes
 
 
-@pytest.mark.slow  # two runs of 23 frames: ~2 min
+@pytest.mark.slow  # four runs of 23 frames: ~3 min
 def test_oak_topview_no_second_person_beside_the_walker(shared_data):
     """The person walking through oak-topview's frames 226-268 carries a bulge beside
     the shoulders (a bag or an arm, 1.45 m up) that a second, shorter cylinder
@@ -68,8 +68,10 @@ def test_oak_topview_no_second_person_beside_the_walker(shared_data):
     right from 236, seeds 0-1 on the trimmed copy from 238-239 (there, at frame 244, a
     pair exactly 0.40 m apart is still 54 nats above one person, 48 below from
     0.42 m).  Negative control: the former 0.3 m hard core keeps the second cylinder
-    (seed 0: 4 of these 12 frames wrong on the full recording, 6 on the trimmed copy;
-    seeds 1-2 on the full copy 1 and 0, so the control is seed 0's)."""
+    on some frames of some chains, pooled over seeds 0-2 (the sampler before the chain
+    kernel: seeds 0-2 gave 4, 1 and 0 of these 12 frames wrong on the full recording,
+    6 for seed 0 on the trimmed copy; with the kernel's random blocks 2, 0 and 0, seed
+    3 0: the failure is rare, and one seed's count was that seed's luck)."""
     rec = load_recording(shared_data / "oak-topview")
     truth = rec.ground_truth_counts().set_index("frame")["n"]
     frames = list(range(228, 251))
@@ -80,11 +82,13 @@ def test_oak_topview_no_second_person_beside_the_walker(shared_data):
     model = scene_model(rec)
     assert model.prior.hard_core == 0.4
     wrong = {}
-    for hard_core in (0.4, 0.3):
+    for hard_core, seeds in ((0.4, (0,)), (0.3, (0, 1, 2))):
         m = scene_model(rec, prior=replace(model.prior, hard_core=hard_core))
-        modes = {r.frame: r.mode for r in RJMCMC(m, cfg, rng=0).run(frames)}
-        wrong[hard_core] = [f for f in judged if modes[f] != 1]
-    assert wrong[0.4] == [] and len(wrong[0.3]) >= 3, wrong
+        for seed in seeds:
+            modes = {r.frame: r.mode for r in RJMCMC(m, cfg, rng=seed).run(frames)}
+            wrong[hard_core, seed] = [f for f in judged if modes[f] != 1]
+    assert wrong[0.4, 0] == [], wrong
+    assert sum(len(wrong[0.3, s]) for s in (0, 1, 2)) >= 1, wrong
 
 
 def test_single_frame_recording_uses_the_static_structure(shared_data):
