@@ -106,3 +106,110 @@ def test_without_idle_matches_full_renders(scene):
             assert np.array_equal(got[0], want[0]) and got[1] == want[1]
             removed += len(X) - len(got[0])
     assert removed > 0  # the cases exercise removals, not only the screening
+
+
+@pytest.mark.parametrize("blind", [False, True])
+def test_kernel_test_of_a_proposal_is_the_move_s(scene, blind):
+    """The chain kernel's Metropolis-Hastings test of a proposal Python drew
+    (``rjmcmc_kernels.chain_steps`` with a pending proposal) decides, prices and
+    commits as ``Move.propose`` does, to the bit: two renderers driven by the same
+    draws, one through each, stay identical over every move family (the uniform
+    ``Move.propose`` draws after the proposal is handed to the kernel).  Blind (no
+    depth), the decisions rest on the prior and the proposal ratios alone, so a
+    wrong ratio shows; with the frame, on the rendering."""
+    from bayestrack.inference.moves import ChainState, MoveContext
+    from bayestrack.inference.rjmcmc import _KernelLoop
+
+    model, obs, truth = scene
+    if blind:
+        obs = model.observe([None] * len(model.rig.cameras))
+    s = RJMCMC(model, RJMCMCConfig(n_chains=1), rng=0)
+    q, hq = s.birth(obs), s.height_proposal(obs)
+    start = s._as_state(truth[1:] + 0.15, hq)  # one person short, off their places
+    lp0 = s.log_prior(start)
+    a, b = (model.renderer(obs, capacity=s.capacity, shared=False) for _ in range(2))
+    a.set_people(start)
+    b.set_people(start)
+    state = ChainState(lp0)
+    loop = _KernelLoop(s, b, np.random.default_rng(99), 3, lp0)
+    pick = np.random.default_rng(5)
+    accepted = 0
+    for step in range(400):
+        move = s.moves[pick.integers(len(s.moves))]
+        seed = int(pick.integers(2 ** 32))
+        ga, gb = np.random.default_rng(seed), np.random.default_rng(seed)
+        kind, ok = move.propose(MoveContext(a, s.log_prior, q, ga, hq), state)
+        p = move.get_proposal(MoveContext(b, s.log_prior, q, gb, hq))
+        assert p.kind == kind
+        if not p.log_ratio > -np.inf:
+            assert not ok
+            continue
+        loop.block.uniforms[0] = gb.random()
+        loop.block.cursor[:] = 0
+        loop.set_pending(p)
+        assert loop.steps(1) == (-1, 1)
+        assert bool(loop.state_i[2]) == ok, (step, kind)
+        loop.pending = None
+        accepted += ok
+        assert loop.state_f[0] == a.cost and loop.state_f[1] == state.log_prior
+        for name in ("positions", "shapes", "active", "bboxes", "depth", "ids", "_pcost"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), (step, name)
+    assert accepted >= 20  # the comparison saw the commits, not only rejections
+
+
+class _Stream:
+    """A stand-in generator replaying given uniforms and normals, ``integers(n)`` as
+    the chain kernel picks (``floor(u n)``)."""
+
+    def __init__(self, u, z):
+        self.u, self.z = list(u), list(z)
+
+    def random(self):
+        return self.u.pop(0)
+
+    def integers(self, n):
+        return min(int(self.u.pop(0) * n), n - 1)
+
+    def standard_normal(self):
+        return self.z.pop(0)
+
+
+@pytest.mark.parametrize("heights", [False, True])
+def test_kernel_split_merge_is_the_move_s(scene, heights):
+    """The chain kernel's split and merge (``rjmcmc_kernels._split_merge``) propose
+    what ``SplitMerge(DiscSplit)`` proposes from the same draws, with the same ratio:
+    splits and merges of 0-5 people standing close, some pairs mergeable and some
+    not."""
+    from bayestrack.inference.moves import DiscSplit, MoveContext, SplitMerge
+    from bayestrack.inference.rjmcmc_kernels import _split_merge, move_code
+
+    model, obs, truth = scene
+    move = SplitMerge(DiscSplit(0.4), split_probability=0.4, height_sd=0.07)
+    code, settings = move_code(move, heights)
+    settings = np.array(settings)
+    r = model.renderer(obs, capacity=6, shared=False)
+    rng = np.random.default_rng(3)
+    seen = {"split": 0, "merge": 0}
+    for trial in range(300):
+        n = int(rng.integers(0, 6))
+        xy = rng.uniform(0, 1.5, (n, 2))
+        r.set_people(np.column_stack([xy, rng.uniform(1.1, 1.9, n)]))
+        u, z = rng.random(4), rng.standard_normal(1)
+        p = move.get_proposal(MoveContext(r, None, None, _Stream(u, z),
+                                          object() if heights else None))
+        people = np.flatnonzero(r.active)
+        slots, new_xy = np.zeros(2, dtype=np.int64), np.empty((2, 2))
+        on, h = np.ones(2, dtype=np.bool_), np.empty(2)
+        kind, ratio = _split_merge(r.positions, r.shapes, r.active, settings, u, 0, z[0],
+                                   heights, people, n, slots, new_xy, on, h)
+        assert ("split", "merge")[kind] == p.kind
+        if not p.log_ratio > -np.inf:
+            assert ratio == -np.inf
+            continue
+        seen[p.kind] += 1
+        assert ratio == pytest.approx(p.log_ratio, rel=1e-12, abs=1e-12)
+        assert np.array_equal(slots, p.slots) and np.array_equal(on, p.new_active)
+        assert np.allclose(new_xy, p.new_xy, rtol=0, atol=1e-15)
+        if heights:
+            assert np.allclose(h, p.new_h, rtol=0, atol=1e-15)
+    assert min(seen.values()) >= 30
