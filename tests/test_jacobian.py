@@ -290,6 +290,19 @@ def test_height_column_exact_on_the_body_side():
     assert _side_view_interior_check(drop_girth=True) > 0.05
 
 
+def _drawn_scene(seed, heights):
+    """``(model, obs, X, renderer)``: the reference frame, people near the truth (with
+    heights, if asked) drawn on a renderer of their own."""
+    rng = np.random.default_rng(seed)
+    model, obs = _scene(rng)
+    X = TRUTH + rng.normal(0, 0.05, TRUTH.shape)
+    if heights:
+        X = np.column_stack([X, rng.uniform(1.6, 1.9, len(X))])
+    r = model.renderer(obs, capacity=8, shared=False)
+    model.show(r, X)
+    return model, obs, X, r
+
+
 @pytest.mark.parametrize("heights", [False, True])
 def test_camera_normal_equations_are_each_cameras_alone(heights):
     """Each camera's normal equations from the one pass are, bit for bit, those of the
@@ -297,13 +310,7 @@ def test_camera_normal_equations_are_each_cameras_alone(heights):
     whole; a camera's equations are not another's (negative control)."""
     from bayestrack.models.jacobian import camera_normal_equations, pixel_normal_equations
 
-    rng = np.random.default_rng(11)
-    model, obs = _scene(rng)
-    X = TRUTH + rng.normal(0, 0.05, TRUTH.shape)
-    if heights:
-        X = np.column_stack([X, rng.uniform(1.6, 1.9, len(X))])
-    r = model.renderer(obs, capacity=8, shared=False)
-    model.show(r, X)
+    model, obs, X, r = _drawn_scene(11, heights)
     H, g = camera_normal_equations(r, heights=heights)
     Hall, gall = pixel_normal_equations(r, heights=heights)
     d = 3 if heights else 2
@@ -331,13 +338,7 @@ def test_slot_normal_equations_by_camera_are_the_cameras_blocks(heights):
     (negative control)."""
     from bayestrack.models.jacobian import camera_normal_equations, slot_normal_equations
 
-    rng = np.random.default_rng(12)
-    model, obs = _scene(rng)
-    X = TRUTH + rng.normal(0, 0.05, TRUTH.shape)
-    if heights:
-        X = np.column_stack([X, rng.uniform(1.6, 1.9, len(X))])
-    r = model.renderer(obs, capacity=8, shared=False)
-    model.show(r, X)
+    model, obs, X, r = _drawn_scene(12, heights)
     d = 3 if heights else 2
     visit = np.zeros(8, dtype=bool)
     visit[[0, 2, 3]] = True

@@ -209,6 +209,23 @@ def _keep_best(positions, shapes, active, state_f, best, state_i):
         state_i[0] = n
 
 
+@njit(cache=True, inline="always")
+def _close_pairs(positions, people, n, limit2, pick, slots):
+    """The number of pairs of ``people[:n]`` closer than ``sqrt(limit2)`` on the
+    ground, in the order ``(a, b)``, ``a < b``; the ``pick``-th of them (from 0; -1:
+    none) into ``slots``."""
+    count = 0
+    for a in range(n):
+        for b in range(a + 1, n):
+            i, j = people[a], people[b]
+            if (positions[i, 0] - positions[j, 0]) ** 2 \
+                    + (positions[i, 1] - positions[j, 1]) ** 2 < limit2:
+                if count == pick:
+                    slots[0], slots[1] = i, j
+                count += 1
+    return count
+
+
 @njit(cache=True, nogil=True)
 def _split_merge(positions, shapes, active, settings, uniforms, u_at, z, heights, people, n,
                  slots, xy, on, h):
@@ -269,25 +286,11 @@ def _split_merge(positions, shapes, active, settings, uniforms, u_at, z, heights
     if n < 2:
         return 1, -np.inf
     limit2 = (2.0 * radius) ** 2
-    pairs = 0
-    for a in range(n):
-        for b in range(a + 1, n):
-            i, j = people[a], people[b]
-            if (positions[i, 0] - positions[j, 0]) ** 2 \
-                    + (positions[i, 1] - positions[j, 1]) ** 2 < limit2:
-                pairs += 1
+    pairs = _close_pairs(positions, people, n, limit2, -1, slots)
     if pairs == 0:
         return 1, -np.inf
-    pick = min(int(uniforms[u_at + 1] * pairs), pairs - 1)
-    seen = 0
-    for a in range(n):
-        for b in range(a + 1, n):
-            i, j = people[a], people[b]
-            if (positions[i, 0] - positions[j, 0]) ** 2 \
-                    + (positions[i, 1] - positions[j, 1]) ** 2 < limit2:
-                if seen == pick:
-                    slots[0], slots[1] = i, j
-                seen += 1
+    _close_pairs(positions, people, n, limit2,
+                 min(int(uniforms[u_at + 1] * pairs), pairs - 1), slots)
     i, j = slots[0], slots[1]
     for d in range(2):
         mid = 0.5 * (positions[i, d] + positions[j, d])
