@@ -357,20 +357,19 @@ def test_candidate_bound_on_the_occupancy_peak():
     times the sum of the points' depth^2 (what lets ``_candidate`` skip the map), and
     the bound is reached by a single point (negative control: 0.99 of it is not an
     upper bound)."""
-    from bayestrack.inference.map_engine import _OCCUPANCY_PEAK_WEIGHT
-    from bayestrack.models.occupancy import occupancy_map
+    from bayestrack.models.occupancy import evidence_bound, occupancy_map
 
     scene, model, obs = sim_scene(3, 4, 1)
     o = obs[0]
     mask = o.foreground & (o.weight > 0)
     occ = occupancy_map(model.pack, o.raw, mask, model.area)
-    assert 0 < occ.evidence.max() <= _OCCUPANCY_PEAK_WEIGHT * np.sum(o.raw[mask] ** 2)
+    assert 0 < occ.evidence.max() <= evidence_bound(o.raw, mask)
     for i in np.flatnonzero(mask)[::97]:  # a point in the area's height band
         one = np.zeros_like(mask)
         one[i] = True
         single = occupancy_map(model.pack, o.raw, one, model.area).evidence.max()
         if single > 0:
             break
-    bound = _OCCUPANCY_PEAK_WEIGHT * np.sum(o.raw[one] ** 2)
+    bound = evidence_bound(o.raw, one)
     assert single == pytest.approx(bound, rel=1e-12)
     assert single > 0.99 * bound

@@ -20,14 +20,12 @@ gate, new ids for the unmatched).
 """
 from __future__ import annotations
 
-import inspect
 import math
 from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 from numba import njit
-from scipy import ndimage
 
 from bayestrack.geometry import Rig
 from bayestrack.inference.base import (FrameEstimate, Linker, SequenceResult,
@@ -37,7 +35,7 @@ from bayestrack.methods import Method, register
 from bayestrack.models.jacobian import (camera_normal_equations, pixel_normal_equations,
                                         prior_normal_equations, slot_normal_equations)
 from bayestrack.models.observation import Observation
-from bayestrack.models.occupancy import occupancy_map
+from bayestrack.models.occupancy import evidence_bound, occupancy_map
 from bayestrack.models.priors import person_prior_energy
 from bayestrack.models.tempering import (SEEN_EXPONENT, SHAPE_BIAS_PIXELS, VIEW_FOCAL,
                                          VIEW_PIXELS, border_outline_fractions,
@@ -1007,10 +1005,8 @@ class MapEngine:
         for mask in masks:
             if not mask.any():
                 continue
-            # the evidence is the points' depth^2 smoothed by a Gaussian, so no cell
-            # holds more than the kernel's peak weight times their sum: below the floor
-            # there is no peak to find, and the map need not be made
-            if _OCCUPANCY_PEAK_WEIGHT * float(np.sum(obs.raw[mask] ** 2)) < floor:
+            # below the floor there is no peak to find, and the map need not be made
+            if evidence_bound(obs.raw, mask) < floor:
                 continue
             occ = occupancy_map(self.model.pack, obs.raw, mask, self.model.area)
             for p in occ.peaks(self.config.min_separation, min_evidence=floor):
@@ -1342,19 +1338,6 @@ class MapEngine:
         """:meth:`track` collected into a :class:`SequenceResult`."""
         ests = list(self.track(frames, people))
         return SequenceResult(ests, cost=float(sum(e.cost for e in ests)))
-
-
-def _peak_weight() -> float:
-    """The largest weight of the Gaussian :func:`occupancy_map` smooths with at its
-    defaults: the share of a cell's count its own cell keeps."""
-    p = inspect.signature(occupancy_map).parameters
-    sigma = p["smoothing"].default / p["cell"].default
-    reach = int(np.ceil(4 * sigma)) + 1  # beyond the filter's truncation
-    return float(ndimage.gaussian_filter(np.pad([[1.0]], reach), sigma,
-                                         mode="constant")[reach, reach])
-
-
-_OCCUPANCY_PEAK_WEIGHT = _peak_weight()
 
 
 def _box(X, model) -> float:

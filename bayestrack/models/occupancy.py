@@ -8,6 +8,7 @@ particle filter.  It never looks at ground truth.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -18,8 +19,8 @@ from scipy import ndimage
 from bayestrack.geometry import Area
 from bayestrack.render.pack import CameraPack
 
-__all__ = ["OccupancyMap", "occupancy_map", "point_heights", "free_above", "CLEARANCES",
-           "HeightMap", "height_map"]
+__all__ = ["OccupancyMap", "occupancy_map", "evidence_bound", "point_heights", "free_above",
+           "CLEARANCES", "HeightMap", "height_map", "CELL", "SMOOTHING"]
 
 
 @dataclass
@@ -112,8 +113,49 @@ class OccupancyMap:
         return np.array(chosen).reshape(-1, 2)
 
 
+#: :func:`occupancy_map`'s default cell side and smoothing, metres
+CELL, SMOOTHING = 0.1, 0.15
+
+
+def _smoothed(counts: np.ndarray, cell: float, smoothing: float) -> np.ndarray:
+    """The occupancy's Gaussian smoothing of per-cell counts."""
+    return ndimage.gaussian_filter(counts, smoothing / cell, mode="constant")
+
+
+@functools.lru_cache(maxsize=None)
+def _peak_weight(cell: float, smoothing: float) -> float:
+    """The largest weight of :func:`_smoothed`: the share of a cell's count its own
+    cell keeps."""
+    reach = int(np.ceil(4 * smoothing / cell)) + 1  # beyond the filter's truncation
+    return float(_smoothed(np.pad([[1.0]], reach), cell, smoothing)[reach, reach])
+
+
+def evidence_bound(raw: np.ndarray, foreground: np.ndarray, cell: float = CELL,
+                   smoothing: float = SMOOTHING) -> float:
+    """A bound no cell of :func:`occupancy_map`'s evidence of ``foreground`` exceeds
+    (with the same ``cell`` and ``smoothing``): the smoothing's peak weight times the
+    points' summed depth^2, reached by a single point.  Below a floor, no map need be
+    made to know that it has no peak above it.
+
+    Parameters
+    ----------
+    raw : numpy.ndarray
+        Flat measured depth.
+    foreground : numpy.ndarray of bool
+        Flat foreground mask.
+    cell, smoothing : float, optional
+        As :func:`occupancy_map` takes them.
+
+    Returns
+    -------
+    float
+        The bound.
+    """
+    return _peak_weight(float(cell), float(smoothing)) * float(np.sum(raw[foreground] ** 2))
+
+
 def occupancy_map(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, area: Area,
-                  cell: float = 0.1, smoothing: float = 0.15, min_height: float = 0.2,
+                  cell: float = CELL, smoothing: float = SMOOTHING, min_height: float = 0.2,
                   max_height: float = 2.3, uniform_weight: float = 0.1,
                   surface_offset: float = 0.0) -> OccupancyMap:
     """Occupancy of the foreground pixels ``foreground`` (flat, with flat depth
@@ -174,7 +216,7 @@ def occupancy_map(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, are
         iy = np.floor((pts[:, 1] - area.ymin) / cell).astype(int)
         ok = (ix >= 0) & (iy >= 0) & (ix < nx) & (iy < ny)
         np.add.at(counts, (iy[ok], ix[ok]), z[ok] ** 2)
-    evidence = ndimage.gaussian_filter(counts, smoothing / cell, mode="constant")
+    evidence = _smoothed(counts, cell, smoothing)
     total = evidence.sum()
     uniform = np.full((ny, nx), 1.0 / (nx * ny))
     if total > 0:
