@@ -511,7 +511,12 @@ def view_covariance(view_hessians, prior_hessians, pixels, seen,
     Hv = np.asarray(view_hessians, float)
     P = np.asarray(prior_hessians, float)
     w = view_weights(pixels, seen, effective_pixels, tempering, exponent)
-    info = np.einsum("nc,cnij->nij", w, Hv) + P
+    return _damped_inverse(np.einsum("nc,cnij->nij", w, Hv) + P, damping)
+
+
+def _damped_inverse(info: np.ndarray, damping: float) -> np.ndarray:
+    """The symmetric inverse of each (n, d, d) information matrix, damped relative to
+    its mean diagonal (as :func:`~bayestrack.inference.dogleg.solve_normal` damps)."""
     d = info.shape[-1]
     diag = np.abs(np.einsum("nii->n", info)) / max(d, 1)
     lam = damping * np.maximum(diag, 1e-12) + 1e-12
@@ -569,11 +574,7 @@ def view_reshaping(view_hessians, prior_hessians, pixels, seen,
     P = np.asarray(prior_hessians, float)
     pixels = np.asarray(pixels, float)
     Cv = view_covariance(Hv, P, pixels, seen, effective_pixels, tempering, exponent, damping)
-    info = Hv.sum(axis=0) + P
-    d = info.shape[-1]
-    diag = np.abs(np.einsum("nii->n", info)) / max(d, 1)
-    lam = damping * np.maximum(diag, 1e-12) + 1e-12
-    C1 = shape_bias_covariance(np.linalg.inv(info + lam[:, None, None] * np.eye(d)),
+    C1 = shape_bias_covariance(_damped_inverse(Hv.sum(axis=0) + P, damping),
                                pixels.sum(axis=1), single_pixels, tempering)
-    k = d if coordinates is None else coordinates
+    k = Cv.shape[-1] if coordinates is None else coordinates
     return _sqrt_psd(Cv[:, :k, :k]) @ np.linalg.inv(_sqrt_psd(C1[:, :k, :k]))
