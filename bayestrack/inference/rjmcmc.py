@@ -38,9 +38,8 @@ from numba import njit
 
 from bayestrack.inference import diagnostics, rjmcmc_kernels
 from bayestrack.inference.base import FrameEstimate, Linker, Posterior, report_statures
-from bayestrack.inference.moves.base import _NO_HEIGHTS
 from bayestrack.inference.moves import (BirthDeath, ChainState, DiscSplit, GaussianStep,
-                                        HeightProposal, HeightWalk, Move, MoveContext,
+                                        HeightProposal, HeightWalk, Move, MoveContext, Proposal,
                                         RandomWalk, Relocate, SplitMerge)
 from bayestrack.methods import Method, register
 from bayestrack.models import ObservationModel, PersonShape, SceneModel, ScenePrior
@@ -909,8 +908,7 @@ class _KernelLoop:
                       b.cursor)
         self._out = (self.tried, self.taken, self.state_f, self.state_i, self.best,
                      np.empty((r.capacity, d)))
-        self._none = (np.zeros(0, dtype=np.int64), np.zeros((0, 2)),
-                      np.zeros(0, dtype=np.bool_), _NO_HEIGHTS, 0.0)
+        self._none = (*Proposal("none").arrays(), 0.0)
         self._proposal = self._none
         self._r = r
 
@@ -926,14 +924,7 @@ class _KernelLoop:
     def set_pending(self, p) -> None:
         """The proposal ``p`` (a :class:`~bayestrack.inference.moves.Proposal`) for the
         next :meth:`steps` to test, in the arrays the kernel takes."""
-        slots = np.asarray(p.slots, dtype=np.int64).reshape(-1)
-        new_active = np.asarray(p.new_active, dtype=np.bool_).reshape(-1)
-        if len(new_active) != len(slots):
-            new_active = np.ascontiguousarray(np.broadcast_to(new_active, slots.shape))
-        new_h = _NO_HEIGHTS if p.new_h is None else \
-            np.ascontiguousarray(p.new_h, dtype=np.float64).reshape(-1)
-        self._proposal = (slots, np.ascontiguousarray(p.new_xy, dtype=np.float64).reshape(-1, 2),
-                          new_active, new_h, float(p.log_ratio))
+        self._proposal = (*p.arrays(), float(p.log_ratio))
         self.pending = p.kind
 
     def after_python_move(self, log_prior: float, cost: float, accepted: bool) -> None:

@@ -127,6 +127,19 @@ class Proposal:
     log_ratio: float = -np.inf
     new_h: np.ndarray | None = None
 
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(slots, new_xy, new_active, new_h)`` as the kernels take them: int64,
+        float64 (k, 2), bool (k,) (one value broadcast to every slot) and float64 (k,),
+        empty when the slots keep their heights; contiguous."""
+        slots = np.ascontiguousarray(self.slots, dtype=np.int64).reshape(-1)
+        new_active = np.asarray(self.new_active, dtype=np.bool_).reshape(-1)
+        if len(new_active) != len(slots):
+            new_active = np.broadcast_to(new_active, slots.shape)
+        new_h = _NO_HEIGHTS if self.new_h is None else \
+            np.ascontiguousarray(self.new_h, dtype=np.float64).reshape(-1)
+        return (slots, np.ascontiguousarray(self.new_xy, dtype=np.float64).reshape(-1, 2),
+                np.ascontiguousarray(new_active), new_h)
+
     @classmethod
     def impossible(cls, kind: str) -> "Proposal":
         return cls(kind)
@@ -240,13 +253,7 @@ class Move(ABC):
         if not p.log_ratio > -np.inf:
             return p.kind, False
         r = ctx.renderer
-        slots = np.asarray(p.slots, dtype=np.int64).reshape(-1)
-        new_xy = np.asarray(p.new_xy, dtype=np.float64).reshape(-1, 2)
-        new_active = np.asarray(p.new_active, dtype=np.bool_).reshape(-1)
-        if len(new_active) != len(slots):
-            new_active = np.ascontiguousarray(np.broadcast_to(new_active, slots.shape))
-        new_h = _NO_HEIGHTS if p.new_h is None else \
-            np.asarray(p.new_h, dtype=np.float64).reshape(-1)
+        slots, new_xy, new_active, new_h = p.arrays()
         after = np.empty((r.capacity, 2 if ctx.heights is None else 3))
         n = _changed_state(r.positions, r.shapes, r.active, slots, new_xy, new_h, new_active,
                            after)
