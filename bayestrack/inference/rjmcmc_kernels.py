@@ -28,12 +28,12 @@ import math
 import numpy as np
 from numba import njit
 
-from bayestrack.inference.moves.base import _changed_state
+from bayestrack.inference.moves.base import changed_state
 from bayestrack.inference.moves.height import HeightWalk
 from bayestrack.inference.moves.random_walk import GaussianStep, RandomWalk
 from bayestrack.inference.moves.split_merge import DiscSplit, SplitMerge
 from bayestrack.models.priors import scene_prior_energy
-from bayestrack.models.shape import HEAD_SCALING, PersonShape, _shape_rows
+from bayestrack.models.shape import HEAD_SCALING, PersonShape, shape_rows
 from bayestrack.render import kernels
 
 __all__ = ["PYTHON", "WALK", "HEIGHT", "SPLIT", "RandomBlock", "chain_steps", "move_code",
@@ -116,7 +116,7 @@ def move_code(move, heights: bool) -> tuple[int, tuple[float, ...]]:
 
 
 def shape_params(shape: PersonShape) -> np.ndarray:
-    """The body family's numbers :func:`_shape_rows` takes, as one array.
+    """The body family's numbers :func:`shape_rows` takes, as one array.
 
     Parameters
     ----------
@@ -149,7 +149,7 @@ def _shapes_of(shapes, slots, new_h, sp, out):
     k = slots.shape[0]
     rows = out[:k]
     if new_h.shape[0] > 0:
-        _shape_rows(new_h, sp[0], sp[1], sp[2], sp[3], sp[4], sp[5] != 0.0, sp[6], rows)
+        shape_rows(new_h, sp[0], sp[1], sp[2], sp[3], sp[4], sp[5] != 0.0, sp[6], rows)
     else:
         for j in range(k):
             for q in range(3):
@@ -166,7 +166,7 @@ def _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
     """:meth:`Move.propose` after ``get_proposal``: the changed state's prior, the
     uniform ``u``'s early-rejection limit, the incremental price and, if accepted, the
     commit; ``state_f`` [cost, log prior] updated.  Returns whether it was accepted."""
-    n = _changed_state(positions, shapes, active, slots, new_xy, new_h, new_active, after)
+    n = changed_state(positions, shapes, active, slots, new_xy, new_h, new_active, after)
     if n < 0:  # a non-finite position or height: rejected, never rendered
         return False
     lp = _log_prior(after, n, per_count, params, height_params)

@@ -135,14 +135,16 @@ def shapes_for_heights(base: PersonShape, heights) -> np.ndarray:
     """
     h = np.ascontiguousarray(heights, dtype=np.float64).reshape(-1)
     out = np.empty((len(h), 3))
-    _shape_rows(h, base.body_radius, base.body_height, base.head_radius, base.height,
-                base.girth_scaling, base.girth_shorter_only, HEAD_SCALING, out)
+    shape_rows(h, base.body_radius, base.body_height, base.head_radius, base.height,
+               base.girth_scaling, base.girth_shorter_only, HEAD_SCALING, out)
     return out
 
 
 @njit(cache=True, nogil=True)
-def _shape_rows(h, body_radius, body_height, head_radius, height, girth, shorter_only,
-                head_scaling, out):
+def shape_rows(h, body_radius, body_height, head_radius, height, girth, shorter_only,
+               head_scaling, out):
+    """Into ``out`` (k, 3), the shape rows of heights ``h`` (k,) of the body family
+    given by its numbers (:func:`shapes_for_heights`, for kernels)."""
     # jitted: samplers ask for one or two rows per proposal, where even plain Python
     # floats cost ~10 us a call
     for k in range(h.shape[0]):

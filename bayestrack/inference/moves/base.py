@@ -178,7 +178,7 @@ _NO_HEIGHTS = np.zeros(0)
 
 
 @njit(cache=True, nogil=True)
-def _changed_state(positions, shapes, active, slots, new_xy, new_h, new_active, out):
+def changed_state(positions, shapes, active, slots, new_xy, new_h, new_active, out):
     """Into ``out`` (capacity, 2), or (capacity, 3) with heights, the rows of the
     configuration after the change of ``slots`` (see :class:`Proposal`; ``new_h``
     empty: they keep their heights), in slot order; returns their number, or -1 if a
@@ -255,8 +255,8 @@ class Move(ABC):
         r = ctx.renderer
         slots, new_xy, new_active, new_h = p.arrays()
         after = np.empty((r.capacity, 2 if ctx.heights is None else 3))
-        n = _changed_state(r.positions, r.shapes, r.active, slots, new_xy, new_h, new_active,
-                           after)
+        n = changed_state(r.positions, r.shapes, r.active, slots, new_xy, new_h, new_active,
+                          after)
         # A non-finite position (a degenerate split, an overflowing step) is rejected
         # here rather than rendered: it would poison the z-buffer and the cost.
         if n < 0:
