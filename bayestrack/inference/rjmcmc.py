@@ -47,7 +47,6 @@ from bayestrack.models.observation import Observation
 from bayestrack.models.shape import GIRTH_SCALING
 from bayestrack.models.spec import COUNTING_MODEL
 from bayestrack.inference.samples import align_samples, aligned_covariances
-from bayestrack.models.priors import scene_prior_energy
 from bayestrack.random import as_generator, frame_generator, spawn
 from bayestrack.render.kernels import compute_bboxes, silhouette_pixels
 from bayestrack.render.pack import CameraPack
@@ -125,7 +124,7 @@ class FastLogPrior:
 
     def kernel_args(self) -> tuple:
         """The per-count terms and the energy kernel's parameters: this density for
-        jitted code (``rjmcmc_kernels._log_prior``)."""
+        jitted code (:func:`~bayestrack.inference.rjmcmc_kernels.fast_log_prior`)."""
         return (self._per_count, *self._params)
 
     def __call__(self, X) -> float:
@@ -133,10 +132,7 @@ class FastLogPrior:
         heights = X.ndim == 2 and X.shape[1] == 3
         if not heights:
             X = X.reshape(-1, 2)
-        n = len(X)
-        if n >= len(self._per_count) or not self._per_count[n] > -np.inf:
-            return -np.inf
-        return float(self._per_count[n] - scene_prior_energy(X, *self._params))
+        return float(rjmcmc_kernels.fast_log_prior(X, len(X), self._per_count, *self._params))
 
 
 @njit(cache=True, nogil=True)

@@ -134,8 +134,10 @@ def shape_params(shape: PersonShape) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def _log_prior(after, n, per_count, params, height_params):
-    """:class:`~bayestrack.inference.rjmcmc.FastLogPrior` of ``after[:n]``."""
+def fast_log_prior(after, n, per_count, params, height_params):
+    """:class:`~bayestrack.inference.rjmcmc.FastLogPrior` of ``after[:n]`` (which calls
+    this): its per-count term less the scene prior's energy, ``-inf`` past the count's
+    support."""
     if n >= per_count.shape[0] or not per_count[n] > -np.inf:
         return -np.inf
     return per_count[n] - scene_prior_energy(after[:n], params, height_params)
@@ -169,7 +171,7 @@ def _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
     n = changed_state(positions, shapes, active, slots, new_xy, new_h, new_active, after)
     if n < 0:  # a non-finite position or height: rejected, never rendered
         return False
-    lp = _log_prior(after, n, per_count, params, height_params)
+    lp = fast_log_prior(after, n, per_count, params, height_params)
     if not lp > -np.inf:
         return False
     log_u = math.log(u) if u > 0.0 else -np.inf
