@@ -37,7 +37,7 @@ from bayestrack.models.shape import HEAD_SCALING, PersonShape, shape_rows
 from bayestrack.render import kernels
 
 __all__ = ["PYTHON", "WALK", "HEIGHT", "SPLIT", "RandomBlock", "chain_steps", "move_code",
-           "shape_params"]
+           "shape_params", "fast_log_prior"]
 
 #: move codes of :func:`chain_steps`: drawn by Python, a position step, a height step,
 #: a split or merge by a disc
@@ -137,7 +137,24 @@ def shape_params(shape: PersonShape) -> np.ndarray:
 def fast_log_prior(after, n, per_count, params, height_params):
     """:class:`~bayestrack.inference.rjmcmc.FastLogPrior` of ``after[:n]`` (which calls
     this): its per-count term less the scene prior's energy, ``-inf`` past the count's
-    support."""
+    support.
+
+    Parameters
+    ----------
+    after : numpy.ndarray
+        (>= n, 2) positions or (>= n, 3) states with heights.
+    n : int
+        The people of ``after`` priced.
+    per_count : numpy.ndarray
+        Log count prior less the positions' normaliser, per count.
+    params, height_params : numpy.ndarray
+        :func:`~bayestrack.models.priors.scene_prior_energy`'s parameters.
+
+    Returns
+    -------
+    float
+        The log prior.
+    """
     if n >= per_count.shape[0] or not per_count[n] > -np.inf:
         return -np.inf
     return per_count[n] - scene_prior_energy(after[:n], params, height_params)
