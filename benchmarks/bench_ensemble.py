@@ -8,8 +8,10 @@ keys shown:
 
 - **default**: the method's defaults (map's model, the blocked sampler tempered by
   map's shape-bias factor, likelihood and prior);
-- **level 0** (``engine.level=0``): sampled at full resolution instead of the
-  automatic pyramid level;
+- **level 1**, **level 0** (``engine.level=1``, ``0``): sampled at half or full
+  resolution instead of the automatic pyramid level;
+- **max_width 100** (``engine.max_width=100``): the automatic level of cameras at most
+  100 pixels wide, the default before (level 2 for 376 x 240 cameras, 1 for 188 x 120);
 - **n_eff_0.1** (``engine.effective_pixels=0.1``): the shape-bias tempering with an
   ``n_eff`` calibrated on the ensemble's own coverage instead of map's 0.03;
 - **untempered** (``engine.effective_pixels=None``): the coverage's negative control
@@ -54,7 +56,8 @@ from bayestrack.methods import get_method
 from bayestrack.sim import SimulationConfig, simulate
 
 #: each run's ``--set`` keys on top of the ensemble method's defaults
-RUNS = {"default": {}, "level 0": {"engine.level": 0},
+RUNS = {"default": {}, "level 1": {"engine.level": 1}, "level 0": {"engine.level": 0},
+        "max_width 100": {"engine.max_width": 100},
         "n_eff_0.1": {"engine.effective_pixels": 0.1},
         "untempered": {"engine.effective_pixels": None},
         "joint": {"engine.scheme": "joint"},

@@ -325,7 +325,7 @@ def test_person_tempering_divides_the_reachable_pixels():
         assert np.all(out.weight[r.ids >= 0] < obs.weight[r.ids >= 0])
 
 
-@pytest.mark.slow  # six realistic frames, each sampled three times: ~40 s
+@pytest.mark.slow  # six realistic frames, each sampled four times: ~60 s
 def test_blocked_ellipses_cover_realistic_errors(tmp_path):
     """Issues 21 and 13: on realistic simulations (5 people, 3 cameras, map's model)
     the ensemble's 90 % ellipses hold about 90 % of the true positions and its 50 %
@@ -337,11 +337,12 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
     covariance, not on a sampled posterior) the sampled ellipses are too wide (mean
     NEES well under 1); untempered they cover almost nobody.  The tempered
     posterior's mode is map's (prior and likelihood tempered alike), so its means are
-    a fraction of an sd from map's estimate (median; at most 1.6 sd here).  Measured
-    (one frame per seed, map's count; the module's notes), 50 % / 90 %: mapped
-    0.50-0.60 / 0.88-0.93 at 188 x 120 (seeds 0-59), 0.50-0.57 / 0.82-0.88 at
-    376 x 240 (seeds 0-53); as sampled 0.72-0.87 at 50 %.
-    Here (seeds 10-15, 30 people): mapped 0.53 / 0.90, as sampled 0.80 / 0.90."""
+    a fraction of an sd from map's estimate (median; at most 1.6 sd here), the
+    heights' too at the default level (the control: a coarser level's are not).
+    Measured (one frame per seed, map's count; the module's notes), 50 % / 90 %:
+    mapped 0.62-0.64 / 0.92-0.93 at 188 x 120 (seeds 0-53), 0.58-0.63 / 0.87-0.90 at
+    376 x 240 (seeds 0-53); as sampled 0.77-0.86 at 50 %.
+    Here (seeds 10-15, 30 people): mapped 0.63 / 0.90, as sampled 0.87 / 0.90."""
     from scipy.optimize import linear_sum_assignment
 
     from bayestrack.eval import ellipse_coverage
@@ -352,12 +353,13 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
     from bayestrack.models.tempering import SHAPE_BIAS_PIXELS
 
     runs = {"tempered": EnsembleTrackConfig(),
+            "coarser": EnsembleTrackConfig(max_width=100),
             "laplace n_eff": EnsembleTrackConfig(effective_pixels=SHAPE_BIAS_PIXELS),
             "untempered": EnsembleTrackConfig(sampler=EnsembleConfig(min_ess=None,
                                                                      n_steps=150),
                                               effective_pixels=None)}
     pooled = {name: ([], []) for name in [*runs, "as sampled"]}
-    offsets = []
+    offsets = {"tempered": [], "coarser": []}
     for seed in range(10, 16):
         simulate(tmp_path / f"rec{seed}", SimulationConfig(people=5, frames=1, size=(188, 120),
                                                            rgb=False), rng=seed)
@@ -372,21 +374,26 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
                                                         axis=2))
             pooled[name][0].append(truth[i] - est.positions[j])
             pooled[name][1].append(est.covariances[j])
+            if name in offsets:
+                offsets[name].append(np.abs(res.mean - res.reference)
+                                     / np.sqrt(np.einsum("nii->ni", res.cov)))
             if name == "tempered":
                 assert est.posterior.diagnostics["views"]
-                offsets.append(np.abs(res.mean - res.reference)
-                               / np.sqrt(np.einsum("nii->ni", res.cov)))
                 # the mapped draws keep the sampled means and are what is reported
                 drawn = np.asarray(est.posterior.samples)
                 assert np.allclose(drawn.mean(axis=0)[:, :2], est.positions)
                 assert np.allclose(np.cov(drawn[:, 0, :2].T), est.covariances[0])
                 pooled["as sampled"][0].append(truth[i] - est.positions[j])
                 pooled["as sampled"][1].append(res.cov[j][:, :2, :2])
-    # the mode is map's: the means a fraction of an sd from its estimate (the
-    # fitted heights' a little more, below map's: the guide's ensemble page)
-    off = np.concatenate(offsets)
-    assert np.all(np.median(off, axis=0) < [0.5, 0.5, 1.0]), off
+    # the mode is map's: the means a fraction of an sd from its estimate; sampled on
+    # a coarser level (the default before), whose blur lowers the head's top, the
+    # fitted heights' means fall below map's (median 0.41-0.69 sd on five seed sets,
+    # 0.16-0.30 at the default level: the guide's ensemble page)
+    off = np.concatenate(offsets["tempered"])
+    assert np.all(np.median(off, axis=0) < [0.35, 0.35, 0.35]), off
     assert np.all(off.max(axis=0) < [2.5, 2.5, 3.0]), off
+    assert np.median(np.concatenate(offsets["coarser"])[:, 2]) > 0.35
+    del pooled["coarser"]
     cov, wide, neg, sampled = (ellipse_coverage(np.concatenate(e), np.concatenate(c))
                                for e, c in pooled.values())
     assert cov["num_calibration_pairs"] == 30

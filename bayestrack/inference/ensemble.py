@@ -798,8 +798,12 @@ class EnsembleTrackConfig:
     :func:`~bayestrack.models.scene.auto_level`).  The level's observation is the
     masked ``pyrDown`` reduction of :class:`~bayestrack.inference.map_engine.ScenePyramid`,
     whose weights count a coarse pixel as the four it stands for, so the level's
-    posterior has the full image's curvature at a 16th of the pixels (level 2); its
-    blur is below the posterior's spread once the likelihood is tempered.
+    posterior has the full image's curvature at a quarter of the pixels (level 1).
+    Its blur still moves the posterior: cameras 376 pixels wide sampled at level 2
+    (94 wide, ``max_width`` 100 before) put the means 0.8 cm from map's estimate
+    (median; 60-63 % within 1 cm) and 2.4 cm from the truth (map's 2.1-2.2), at
+    level 1 0.5 cm (78-90 %) and 1.9-2.2 cm, for 1.0-1.3 times the time (the user
+    guide's ensemble page).
 
     ``tempering`` is the likelihood temperature of the position posterior per pixel
     of the sampling level (``None``: the model's :attr:`ObservationModel.tempering
@@ -857,7 +861,7 @@ class EnsembleTrackConfig:
     map: MapConfig = field(default_factory=MapConfig)
     link_gate: float = 0.75
     level: int | None = None
-    max_width: int = 100
+    max_width: int = 200
     tempering: float | None = None
     motion: ConstantVelocityModel = field(default_factory=ConstantVelocityModel)
     warm: bool = True

@@ -173,7 +173,7 @@ fitted for it: ``n_eff`` are map's (0.037 a view, 0.03 the single factor) and th
 sampler's stays 0.1.  Map's focal-length factor is left out: it corrects the Laplace
 curvature of a full-resolution image, which cancels in ``A`` (both covariances have
 it), while the sampled spread is that of the sampling level, which the automatic
-level keeps about 100 pixels wide at any resolution (kept in, the 376 x 240
+level keeps about as wide at any resolution (100 pixels then, 200 now) (kept in, the 376 x 240
 ellipses covered 0.72-0.73 / 0.97, seeds 6-41).  Measured (one frame a seed, 5
 people, 3 cameras, map's count; 50 % / 90 % coverage, mapped against as sampled):
 
@@ -192,6 +192,25 @@ people, 3 cameras, map's count; 50 % / 90 % coverage, mapped against as sampled)
 sampled ones.)  The 50 % ellipses come into their band, or to its edge (0.60 on
 seeds 42-59, where map's own cover 0.62); the 90 % ones stay in theirs but for one
 set at 376 x 240 (0.82, map's own 0.85).
+
+Sampled at a finer level.  The figures above sampled cameras at most 100 pixels wide
+(level 2 of 376 x 240, level 1 of 188 x 120).  That level's blur moved the means
+(0.8 cm from map's estimate, median, 2.2-2.4 cm from the truth against map's
+2.0-2.2); the automatic level is now of cameras at most 200 pixels wide (level 1 of
+376 x 240, full resolution at 188 x 120), with the same ``n_eff``:
+
+    size        seeds    people  mapped          as sampled    at 100 pixels
+    188 x 120   0-17     90      0.62 / 0.92     0.86 / 0.93   0.57 / 0.92
+                18-35    89      0.64 / 0.92     0.79 / 0.91   0.60 / 0.89
+                36-53    90      0.63 / 0.93
+    376 x 240   0-11     60      0.60 / 0.87     0.77 / 0.92   0.47 / 0.83
+                18-41    120     0.58 / 0.90     0.77 / 0.88   0.53 / 0.88
+                42-53    60      0.63 / 0.88     0.80 / 0.92   0.57 / 0.85
+
+(map's own: 0.60-0.67 / 0.88-0.96.)  The 90 % ellipses are in their band on every
+set, the 50 % ones at its edge or above (0.58-0.64), as map's own on these frames.
+An ``n_eff`` of 0.125 moved both down together (376 x 240 seeds 18-41: 0.51 / 0.82;
+188 x 120 seeds 0-17: 0.60 / 0.89), not into both bands.
 """
 from __future__ import annotations
 
