@@ -66,6 +66,30 @@ def test_observation_model_uses_per_camera_noise():
     assert not obs.foreground[a].any() and obs.foreground[b].all()
 
 
+def test_noise_at_reading_weighs_a_foreground_pixel_at_its_own_depth():
+    """``noise_at_reading``: a foreground pixel's sensor noise is taken at the depth it
+    reads (a person 1.5 m from the camera), not at the floor's behind it; background
+    pixels and the foreground test are unchanged.  Control: by default both take the
+    empty scene's depth."""
+    rig = make_rig(1, size=(40, 30), focal=30.0)
+    pack = CameraPack(rig)
+    empty = np.full(pack.n_pixels, 4.0)
+    depth = np.full(rig.cameras[0].shape, 4.0)
+    depth[:15] = 1.5  # the top half reads a person
+    sensors = (SensorNoise(0.0, 0.0166, 0.5),)
+    on = ObservationModel(sigma=0.05, sensor=sensors, noise_at_reading=True)
+    off = ObservationModel(sigma=0.05, sensor=sensors)
+    a, b = (om.prepare(pack, [depth], empty) for om in (on, off))
+    fg = np.zeros(pack.n_pixels, dtype=bool)
+    fg[:600] = True
+    np.testing.assert_array_equal(a.foreground, fg)
+    np.testing.assert_array_equal(b.foreground, fg)
+    np.testing.assert_allclose(a.weight[fg], 1 / (0.05 ** 2 + (0.0166 * 1.5 ** 2) ** 2))
+    np.testing.assert_allclose(b.weight[fg], 1 / (0.05 ** 2 + (0.0166 * 16) ** 2))
+    np.testing.assert_array_equal(a.weight[~fg], b.weight[~fg])
+    np.testing.assert_allclose(a.weight[~fg], 1 / (0.05 ** 2 + (0.0166 * 16) ** 2))
+
+
 def test_rig_noise_entry_fixes_the_curve(tmp_path):
     out = simulate(tmp_path / "rec", SimulationConfig(people=1, frames=12, cameras=2,
                                                       size=(94, 60), rgb=False), rng=0)

@@ -91,6 +91,35 @@ def test_oak_topview_no_second_person_beside_the_walker(shared_data):
     assert sum(len(wrong[0.3, s]) for s in (0, 1, 2)) >= 1, wrong
 
 
+@pytest.mark.slow  # three runs of 29 frames: ~25 s
+def test_oak_topview_noise_at_reading_keeps_the_bulge_one_person(shared_data):
+    """On frames 232-235 the walker's bulge (0.2 x 0.3 m, flat at 1.45 m) is larger
+    and the default model counts it as a second, shorter person beside the walker;
+    with each foreground pixel's noise at the depth it reads
+    (``observation.noise_at_reading``) it is one person there.  Measured with this
+    short budget from frame 222: seeds 0-2 all right on 232-250 with it (231 stays
+    two) and all wrong on 231-235 without it, the negative control (seed 0 here).
+    Not rjmcmc's default: see the comment above ``RJMCMC_MODEL``."""
+    rec = load_recording(shared_data / "oak-topview")
+    truth = rec.ground_truth_counts().set_index("frame")["n"]
+    frames = list(range(222, 251))
+    judged = [f for f in frames if f >= 232]
+    assert {truth[f] for f in judged} == {1}
+    cfg = RJMCMCConfig(n_chains=2, burn_in=800, warm_burn_in=300, n_draws=40, thin=8,
+                       walk_sd=0.03)
+    default = scene_model(rec)
+    assert not default.observation_model.noise_at_reading
+    wrong = {}
+    for at_reading, seeds in ((True, (0, 1)), (False, (0,))):
+        m = scene_model(rec, observation=replace(default.observation_model,
+                                                 noise_at_reading=at_reading))
+        for seed in seeds:
+            modes = {r.frame: r.mode for r in RJMCMC(m, cfg, rng=seed).run(frames)}
+            wrong[at_reading, seed] = [f for f in judged if modes[f] != 1]
+    assert wrong[True, 0] == wrong[True, 1] == [], wrong
+    assert {232, 233, 234, 235} & set(wrong[False, 0]), wrong
+
+
 def test_single_frame_recording_uses_the_static_structure(shared_data):
     """One frame, no background.png: the empty scene is the frame's static structure
     (walls, boards, the floor), 0 (the ground plane) elsewhere; the five people stay

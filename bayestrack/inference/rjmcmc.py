@@ -91,6 +91,24 @@ __all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "
 #: narrow one, and with k = 1.125 (adults 0.45 m) two still lead by 340 (frame 244)
 #: and 1850 nats (235).  The price: people closer than 0.4 m (one behind the other in a
 #: queue, a child held by the hand) count as one.
+#:
+#: What lets the bulge of 231-235 pass for a person is the likelihood's noise: a
+#: foreground pixel's stereo noise is taken at the floor's depth behind it (``b z^2``,
+#: z = 2.75 m: 0.125 m) and not at the person's surface it reads (z = 1.0-1.3 m:
+#: 0.02-0.03 m), so the short cylinder's top disc, 0.25-0.3 m below the flat bulge,
+#: fits it within 2 sd, and its head and disc both explain a bulge where a real
+#: person's head stands 0.2-0.3 m above the shoulders.  With the noise at the reading
+#: (``observation.noise_at_reading``) two people lead one by 1940, -30 (another pair), -115, -620 and
+#: -840 nats on 231-235 (4010, 3070, 1660, 540 and 420 without; each hypothesis refined
+#: from the chains' states, the pair on the 0.4 m core) and ``count --frames 200:300``
+#: is right on 82 of the 83 frames (78 without; seeds 0, 1 and 2 alike; 231 still
+#: two).  It is not the default: on the realistic crowds (seeds 1-6, 10-12 and 8-10
+#: people, 6 frames each, 3 chain seeds) the exact count falls from 206 to 197 of 216
+#: frames, each comparison 1-3 frames worse, and the frames lost are chains stuck in a
+#: worse mode, not a posterior that moved: at 12 people (seed 1, frame 5) two of four
+#: chains lack a 1.15 m child 0.46 m from an adult and sit 900-1000 nats below the
+#: other two, while the child's presence is worth +930 nats (+970 without).  Its
+#: birth beside the adult is what the sampler would have to find more often first.
 RJMCMC_MODEL = {**COUNTING_MODEL, "shape.girth_scaling": GIRTH_SCALING,
                 "shape.girth_shorter_only": True, "prior.hard_core": 0.4}
 

@@ -17,7 +17,9 @@ explain (reflections, a person's arms, mixed pixels at edges).
 
 Sensor noise: per camera ``sd(z) = a + b z^2`` (:class:`~bayestrack.models.noise_fit.SensorNoise`,
 fitted from the recording or fixed by rig.yaml, see :mod:`bayestrack.models.noise_fit`)
-adds to ``sigma`` in quadrature and widens the foreground margin by ``3 sd(z)``.
+adds to ``sigma`` in quadrature and widens the foreground margin by ``3 sd(z)``; the
+margin takes ``z`` of the empty scene, the likelihood's noise of a foreground pixel
+either that too or, with ``noise_at_reading``, the depth the pixel reads.
 """
 from __future__ import annotations
 
@@ -82,6 +84,17 @@ class ObservationModel:
     the robust loss scaling the weights tempers the Gaussian inlier part; the outlier
     floor ``kappa`` stays, so a pixel's cost is still capped.)
 
+    ``noise_at_reading``: the sensor noise of a foreground pixel (in the likelihood's
+    weight) at the depth it reads, the surface in front of the camera, instead of at
+    the empty scene's depth behind it.  A stereo reading's error grows with the depth
+    of what it measures, so the empty scene's depth overstates it on people: on
+    oak-topview (one camera 2.75 m above the floor, ``b = 0.0166``) a person's top at
+    1.0-1.3 m has sd 0.02-0.03 m, not the floor's 0.125 m (0.057 against 0.135 with
+    ``sigma``), and a model surface 0.25-0.3 m off a reading passed as 2 sd where it
+    is 5.  The foreground test keeps the empty scene's noise (it asks whether a
+    reading left the empty scene).  Off by default; what it does to rjmcmc's counts
+    is measured in the comment above :data:`~bayestrack.inference.rjmcmc.RJMCMC_MODEL`.
+
     ``stature_sd``: a person's height (stature) is observed as the top of the
     foreground over them (:meth:`SceneModel.statures
     <bayestrack.models.SceneModel.statures>`: the head's crown, seen by any camera),
@@ -112,6 +125,8 @@ class ObservationModel:
         Per-camera noise.
     estimate_noise : bool, optional
         Fit ``sensor`` from the recording when not given.
+    noise_at_reading : bool, optional
+        A foreground pixel's sensor noise at the depth it reads.
     tempering : float, optional
         The factor tau in (0, 1].
     stature_sd : float or None, optional
@@ -127,6 +142,7 @@ class ObservationModel:
     depth_range: float = 10.0
     sensor: tuple[SensorNoise | None, ...] | None = None
     estimate_noise: bool = True
+    noise_at_reading: bool = False
     tempering: float = 1.0
     stature_sd: float | None = 0.02
 
@@ -186,9 +202,11 @@ class ObservationModel:
         measured = np.isfinite(raw) & (raw > 0) & (raw < self.depth_range)
         a, b, margin = self.pixel_noise(pack)
         sd = a + b * empty ** 2
-        noise = np.sqrt(self.sigma ** 2 + sd ** 2)
         foreground = measured & (raw < empty - margin - 3 * sd)
         obs = np.where(foreground, raw, empty)
+        if self.noise_at_reading:
+            sd = a + b * obs ** 2
+        noise = np.sqrt(self.sigma ** 2 + sd ** 2)
         weight = np.where(measured, self.tempering / noise ** 2, 0.0)
         present = np.array([d is not None for d in depths])
         return Observation(obs=obs, empty=empty, weight=weight, foreground=foreground,
