@@ -107,8 +107,13 @@ __all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "
 #: frames, each comparison 1-3 frames worse, and the frames lost are chains stuck in a
 #: worse mode, not a posterior that moved: at 12 people (seed 1, frame 5) two of four
 #: chains lack a 1.15 m child 0.46 m from an adult and sit 900-1000 nats below the
-#: other two, while the child's presence is worth +930 nats (+970 without).  Its
-#: birth beside the adult is what the sampler would have to find more often first.
+#: other two, while the child's presence is worth +930 nats (+970 without).  Births
+#: there rarely take: the height proposal's data part is centred on the plan-view top,
+#: 1.40 m at the child (the adult's), while the child's cylinder gains only below 1.2
+#: m (+930 at 1.0).  A wider data part (``engine.height_proposal_sd`` 0.2 instead of
+#: 0.1) with the noise at the reading keeps oak's 82 of 83 (seeds 0-2) and brings the
+#: crowds to 203 of 216 (87 of the 90 crowd frames above, as the default today), but one of
+#: those frames lost a 1.0 m child in every chain, so neither is the default yet.
 RJMCMC_MODEL = {**COUNTING_MODEL, "shape.girth_scaling": GIRTH_SCALING,
                 "shape.girth_shorter_only": True, "prior.hard_core": 0.4}
 
