@@ -98,22 +98,23 @@ __all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "
 #: 0.02-0.03 m), so the short cylinder's top disc, 0.25-0.3 m below the flat bulge,
 #: fits it within 2 sd, and its head and disc both explain a bulge where a real
 #: person's head stands 0.2-0.3 m above the shoulders.  With the noise at the reading
-#: (``observation.noise_at_reading``) two people lead one by 1940, -30 (another pair), -115, -620 and
-#: -840 nats on 231-235 (4010, 3070, 1660, 540 and 420 without; each hypothesis refined
-#: from the chains' states, the pair on the 0.4 m core) and ``count --frames 200:300``
-#: is right on 82 of the 83 frames (78 without; seeds 0, 1 and 2 alike; 231 still
-#: two).  It is not the default: on the realistic crowds (seeds 1-6, 10-12 and 8-10
-#: people, 6 frames each, 3 chain seeds) the exact count falls from 206 to 197 of 216
-#: frames, each comparison 1-3 frames worse, and the frames lost are chains stuck in a
-#: worse mode, not a posterior that moved: at 12 people (seed 1, frame 5) two of four
-#: chains lack a 1.15 m child 0.46 m from an adult and sit 900-1000 nats below the
-#: other two, while the child's presence is worth +930 nats (+970 without).  Births
-#: there rarely take: the height proposal's data part is centred on the plan-view top,
-#: 1.40 m at the child (the adult's), while the child's cylinder gains only below 1.2
-#: m (+930 at 1.0).  A wider data part (``engine.height_proposal_sd`` 0.2 instead of
-#: 0.1) with the noise at the reading keeps oak's 82 of 83 (seeds 0-2) and brings the
-#: crowds to 203 of 216 (87 of the 90 crowd frames above, as the default today), but one of
-#: those frames lost a 1.0 m child in every chain, so neither is the default yet.
+#: (``observation.noise_at_reading``) two people lead one by 1940, -30 (another pair),
+#: -115, -620 and -840 nats on 231-235 (4010, 3070, 1660, 540 and 420 without; each
+#: hypothesis refined from the chains' states, the pair on the 0.4 m core) and
+#: ``count --frames 200:300`` is right on 82 of the 83 frames (78 without; seeds 0, 1
+#: and 2 alike; 231 still two).  It is not the default: on the realistic crowds (seeds
+#: 1-6, 10-12 and 8-10 people, 6 frames each, 3 chain seeds) the exact count falls from
+#: 206 to 197 of 216 frames, each comparison 1-3 frames worse, and the frames lost are
+#: chains stuck in a worse mode, not a posterior that moved: at 12 people (seed 1,
+#: frame 5) two of four chains lack a 1.15 m child 0.46 m from an adult and sit
+#: 900-1000 nats below the other two, while the child's presence is worth +930 nats
+#: (+970 without).  Births there rarely take: the height proposal's data part is centred
+#: on the plan-view top, 1.40 m at the child (the adult's), while the child's cylinder
+#: gains only below 1.2 m (+930 at 1.0).  A wider data part
+#: (``engine.height_proposal_sd`` 0.2 instead of 0.1) with the noise at the reading
+#: keeps oak's 82 of 83 (seeds 0-2) and brings the crowds to 203 of 216 (87 of the 90
+#: crowd frames above, as the default today), but one of those frames lost a 1.0 m
+#: child in every chain, so neither is the default.
 RJMCMC_MODEL = {**COUNTING_MODEL, "shape.girth_scaling": GIRTH_SCALING,
                 "shape.girth_shorter_only": True, "prior.hard_core": 0.4}
 
