@@ -324,3 +324,66 @@ def test_state_dependent_birth_matches_enumeration(toy, seed):
     if seed == 1:
         bad = shy_sampler(model, seed, DeathGivenEveryone()).run_frame(obs)
         assert z_scores(bad, probs, occ, occ_var).max() > 2 * Z_MAX
+
+
+class MapTopSampler(RJMCMC):
+    """:class:`FixedTopSampler`'s 1.3 m everywhere as a real height map, so that the
+    chain kernel draws the births, deaths and relocations (their proposals have
+    kernel forms)."""
+
+    def height_proposal(self, obs):
+        from bayestrack.inference.moves import HeightProposal
+        from bayestrack.models.occupancy import HeightMap
+
+        area = self.model.area
+        top = np.full((int(round((area.ymax - area.ymin) / 0.1)),
+                       int(round((area.xmax - area.xmin) / 0.1))), 1.3)
+        return HeightProposal(HeightMap(area, 0.1, top), self.model.prior.height, 0.05, 0.8)
+
+
+def run_kernel_births_blind(model, seed):
+    """No data, every move of the default kind in the chain kernel: births and deaths
+    (probability 0.3 of a birth, so that the log odds matter), relocations, walks,
+    splits and merges, height steps."""
+    from bayestrack.inference.moves import HeightWalk
+
+    moves = [(BirthDeath(0.3), 0.3), (RandomWalk(GaussianStep(0.3)), 0.2), (Relocate(), 0.1),
+             (SplitMerge(DiscSplit(0.4)), 0.2), (HeightWalk(0.1), 0.2)]
+    cfg = RJMCMCConfig(n_chains=4, burn_in=500, n_draws=1500, thin=4)
+    return MapTopSampler(model, cfg, rng=seed, moves=moves).run_frame(model.observe([None]))
+
+
+@pytest.mark.parametrize("seed", [8, 9])
+def test_kernel_births_give_the_prior(blind_model, seed, monkeypatch):
+    """The chain kernel's births, deaths and relocations (``rjmcmc_kernels.birth_draw``,
+    ``death_log_ratio``, ``relocate_draw``) keep the posterior: with no data, the count
+    is the Poisson prior and the heights the height prior, though the height proposal
+    is centred on 1.3 m.  Negative control: the kernel's births and deaths with the
+    log odds of the sub-moves left out (``move_code``'s settings) count too few
+    people (births at 0.3 proposed as if at 0.5)."""
+    from bayestrack.inference import rjmcmc_kernels
+
+    res = run_kernel_births_blind(blind_model, seed)
+    assert res.acceptance["birth"] > 0.05 and res.acceptance["relocate"] > 0.05
+    k = np.arange(0, 7)
+    exact = poisson.pmf(k, 2.5) / poisson.pmf(k, 2.5).sum()
+    n = res.traces["n"]
+    z = [abs((n == kk).mean() - p) / np.sqrt(p * (1 - p) / diagnostics.ess((n == kk) * 1.0))
+         for kk, p in zip(k, exact)]
+    assert max(z) < Z_MAX, (np.round(z, 2), n.mean(), exact @ k)
+    hp = blind_model.prior.height
+    ref = hp.sample(np.random.default_rng(0), 200000)
+    h = np.concatenate([x[:, 2] for x in res.samples if len(x)])
+    hm = np.array([x[:, 2].mean() if len(x) else ref.mean() for x in res.samples])
+    ess = diagnostics.ess(hm.reshape(n.shape))
+    assert abs(h.mean() - ref.mean()) / (ref.std() / np.sqrt(ess)) < Z_MAX, h.mean()
+
+    code = rjmcmc_kernels.move_code
+
+    def without_odds(move, heights, births=False):
+        c, settings = code(move, heights, births)
+        return (c, (settings[0], 0.0)) if c == rjmcmc_kernels.BIRTH_DEATH else (c, settings)
+
+    monkeypatch.setattr(rjmcmc_kernels, "move_code", without_odds)
+    bad = run_kernel_births_blind(blind_model, seed)
+    assert bad.traces["n"].mean() < exact @ k - 0.5, bad.traces["n"].mean()

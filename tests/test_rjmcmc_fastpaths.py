@@ -213,3 +213,194 @@ def test_kernel_split_merge_is_the_move_s(scene, heights):
         if heights:
             assert np.allclose(h, p.new_h, rtol=0, atol=1e-15)
     assert min(seen.values()) >= 30
+
+
+def test_unexplained_pass_is_the_all_pairs_one(scene):
+    """``birth_kernels.unexplained_cdf`` (each person marks the cells around it) sums
+    the same cells, to the bit, as testing every cell against every person: people
+    inside, at and beyond the grid's edges, far away and not finite."""
+    from bayestrack.inference.birth_kernels import unexplained_cdf
+
+    model, obs, truth = scene
+    q = RJMCMC(model, CONFIG, rng=0).birth(obs)
+    occ = q.fixed.occupancy
+    counts, x0, y0, cell = q._counts, occ.area.xmin, occ.area.ymin, occ.cell
+    ny, nx = counts.shape
+    cy, cx = np.meshgrid(y0 + (np.arange(ny) + 0.5) * cell, x0 + (np.arange(nx) + 0.5) * cell,
+                         indexing="ij")
+    rng = np.random.default_rng(11)
+    lo, hi = np.array([occ.area.xmin, occ.area.ymin]), np.array([occ.area.xmax, occ.area.ymax])
+    explained_any = 0
+    for trial in range(60):
+        n = int(rng.integers(0, 8))
+        people = rng.uniform(lo - 0.5, hi + 0.5, (n, 2))
+        if trial % 10 == 0:
+            people = np.vstack([people, [[1e12, 0.0], [np.nan, 1.0], [-np.inf, 2.0]]])
+        ref = counts.copy()
+        for px, py in people:
+            with np.errstate(invalid="ignore"):
+                ref[(cx - px) * (cx - px) + (cy - py) * (cy - py) < q.radius ** 2] = 0.0
+        want = np.cumsum(ref.ravel())
+        out = np.empty(counts.size)
+        total = unexplained_cdf(counts, x0, y0, cell, np.ascontiguousarray(people), q.radius, out)
+        assert np.array_equal(out, want) and total == want[-1]
+        explained_any += total < counts.sum()
+    assert explained_any >= 30  # the people explained something, often
+
+
+@pytest.mark.parametrize("heights", [False, True])
+def test_kernel_death_is_the_move_s(scene, heights):
+    """The chain kernel's death (``rjmcmc_kernels.death_log_ratio``: the reverse
+    birth's density given everyone else, and the height's) has the ratio of
+    ``BirthDeath.death_proposal`` for the same person of the same state, to the bit:
+    300 states of 1-7 people about the true ones and anywhere in and around the area.
+    Negative control: a death priced given everyone (the dying person explaining its
+    own foreground, the bias ``test_rjmcmc_exact``'s ``DeathGivenEveryone`` shows) is
+    told apart in most states."""
+    from bayestrack.inference.moves import BirthDeath, MoveContext
+    from bayestrack.inference.rjmcmc import _birth_forms
+    from bayestrack.inference.rjmcmc_kernels import BIRTH_DEATH, death_log_ratio, move_code
+
+    model, obs, truth = scene
+    s = RJMCMC(model, RJMCMCConfig(n_chains=1, heights=heights), rng=0)
+    q, hq = s.birth(obs), s.height_proposal(obs)
+    birth, height = _birth_forms(q, hq, s.heights)
+    move = BirthDeath(0.3)
+    code, settings = move_code(move, heights, True)
+    assert code == BIRTH_DEATH
+    r = model.renderer(obs, capacity=8, shared=False)
+    rng = np.random.default_rng(4)
+    area = model.area
+    lo, hi = np.array([area.xmin, area.ymin]), np.array([area.xmax, area.ymax])
+    others, cdf, unit = np.empty((8, 2)), np.empty(birth[0].size), np.empty(birth[0].size)
+    finite = told_apart = unexplained = 0
+    for trial in range(300):
+        near = truth[rng.permutation(len(truth))] + rng.normal(0, 0.1, truth.shape)
+        far = rng.uniform(lo - 0.4, hi + 0.4, (4, 2))
+        xy = np.vstack([near, far])[:int(rng.integers(1, 8))]
+        r.set_people(np.column_stack([xy, rng.uniform(1.0, 2.0, len(xy))]) if heights else xy)
+        u = rng.random()
+        ctx = MoveContext(r, s.log_prior, q, _Stream([u], []), hq)
+        p = move.death_proposal(ctx)
+        people = np.flatnonzero(r.active)
+        n = len(people)
+        k = people[min(int(u * n), n - 1)]
+        assert p.slots[0] == k
+        ratio = death_log_ratio(r.positions, r.shapes, r.active, people, n, k, settings[1],
+                                birth, height, others, cdf, unit)
+        assert ratio == p.log_ratio or (ratio == -np.inf and p.log_ratio == -np.inf), trial
+        if ratio > -np.inf:
+            finite += 1
+            g = q.given(r.positions[people[people != k]])
+            unexplained += g.weight > 0
+            wrong = q.given(r.positions[people]).log_density(r.positions[k:k + 1])[0]
+            if heights:
+                wrong += hq.log_density(r.height_of(k), r.positions[k:k + 1])[0]
+            told_apart += ratio != -(move.birth_log_ratio(n - 1, wrong))
+    assert finite >= 250 and unexplained >= 250
+    assert told_apart >= 0.5 * finite
+
+
+class _Replay:
+    """A stand-in generator replaying given uniforms and normals in the shapes asked
+    for (the birth proposal's ``random(8)``, the height's ``random((3, 1))``), and
+    ``integers(n)`` as the chain kernel picks (``floor(u n)``)."""
+
+    def __init__(self, u, z):
+        self.u, self.z = list(u), list(z)
+
+    def _take(self, pool, size):
+        if size is None:
+            return pool.pop(0)
+        k = int(np.prod(size))
+        out = np.array([pool.pop(0) for _ in range(k)])
+        return out.reshape(size)
+
+    def random(self, size=None):
+        return self._take(self.u, size)
+
+    def standard_normal(self, size=None):
+        return self._take(self.z, size)
+
+    def integers(self, n):
+        return min(int(self.u.pop(0) * n), n - 1)
+
+
+@pytest.mark.parametrize("heights", [False, True])
+def test_kernel_birth_and_relocation_are_the_moves(scene, heights):
+    """The chain kernel's births and relocations (``rjmcmc_kernels.birth_draw``,
+    ``relocate_draw``) propose what ``BirthDeath.birth_proposal`` and
+    ``Relocate.get_proposal`` propose from the same draws (the slot, the point, the
+    height) with the same ratio, to the bit: 300 states of 0-7 people about the true
+    ones and anywhere around, the draws steered through every part of the proposal
+    (the unexplained foreground, the box prior, the peaks, the occupancy).  Negative
+    control: a relocation priced given everyone (the mover explaining its own
+    foreground) is told apart in most states."""
+    from bayestrack.inference.moves import BirthDeath, MoveContext, Relocate
+    from bayestrack.inference.rjmcmc import _birth_forms
+    from bayestrack.inference.rjmcmc_kernels import (BIRTH_DEATH, RELOCATE, birth_draw,
+                                                     move_code, relocate_draw)
+
+    model, obs, truth = scene
+    s = RJMCMC(model, RJMCMCConfig(n_chains=1, heights=heights), rng=0)
+    q, hq = s.birth(obs), s.height_proposal(obs)
+    birth, height = _birth_forms(q, hq, s.heights)
+    bd, reloc = BirthDeath(0.3), Relocate()
+    code, settings = move_code(bd, heights, True)
+    assert code == BIRTH_DEATH and move_code(reloc, heights, True)[0] == RELOCATE
+    r = model.renderer(obs, capacity=8, shared=False)
+    rng = np.random.default_rng(8)
+    area = model.area
+    lo, hi = np.array([area.xmin, area.ymin]), np.array([area.xmax, area.ymax])
+    others, cdf, unit = np.empty((8, 2)), np.empty(birth[0].size), np.empty(birth[0].size)
+    slot, xy, h = np.zeros(1, dtype=np.int64), np.empty((1, 2)), np.empty(1)
+    parts = {"unexplained": 0, "prior": 0, "peak": 0, "occupancy": 0}
+    finite = told_apart = 0
+    for trial in range(300):
+        near = truth[rng.permutation(len(truth))] + rng.normal(0, 0.1, truth.shape)
+        far = rng.uniform(lo - 0.4, hi + 0.4, (4, 2))
+        xy0 = np.vstack([near, far])[:int(rng.integers(0, 8))]
+        r.set_people(np.column_stack([xy0, rng.uniform(1.0, 2.0, len(xy0))]) if heights
+                     else xy0)
+        u, z = rng.random(12), rng.standard_normal(4)
+        # steer the point's part: the unexplained foreground or one of the fixed three
+        part = trial % 4
+        u[5] = 0.2 if part == 0 else 0.9  # the relocation's u[4] (after its pick)
+        u[4] = 0.2 if part == 0 else 0.9  # the birth's
+        for at in (1, 0):  # the relocation's fixed part, then the birth's
+            u[at] = (0.02, 0.3, 0.8)[part - 1] if part else u[at]
+        people = np.flatnonzero(r.active)
+        n = len(people)
+        # a birth: the kernel reads u[0:11], z[0:4], as Python's draws in order
+        p = bd.birth_proposal(MoveContext(r, s.log_prior, q, _Replay(u[:11], z), hq))
+        ratio, used = birth_draw(r.positions, r.active, people, n, settings[1], birth, height,
+                                 u, 0, z, 0, others, cdf, unit, slot, xy, h)
+        assert used == (4 if heights else 2)
+        assert ratio == p.log_ratio and slot[0] == p.slots[0], trial
+        assert np.array_equal(xy, p.new_xy)
+        if heights:
+            assert np.array_equal(h, p.new_h)
+        g = q.given(r.positions[people])
+        parts["unexplained" if g.weight > 0 and u[4] < g.weight else
+              ("prior", "peak", "occupancy")[max(part - 1, 0)]] += 1
+        if n == 0:
+            continue
+        # a relocation: the pick u[0], then the draws as a birth's
+        p = reloc.get_proposal(MoveContext(r, s.log_prior, q, _Replay(u, z), hq))
+        k = people[min(int(u[0] * n), n - 1)]
+        assert p.slots[0] == k
+        ratio, used = relocate_draw(r.positions, r.shapes, people, n, k, birth, height, u, 1,
+                                    z, 0, others, cdf, unit, xy, h)
+        assert ratio == p.log_ratio or (np.isnan(ratio) and np.isnan(p.log_ratio)), trial
+        assert np.array_equal(xy, p.new_xy)
+        if heights:
+            assert np.array_equal(h, p.new_h)
+        if ratio > -np.inf:
+            finite += 1
+            wrong = q.given(r.positions[people]).log_density(np.vstack([r.positions[k], xy]))
+            if heights:
+                wrong = wrong + np.array([hq.log_density(r.height_of(k), r.positions[k:k + 1])[0],
+                                          hq.log_density(h, xy)[0]])
+            told_apart += ratio != wrong[0] - wrong[1]
+    assert min(parts.values()) >= 40, parts
+    assert finite >= 200 and told_apart >= 0.5 * finite

@@ -34,9 +34,10 @@ from dataclasses import dataclass, field, replace
 import numba
 import numpy as np
 
-from numba import njit
-
 from bayestrack.inference import diagnostics, rjmcmc_kernels
+from bayestrack.inference.birth_kernels import (cell_points, fixed_point, given_log_density,
+                                                given_point, mixture_log_density,
+                                                unexplained_cdf)
 from bayestrack.inference.base import FrameEstimate, Linker, Posterior, report_statures
 from bayestrack.inference.moves import (BirthDeath, ChainState, DiscSplit, GaussianStep,
                                         HeightProposal, HeightWalk, Move, MoveContext, Proposal,
@@ -135,56 +136,6 @@ class FastLogPrior:
         return float(rjmcmc_kernels.fast_log_prior(X, len(X), self._per_count, *self._params))
 
 
-@njit(cache=True, nogil=True)
-def _mixture_log_density(xy, log_cells, xmin, ymin, cell, peaks, log_peak, peak_sd, sides, a,
-                         log_z, log_prior_weight):
-    """:meth:`DataDrivenProposal.log_density` in one pass (called for every birth,
-    death and relocation, where numpy's per-call overhead was ~50 us): the log-sum of
-    the occupancy cell's density (``log_cells``, weight included), the Gaussian bumps
-    at ``peaks`` (``log_peak``: log of the weight of one bump) and the box prior."""
-    ny, nx = log_cells.shape
-    out = np.empty(xy.shape[0])
-    terms = np.empty(peaks.shape[0] + 2)
-    log_norm = -math.log(2.0 * math.pi * peak_sd * peak_sd)
-    for k in range(xy.shape[0]):
-        e = 0.0
-        for d in range(2):
-            o = max(sides[d, 0] - xy[k, d], 0.0) + max(xy[k, d] - sides[d, 1], 0.0)
-            e += o * o
-        terms[0] = log_prior_weight - a * e - log_z
-        ix = math.floor((xy[k, 0] - xmin) / cell)
-        iy = math.floor((xy[k, 1] - ymin) / cell)
-        terms[1] = -np.inf
-        if 0 <= ix < nx and 0 <= iy < ny:
-            terms[1] = log_cells[int(iy), int(ix)]
-        for q in range(peaks.shape[0]):
-            dx = xy[k, 0] - peaks[q, 0]
-            dy = xy[k, 1] - peaks[q, 1]
-            terms[2 + q] = log_peak + log_norm - 0.5 * (dx * dx + dy * dy) / (peak_sd * peak_sd)
-        hi = terms.max()
-        if hi == -np.inf:
-            out[k] = hi
-            continue
-        total = 0.0
-        for t in terms:
-            total += math.exp(t - hi)
-        out[k] = hi + math.log(total)
-    return out
-
-
-@njit(cache=True, nogil=True)
-def _cell_points(u, cdf, xmin, ymin, cell, nx):
-    """Points drawn from a grid density: per row of uniforms ``u`` (n, 3), the cell
-    whose CDF interval holds ``u[:, 0]``, then uniform within it."""
-    out = np.empty((u.shape[0], 2))
-    for k in range(u.shape[0]):
-        idx = min(np.searchsorted(cdf, u[k, 0], side="right"), cdf.shape[0] - 1)
-        iy, ix = divmod(idx, nx)
-        out[k, 0] = xmin + (ix + u[k, 1]) * cell
-        out[k, 1] = ymin + (iy + u[k, 2]) * cell
-    return out
-
-
 class DataDrivenProposal:
     """The birth proposal, a mixture of three parts:
 
@@ -254,7 +205,7 @@ class DataDrivenProposal:
 
     def _sample_occupancy(self, rng, n):
         occ = self.occupancy
-        return _cell_points(rng.random((n, 3)), self._cdf, occ.area.xmin, occ.area.ymin,
+        return cell_points(rng.random((n, 3)), self._cdf, occ.area.xmin, occ.area.ymin,
                             occ.cell, occ.shape[1])
 
     def _sample_prior(self, rng, n):
@@ -277,16 +228,11 @@ class DataDrivenProposal:
 
     def sample(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
         if n == 1:
-            # every birth and relocation: the same draws as below, without the masks
-            part = rng.random()
-            u = rng.random((1, 3))
-            if part < self.prior_weight:
-                return self._sample_prior(rng, 1)
-            if part < self.prior_weight + self.peak_weight:
-                return self._sample_peaks(rng, 1)
-            occ = self.occupancy
-            return _cell_points(u, self._cdf, occ.area.xmin, occ.area.ymin, occ.cell,
-                                occ.shape[1])
+            # every birth and relocation: the chain kernel's draw (the same mixture as
+            # below, from four uniforms and two normals)
+            out = np.empty((1, 2))
+            fixed_point(rng.random(4), rng.standard_normal(2), *self.point_args(), out[0])
+            return out
         part = rng.random(n)
         out = self._sample_occupancy(rng, n)
         prior = part < self.prior_weight
@@ -299,75 +245,27 @@ class DataDrivenProposal:
 
     def log_density(self, xy: np.ndarray) -> np.ndarray:
         xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
-        return _mixture_log_density(xy, *self.density_args())
+        return mixture_log_density(xy, *self.density_args())
+
+    def point_args(self) -> tuple:
+        """The arguments between the draws and ``out`` of
+        :func:`~bayestrack.inference.birth_kernels.fixed_point`, this mixture's
+        sampler."""
+        occ = self.occupancy
+        return (self._cdf, float(occ.area.xmin), float(occ.area.ymin), float(occ.cell),
+                int(occ.shape[1]), self.prior_weight, self.peak_weight, self._peaks,
+                self.peak_sd, self._sides_array, self._a)
 
     def density_args(self) -> tuple:
-        """The arguments after ``xy`` of :func:`_mixture_log_density`, this mixture's
-        density (for kernels that add to it, see :class:`UnexplainedBirth`)."""
+        """The arguments after ``xy`` of :func:`~bayestrack.inference.birth_kernels.
+        mixture_log_density`, this mixture's density (for kernels that add to it, see
+        :class:`UnexplainedBirth`)."""
         return (self._log_cells, float(self.area.xmin), float(self.area.ymin),
                 float(self.occupancy.cell), self._peaks, self._log_peak, self.peak_sd,
                 self._sides_array, self._a, self._log_z, self._log_prior_weight)
 
     def peaks(self, *args, **kwargs) -> np.ndarray:
         return self.occupancy.peaks(*args, **kwargs)
-
-
-@njit(cache=True, nogil=True)
-def _unexplained_cdf(counts, xmin, ymin, cell, people, radius, out):
-    """Into ``out`` (ny * nx,) the cumulative sum of ``counts`` over the cells whose
-    centre is at least ``radius`` from every row of ``people`` (n, 2); returns the
-    total (0 when everything is explained).  Releases the GIL: a pass over the grid
-    that the chains on other threads run beside (see :class:`RJMCMC`)."""
-    ny, nx = counts.shape
-    r2 = radius * radius
-    total = 0.0
-    for iy in range(ny):
-        cy = ymin + (iy + 0.5) * cell
-        for ix in range(nx):
-            c = counts[iy, ix]
-            if c > 0.0:
-                cx = xmin + (ix + 0.5) * cell
-                for k in range(people.shape[0]):
-                    dx = cx - people[k, 0]
-                    dy = cy - people[k, 1]
-                    if dx * dx + dy * dy < r2:
-                        c = 0.0
-                        break
-            total += c
-            out[iy * nx + ix] = total
-    return total
-
-
-@njit(cache=True)
-def _logaddexp(x, y):
-    """``np.logaddexp`` of two floats, the same operations as numpy's (so the same
-    bits)."""
-    if x == y:
-        return x + math.log(2.0)
-    t = x - y
-    if t > 0:
-        return x + math.log1p(math.exp(-t))
-    if t <= 0:
-        return y + math.log1p(math.exp(t))
-    return t
-
-
-@njit(cache=True, nogil=True)
-def _given_log_density(xy, log_keep, log_part, nx, ny, xmin, ymin, cell, log_cells, fxmin,
-                       fymin, fcell, peaks, log_peak, peak_sd, sides, a, log_z,
-                       log_prior_weight):
-    """:meth:`_GivenPeople.log_density` in one call: the fixed mixture
-    (:func:`_mixture_log_density`, weight ``exp(log_keep)``) and the unexplained
-    part, per cell ``log_part`` (ny * nx,) (log of its density, weight included;
-    ``-inf`` outside the grid)."""
-    out = _mixture_log_density(xy, log_cells, fxmin, fymin, fcell, peaks, log_peak, peak_sd,
-                               sides, a, log_z, log_prior_weight)
-    for k in range(xy.shape[0]):
-        ix = math.floor((xy[k, 0] - xmin) / cell)
-        iy = math.floor((xy[k, 1] - ymin) / cell)
-        part = log_part[iy * nx + ix] if 0 <= ix < nx and 0 <= iy < ny else -np.inf
-        out[k] = _logaddexp(log_keep + out[k], part)
-    return out
 
 
 class UnexplainedBirth:
@@ -424,6 +322,7 @@ class UnexplainedBirth:
         ev = occ.evidence / max(float(occ.evidence.max()), 1e-300)
         self._counts = np.ascontiguousarray(ev ** sharpness, dtype=np.float64)
         self._log_cell_area = 2.0 * math.log(occ.cell)
+        self._log_keep = float(np.log1p(-self.weight))
         # The proposal given each set of people asked for lately, keyed by their
         # positions' bytes.  A chain near the mode rejects almost every move, so its
         # births, deaths and relocations ask again and again for the same few sets
@@ -448,6 +347,23 @@ class UnexplainedBirth:
             hit = self._given[key] = _GivenPeople(self, people)
         return hit
 
+    def kernel_args(self) -> tuple:
+        """This proposal for jitted code: the evidence's cell weights, the grid's corner
+        and cell, the explained radius, the weight, log(1 - weight), the log of a cell's
+        area, the grid's cells per row and rows, the fixed part's
+        :meth:`DataDrivenProposal.density_args`, then its cells' CDF, prior and peak
+        weights (for :func:`~bayestrack.inference.birth_kernels.fixed_point`; the chain
+        kernel draws births and relocations, and prices a death's
+        reverse birth with them, by :func:`~bayestrack.inference.birth_kernels.
+        unexplained_cdf` and :func:`~bayestrack.inference.birth_kernels.
+        given_log_density`, as :meth:`given` does)."""
+        occ = self.fixed.occupancy
+        ny, nx = self._counts.shape
+        f = self.fixed
+        return (self._counts, float(occ.area.xmin), float(occ.area.ymin), float(occ.cell),
+                self.radius, self.weight, self._log_keep, self._log_cell_area, nx, ny,
+                *f.density_args(), f._cdf, f.prior_weight, f.peak_weight)
+
     # the state-free interface (initial states, peaks): the fixed part
     def sample(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
         return self.fixed.sample(rng, n)
@@ -471,38 +387,36 @@ class _GivenPeople:
         occ = parent.fixed.occupancy
         self._xmin, self._ymin, self._cell = occ.area.xmin, occ.area.ymin, occ.cell
         self._nx = occ.shape[1]
-        self.cdf = np.empty(parent._counts.size)
-        self.total = _unexplained_cdf(parent._counts, self._xmin, self._ymin, self._cell,
-                                      people, parent.radius, self.cdf) \
+        self.cdf = np.zeros(parent._counts.size)
+        self.total = unexplained_cdf(parent._counts, self._xmin, self._ymin, self._cell,
+                                     people, parent.radius, self.cdf) \
             if parent.weight > 0 else 0.0
         self.weight = parent.weight if self.total > 0 else 0.0
-        self._unit_cdf = self._log_part = None
+        self._unit_cdf = None
         if self.weight > 0:
             self._unit_cdf = self.cdf / self.total
-            # per cell, the log of the unexplained part's density (numpy's log, as the
-            # per-point formula of log_density's docstring would take it)
-            mass = np.empty_like(self.cdf)
-            mass[0] = self.cdf[0]
-            mass[1:] = self.cdf[1:] - self.cdf[:-1]
-            with np.errstate(divide="ignore"):
-                self._log_part = np.log(self.weight * mass / self.total) \
-                    - parent._log_cell_area
-            self._log_keep = float(np.log1p(-self.weight))
-            self._args = (self._log_keep, self._log_part, self._nx, self.cdf.size // self._nx,
-                          float(self._xmin), float(self._ymin), float(self._cell),
-                          *parent.fixed.density_args())
+        # given_point's arguments between the draws and out (the grid's, then the fixed
+        # part's cdf, weights, peaks and box)
+        fixed = parent.fixed.point_args()
+        self._point = (self.cdf if self._unit_cdf is None else self._unit_cdf, self.weight,
+                       *fixed[1:5], fixed[0], *fixed[5:])
+        # the density's arguments after the points (the chain kernel's deaths call the
+        # same function on their own pass over the grid, UnexplainedBirth.kernel_args)
+        self._args = (self.cdf, self.total, self.weight, parent._log_keep,
+                      parent._log_cell_area, self._nx, self.cdf.size // self._nx,
+                      float(self._xmin), float(self._ymin), float(self._cell),
+                      *parent.fixed.density_args())
 
     def sample(self, rng: np.random.Generator, n: int = 1) -> np.ndarray:
-        out = self.parent.fixed.sample(rng, n)
-        if self.weight > 0 and n == 1:  # the same draws as below, without the masks
-            if rng.random() < self.weight:
-                out = _cell_points(rng.random((1, 3)), self._unit_cdf, self._xmin,
-                                   self._ymin, self._cell, self._nx)
+        if n == 1:  # every birth and relocation: the chain kernel's draw
+            out = np.empty((1, 2))
+            given_point(rng.random(8), rng.standard_normal(2), *self._point, out[0])
             return out
+        out = self.parent.fixed.sample(rng, n)
         if self.weight > 0:
             pick = rng.random(n) < self.weight
             if pick.any():
-                out[pick] = _cell_points(rng.random((int(pick.sum()), 3)), self._unit_cdf,
+                out[pick] = cell_points(rng.random((int(pick.sum()), 3)), self._unit_cdf,
                                          self._xmin, self._ymin, self._cell, self._nx)
         return out
 
@@ -511,11 +425,9 @@ class _GivenPeople:
         weight and ``mass(cell)`` the unexplained evidence of the cell of ``xy`` (0
         outside the grid)."""
         xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
-        if self.weight == 0:
-            return self.parent.fixed.log_density(xy)
         # one or two points per move: one jitted call (numba and numpy dispatch were
         # ~100 us of a birth's or death's Python)
-        return _given_log_density(xy, *self._args)
+        return given_log_density(xy, *self._args)
 
 
 @dataclass(frozen=True)
@@ -868,12 +780,17 @@ class _KernelLoop:
     :class:`~bayestrack.models.PersonShape`; with any other log prior or family (the
     exact tests' lattice priors) every move is drawn and tested by its own
     :meth:`~bayestrack.inference.moves.Move.propose`, as is a move that overrides it,
-    and the kernel only chooses the moves."""
+    and the kernel only chooses the moves.  The kernel draws the births and deaths of
+    a :class:`~bayestrack.inference.moves.BirthDeath` and the jumps of a
+    :class:`~bayestrack.inference.moves.Relocate` where the frame's birth proposal
+    ``birth`` and height proposal ``heights`` have kernel forms (:func:`_birth_forms`);
+    without them (the default ``None``) Python draws them."""
 
     def __init__(self, sampler: "RJMCMC", r, rng: np.random.Generator, d: int,
-                 log_prior: float):
+                 log_prior: float, birth=None, heights: HeightProposal | None = None):
         fast = type(sampler.log_prior) is FastLogPrior and type(r.base) is PersonShape
-        coded = [rjmcmc_kernels.move_code(m, sampler.heights) if fast
+        forms = _birth_forms(birth, heights, sampler.heights) if fast else None
+        coded = [rjmcmc_kernels.move_code(m, sampler.heights, forms is not None) if fast
                  else (rjmcmc_kernels.PYTHON, ()) for m in sampler.moves]
         self.codes = np.array([c for c, _ in coded], dtype=np.int64)
         settings = np.zeros((len(coded), 4))
@@ -900,8 +817,8 @@ class _KernelLoop:
                       r._row_ranges, r._scratch_depth, r._scratch_ids, r._scratch_pcost,
                       r._drawn_rows)
         self._tail = (np.array(sampler._cumulative), self.codes,
-                      settings, sp, *prior, b.uniforms, b.normals,
-                      b.cursor)
+                      settings, sp, *prior, *(forms or _NO_BIRTH_FORMS), b.uniforms,
+                      b.normals, b.cursor)
         self._out = (self.tried, self.taken, self.state_f, self.state_i, self.best,
                      np.empty((r.capacity, d)))
         self._none = (*Proposal("none").arrays(), 0.0)
@@ -934,6 +851,32 @@ class _KernelLoop:
         self.best[:len(x)] = x
         self.state_i[0] = len(x)
         self.state_f[2] = lp
+
+
+#: :func:`~bayestrack.inference.rjmcmc_kernels.chain_steps`'s birth and height
+#: proposals where it draws no births, deaths or relocations: of the same types, so the
+#: same compiled kernel
+_NO_BIRTH_FORMS = ((np.zeros((1, 1)), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1, 1, np.zeros((1, 1)),
+                    0.0, 0.0, 1.0, np.zeros((0, 2)), 0.0, 1.0, np.zeros((2, 2)), 0.0, 0.0, 0.0,
+                    np.ones(1), 0.0, 0.0),
+                   (np.zeros((0, 0)), np.zeros((0, 0)), 0.0, 0.0, 1.0, 1.0, 0.0, np.zeros(9)))
+
+
+def _birth_forms(birth, heights: HeightProposal | None, with_heights: bool
+                 ) -> tuple[tuple, tuple] | None:
+    """The frame's birth proposal ``birth`` and height proposal ``heights`` as the
+    chain kernel draws births and relocations and prices deaths with them
+    (:meth:`UnexplainedBirth.kernel_args`, :meth:`HeightProposal.kernel_args`; no
+    heights: an empty grid), or ``None`` where they are of other types (they are then
+    Python's alone, and so are those moves)."""
+    if type(birth) is not UnexplainedBirth or type(birth.fixed) is not DataDrivenProposal:
+        return None
+    if not with_heights:
+        return birth.kernel_args(), _NO_BIRTH_FORMS[1]
+    if type(heights) is not HeightProposal:
+        return None
+    height = heights.kernel_args()
+    return None if height is None else (birth.kernel_args(), height)
 
 
 def _summaries(draws: list[list[np.ndarray]], log_post: np.ndarray, seen: np.ndarray, area
@@ -972,11 +915,11 @@ class RJMCMC:
     (caches of values, as :class:`UnexplainedBirth`'s, are fine).  A chain's steps run
     in one kernel that releases the GIL
     (:func:`~bayestrack.inference.rjmcmc_kernels.chain_steps`: the move choice, the
-    random walks of positions and heights, splits and merges, and the test and commit
-    of every proposal), as does every other kernel a chain calls (the full render, the
-    pixel counts of :meth:`_seen`, the unexplained foreground's grid pass, the
-    proposal densities); Python draws only the births, deaths and relocations (their
-    proposals are the frame's Python objects) and records the draws.  That Python
+    random walks of positions and heights, splits and merges, births, deaths and
+    relocations, and the test and commit of every proposal), as does every other kernel
+    a chain calls (the full render, the pixel counts of :meth:`_seen`, the unexplained
+    foreground's grid pass, the proposal densities); Python draws only the moves of
+    other types (custom moves, proposals or priors) and records the draws.  That Python
     holds the GIL for about 30 % of a chain's CPU time (37-43 % before the kernel;
     ``benchmarks/bench_threads.py rjmcmc``), which bounds the speed-up on any number
     of threads near 3.4x (see the README for what 2 threads gave).
@@ -1265,7 +1208,7 @@ class RJMCMC:
         state = ChainState(lp0)
         ctx = MoveContext(r, self.log_prior, q, rng, hq)
         tried, taken, chain = run.tried, run.taken, run.draws
-        loop = _KernelLoop(self, r, rng, d, lp0)
+        loop = _KernelLoop(self, r, rng, d, lp0, q, hq)
         if lp0 - r.cost - r.empty_cost > -np.inf:
             loop.keep_best(self._state(r), lp0 - r.cost - r.empty_cost)
         seen_now = 0

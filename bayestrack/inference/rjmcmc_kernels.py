@@ -7,12 +7,13 @@ Metropolis-Hastings test, the renderer's wrappers) held the GIL for about 40 % o
 chain's time, which capped the chains' speed-up on threads near 1.25x.
 :func:`chain_steps` runs that loop in numba: it chooses each step's move, draws and
 prices the moves it knows (:data:`WALK`, a Gaussian step of one person's position,
-:data:`HEIGHT`, one of one person's height, and :data:`SPLIT`, a split or merge by a
-disc: the most frequent ones, whose proposals need no Python), and the
-Metropolis-Hastings test and commit of every move whose proposal Python drew (births,
-deaths, relocations: their proposals come from the frame's Python-side proposal
-objects and their caches).  Python is entered once per such move and at every
-recorded draw.
+:data:`HEIGHT`, one of one person's height, :data:`SPLIT`, a split or merge by a
+disc, :data:`BIRTH_DEATH`, a birth or death, and :data:`RELOCATE`, a jump of one
+person to a point of the birth proposal: the last two drawn and priced with the birth
+proposal's own grid kernels, :mod:`~bayestrack.inference.birth_kernels`, on the frame's
+arrays), and the Metropolis-Hastings test and commit of every move whose proposal
+Python drew (custom moves and proposals).  Python is entered once per such move and at
+every recorded draw.
 
 The acceptance test is :meth:`~bayestrack.inference.moves.Move.propose`'s, operation
 for operation (the same prior kernel, the same early-rejection limit, the same
@@ -28,28 +29,36 @@ import math
 import numpy as np
 from numba import njit
 
+from bayestrack.inference.birth_kernels import given_log_density, given_point, unexplained_cdf
 from bayestrack.inference.moves.base import changed_state
-from bayestrack.inference.moves.height import HeightWalk
+from bayestrack.inference.moves.birth_death import BirthDeath
+from bayestrack.inference.moves.height import HeightWalk, height_log_density, proposal_heights
+from bayestrack.inference.moves.relocate import Relocate
 from bayestrack.inference.moves.random_walk import GaussianStep, RandomWalk
 from bayestrack.inference.moves.split_merge import DiscSplit, SplitMerge
-from bayestrack.models.priors import scene_prior_energy
+from bayestrack.models.occupancy import cells_at
+from bayestrack.models.priors import prior_height, scene_prior_energy
 from bayestrack.models.shape import HEAD_SCALING, PersonShape, shape_rows
 from bayestrack.render import kernels
 
-__all__ = ["PYTHON", "WALK", "HEIGHT", "SPLIT", "RandomBlock", "chain_steps", "move_code",
-           "shape_params", "fast_log_prior"]
+__all__ = ["PYTHON", "WALK", "HEIGHT", "SPLIT", "BIRTH_DEATH", "RELOCATE", "RandomBlock",
+           "chain_steps", "move_code", "shape_params", "fast_log_prior", "birth_draw",
+           "relocate_draw", "death_log_ratio"]
 
 #: move codes of :func:`chain_steps`: drawn by Python, a position step, a height step,
-#: a split or merge by a disc
-PYTHON, WALK, HEIGHT, SPLIT = 0, 1, 2, 3
+#: a split or merge by a disc, a birth or death, a relocation
+PYTHON, WALK, HEIGHT, SPLIT, BIRTH_DEATH, RELOCATE = 0, 1, 2, 3, 4, 5
 
 #: :func:`chain_steps`'s return codes besides a move's index: the step budget is spent,
 #: the random block needs refilling
 DONE, REFILL = -1, -2
 
-# uniforms and normals a kernel step may need at most: the move's choice, split or
-# merge, the person's, the disc's two, the acceptance; two normals for a position step
-_STEP_U, _STEP_Z = 6, 2
+# uniforms and normals a kernel step may need at most: a birth's are the move's choice,
+# birth or death, the point's eight, the height's three and the acceptance; its two
+# normals for the point and two for the height, and one per adult height drawn again
+# outside the prior's range (1e-5 of them; a step that finds fewer than it needs, after
+# the eight spares here, is drawn again from a new block, a bias below 1e-40)
+_STEP_U, _STEP_Z = 14, 12
 
 
 class RandomBlock:
@@ -82,7 +91,7 @@ class RandomBlock:
         self.cursor[:] = 0
 
 
-def move_code(move, heights: bool) -> tuple[int, tuple[float, ...]]:
+def move_code(move, heights: bool, births: bool = False) -> tuple[int, tuple[float, ...]]:
     """The code and settings :func:`chain_steps` draws ``move`` with: :data:`WALK`
     (step, metres) for a :class:`~bayestrack.inference.moves.RandomWalk` of a
     :class:`~bayestrack.inference.moves.GaussianStep`, :data:`HEIGHT` (step) for a
@@ -90,8 +99,12 @@ def move_code(move, heights: bool) -> tuple[int, tuple[float, ...]]:
     :data:`SPLIT` (disc radius, split probability, heights' spread, log Jacobian) for a
     :class:`~bayestrack.inference.moves.SplitMerge` of a
     :class:`~bayestrack.inference.moves.DiscSplit` (the kernel's draws and ratios are
-    theirs, see :func:`_split_merge`), :data:`PYTHON` for anything else, subclasses
-    included (a subclass may change the draw).
+    theirs, see :func:`_split_merge`), :data:`BIRTH_DEATH` (birth probability, log odds
+    of a death) for a :class:`~bayestrack.inference.moves.BirthDeath` and
+    :data:`RELOCATE` for a :class:`~bayestrack.inference.moves.Relocate` where the
+    frame's proposals have kernel forms (``births``, see :func:`birth_draw`,
+    :func:`death_log_ratio`, :func:`relocate_draw`), :data:`PYTHON` for anything else,
+    subclasses included (a subclass may change the draw).
 
     Parameters
     ----------
@@ -99,6 +112,8 @@ def move_code(move, heights: bool) -> tuple[int, tuple[float, ...]]:
         The move.
     heights : bool
         Whether the chain's state holds heights.
+    births : bool, optional
+        Whether the frame's birth and height proposals have kernel forms.
 
     Returns
     -------
@@ -112,6 +127,12 @@ def move_code(move, heights: bool) -> tuple[int, tuple[float, ...]]:
     if type(move) is SplitMerge and type(move.kernel) is DiscSplit:
         return SPLIT, (float(move.kernel.radius), float(move.split_probability),
                        float(move.height_sd), float(move.kernel.log_jacobian))
+    if type(move) is BirthDeath and births:
+        p = move.birth_probability
+        # the move's own log odds (numpy's log1p and log), for the same bits
+        return BIRTH_DEATH, (float(p), float(np.log1p(-p) - np.log(p)))
+    if type(move) is Relocate and births:
+        return RELOCATE, ()
     return PYTHON, ()
 
 
@@ -333,12 +354,257 @@ def _height_log_q(v, sd):
 
 
 @njit(cache=True, nogil=True)
+def _given(positions, people, n, leaving_out, birth, others, cdf, unit):
+    """The birth proposal given ``people[:n]`` but the slot ``leaving_out`` (-1: all):
+    its grid pass into ``cdf`` (and ``unit``, the CDF over its total, where the
+    unexplained part has weight); returns ``(total, weight)``, as
+    :class:`~bayestrack.inference.rjmcmc.UnexplainedBirth`'s ``given`` computes them."""
+    m = 0
+    for a in range(n):
+        i = people[a]
+        if i != leaving_out:
+            others[m, 0] = positions[i, 0]
+            others[m, 1] = positions[i, 1]
+            m += 1
+    weight = birth[5]
+    total = unexplained_cdf(birth[0], birth[1], birth[2], birth[3], others[:m], birth[4],
+                            cdf) if weight > 0 else 0.0
+    if not total > 0:
+        return total, 0.0
+    for c in range(cdf.shape[0]):
+        unit[c] = cdf[c] / total
+    return total, weight
+
+
+@njit(cache=True, nogil=True)
+def _log_q(xy, cdf, total, weight, birth):
+    """:func:`~bayestrack.inference.birth_kernels.given_log_density` at ``xy`` on the
+    pass :func:`_given` left."""
+    return given_log_density(xy, cdf, total, weight, birth[6], birth[7], birth[8], birth[9],
+                             birth[1], birth[2], birth[3], birth[10], birth[11], birth[12],
+                             birth[13], birth[14], birth[15], birth[16], birth[17],
+                             birth[18], birth[19], birth[20])
+
+
+@njit(cache=True, nogil=True)
+def _new_point(uniforms, u_at, normals, z_at, unit, cdf, weight, birth, out):
+    """:meth:`~bayestrack.inference.rjmcmc.UnexplainedBirth` given the people of
+    :func:`_given`'s pass: a point into ``out`` (2,) from eight uniforms at ``u_at``
+    and two normals at ``z_at`` (:func:`~bayestrack.inference.birth_kernels.
+    given_point`, as the Python proposal draws)."""
+    point_cdf = unit if weight > 0 else cdf
+    given_point(uniforms[u_at:u_at + 8], normals[z_at:z_at + 2], point_cdf, weight, birth[1],
+                birth[2], birth[3], birth[8], birth[21], birth[22], birth[23], birth[14],
+                birth[16], birth[17], birth[18], out)
+
+
+@njit(cache=True, nogil=True)
+def _height_at(height, xy, centre, sd):
+    """The height proposal's centre and spread (1,) at ``xy`` (1, 2), as
+    :meth:`~bayestrack.inference.moves.HeightProposal.log_density` looks them up."""
+    cells_at(height[0], height[2], height[3], height[4], xy, centre)
+    if height[1].size > 0:
+        cells_at(height[1], height[2], height[3], height[4], xy, sd)
+    else:
+        sd[0] = height[5]
+
+
+@njit(cache=True, nogil=True)
+def _new_height(height, xy, uniforms, u_at, normals, z_at, h):
+    """A new person's height at ``xy`` (1, 2) into ``h`` (1,), as
+    :meth:`~bayestrack.inference.moves.HeightProposal.draw` draws it, from three
+    uniforms at ``u_at`` and normals from ``z_at`` on (two, and one per adult drawn
+    again outside the prior's range, as ``HeightPrior.redraw_rejected`` draws them);
+    returns ``(log density, normals used)``, ``(nan, -1)`` when the block ran out."""
+    centre, sd, hu, hz, out = np.empty(1), np.empty(1), np.empty((3, 1)), np.empty((2, 1)), \
+        np.empty(1)
+    _height_at(height, xy, centre, sd)
+    for q in range(3):
+        hu[q, 0] = uniforms[u_at + q]
+    hz[0, 0], hz[1, 0] = normals[z_at], normals[z_at + 1]
+    used = 2
+    proposal_heights(centre, hu, hz, sd, height[6], height[7], h)
+    while math.isnan(h[0]):  # an adult outside the range: the adult drawn again
+        if z_at + used >= normals.shape[0]:
+            return np.nan, -1
+        h[0] = prior_height(1.0, 0.0, normals[z_at + used], height[7])
+        used += 1
+    height_log_density(h, centre, sd, height[6], height[7], out)
+    return out[0], used
+
+
+@njit(cache=True, nogil=True)
+def birth_draw(positions, active, people, n, log_odds, birth, height, uniforms, u_at, normals,
+               z_at, others, cdf, unit, slot, xy, h):
+    """:meth:`BirthDeath.birth_proposal` in the kernel: a free slot into ``slot`` (1,),
+    the new person's point into ``xy`` (1, 2) (eleven uniforms from ``u_at``: the
+    point's eight, the height's three) and, with heights (``height[0]`` not empty), its
+    height into ``h`` (1,) (normals from ``z_at``); returns ``(log ratio, normals
+    used)``: ``-inf`` when no slot is free, ``used`` -1 when the block ran out.  The
+    same draws and operations as the move's, so the same bits.
+
+    Parameters
+    ----------
+    positions, active : numpy.ndarray
+        The renderer's slots.
+    people : numpy.ndarray
+        The occupied slots (their first ``n``).
+    n : int
+        Their number.
+    log_odds : float
+        log of the death's over the birth's probability.
+    birth, height : tuple
+        The proposals' kernel arguments (``height[0]`` empty: no heights).
+    uniforms, normals : numpy.ndarray
+        The random block.
+    u_at, z_at : int
+        The first uniform and normal to use.
+    others, cdf, unit : numpy.ndarray
+        Scratch: (>= n, 2), (cells,), (cells,).
+    slot, xy, h : numpy.ndarray
+        Receive the proposal.
+
+    Returns
+    -------
+    tuple of (float, int)
+        The log ratio and the normals used.
+    """
+    free = -1
+    for i in range(active.shape[0]):
+        if not active[i]:
+            free = i
+            break
+    if free < 0:
+        return -np.inf, 0
+    slot[0] = free
+    total, weight = _given(positions, people, n, -1, birth, others, cdf, unit)
+    _new_point(uniforms, u_at, normals, z_at, unit, cdf, weight, birth, xy[0])
+    log_q = _log_q(xy, cdf, total, weight, birth)[0]
+    used = 2
+    if height[0].size > 0:
+        log_qh, used_h = _new_height(height, xy, uniforms, u_at + 8, normals, z_at + 2, h)
+        if used_h < 0:
+            return -np.inf, -1
+        log_q += log_qh
+        used += used_h
+    return log_odds - log_q, used
+
+
+@njit(cache=True, nogil=True)
+def relocate_draw(positions, shapes, people, n, k, birth, height, uniforms, u_at, normals,
+                  z_at, others, cdf, unit, xy, h):
+    """:meth:`Relocate.get_proposal` in the kernel for the person in slot ``k``: the
+    new point into ``xy`` (1, 2) and, with heights, the new height into ``h`` (1,), from
+    the birth proposal given everyone else (draws as :func:`birth_draw`); returns
+    ``(log ratio, normals used)``, ``used`` -1 when the block ran out.
+
+    Parameters
+    ----------
+    positions, shapes : numpy.ndarray
+        The renderer's slots.
+    people : numpy.ndarray
+        The occupied slots (their first ``n``).
+    n : int
+        Their number.
+    k : int
+        The slot that moves.
+    birth, height : tuple
+        The proposals' kernel arguments (``height[0]`` empty: no heights).
+    uniforms, normals : numpy.ndarray
+        The random block.
+    u_at, z_at : int
+        The first uniform and normal to use.
+    others, cdf, unit : numpy.ndarray
+        Scratch: (>= n, 2), (cells,), (cells,).
+    xy, h : numpy.ndarray
+        Receive the proposal.
+
+    Returns
+    -------
+    tuple of (float, int)
+        The log ratio and the normals used.
+    """
+    total, weight = _given(positions, people, n, k, birth, others, cdf, unit)
+    pts = np.empty((2, 2))
+    pts[0, 0], pts[0, 1] = positions[k, 0], positions[k, 1]
+    _new_point(uniforms, u_at, normals, z_at, unit, cdf, weight, birth, pts[1])
+    xy[0, 0], xy[0, 1] = pts[1, 0], pts[1, 1]
+    log_q = _log_q(pts, cdf, total, weight, birth)
+    used = 2
+    if height[0].size > 0:
+        log_qh, used_h = _new_height(height, xy, uniforms, u_at + 8, normals, z_at + 2, h)
+        if used_h < 0:
+            return -np.inf, -1
+        used += used_h
+        old_h, centre, sd, out = np.empty(1), np.empty(1), np.empty(1), np.empty(1)
+        old_h[0] = kernels.shape_height(shapes[k, 1], shapes[k, 2])
+        _height_at(height, pts[:1], centre, sd)
+        height_log_density(old_h, centre, sd, height[6], height[7], out)
+        log_q[0] += out[0]
+        log_q[1] += log_qh
+    return log_q[0] - log_q[1], used
+
+
+@njit(cache=True, nogil=True)
+def death_log_ratio(positions, shapes, active, people, n, k, log_odds, birth, height,
+                    others, cdf, unit):
+    """:meth:`BirthDeath.death_proposal`'s log ratio for the death of slot ``k`` among
+    the ``n`` occupied slots ``people``: the reverse birth's density given everyone
+    else (:func:`~bayestrack.inference.birth_kernels.unexplained_cdf` and
+    :func:`~bayestrack.inference.birth_kernels.given_log_density`, the functions
+    :class:`~bayestrack.inference.rjmcmc.UnexplainedBirth` prices with, on its
+    :meth:`~bayestrack.inference.rjmcmc.UnexplainedBirth.kernel_args` ``birth``), with
+    the height's (:func:`~bayestrack.inference.moves.height.height_log_density` on
+    :meth:`~bayestrack.inference.moves.HeightProposal.kernel_args` ``height``) in a
+    chain with heights (``height[0]`` not empty); ``-inf`` where the reverse birth
+    could not have placed the person.  The same operations as the move's, so the same
+    bits.
+
+    Parameters
+    ----------
+    positions, shapes, active : numpy.ndarray
+        The renderer's slots.
+    people : numpy.ndarray
+        The occupied slots (their first ``n``).
+    n : int
+        Their number.
+    k : int
+        The slot that dies.
+    log_odds : float
+        log of the death's over the birth's probability.
+    birth, height : tuple
+        The proposals' kernel arguments (``height[0]`` empty: no heights).
+    others, cdf, unit : numpy.ndarray
+        Scratch: (>= n, 2), (cells,), (cells,).
+
+    Returns
+    -------
+    float
+        The log proposal ratio.
+    """
+    total, weight = _given(positions, people, n, k, birth, others, cdf, unit)
+    xy = positions[k:k + 1]
+    log_q = _log_q(xy, cdf, total, weight, birth)[0]
+    if height[0].size > 0:
+        h, centre, sd, out = np.empty(1), np.empty(1), np.empty(1), np.empty(1)
+        h[0] = kernels.shape_height(shapes[k, 1], shapes[k, 2])
+        cells_at(height[0], height[2], height[3], height[4], xy, centre)
+        if height[1].size > 0:
+            cells_at(height[1], height[2], height[3], height[4], xy, sd)
+        else:
+            sd[0] = height[5]
+        height_log_density(h, centre, sd, height[6], height[7], out)
+        log_q += out[0]
+    return -(log_odds - log_q) if log_q > -np.inf else -np.inf
+
+
+@njit(cache=True, nogil=True)
 def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, active,
                 bboxes, obs, empty, weight, loss, kappa, depth, ids, pcost, new_bboxes,
                 regions, row_ranges, scratch_depth, scratch_ids, scratch_pcost, drawn_rows,
                 p_slots, p_xy, p_active, p_h, p_log_ratio, cumulative, codes, settings, sp,
-                per_count, params, height_params, uniforms, normals, cursor, steps, tried,
-                taken, state_f, state_i, best, after):
+                per_count, params, height_params, birth, height, uniforms, normals, cursor,
+                steps, tried, taken, state_f, state_i, best, after):
     """Up to ``steps`` steps of a chain on its renderer's arrays (see
     :class:`~bayestrack.render.pack.SceneRenderer`).
 
@@ -347,10 +613,12 @@ def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
     :class:`~bayestrack.inference.moves.Proposal`) is tested and committed first, as
     the step it belongs to (its kind's counts are the caller's: ``state_i[2]`` says
     whether it was accepted).  Each further step draws its move from ``cumulative``;
-    a move of code :data:`WALK`, :data:`HEIGHT` or :data:`SPLIT` (``codes``, with the
-    rows of ``settings`` of :func:`move_code`) is drawn, tested and counted here
-    (``tried``, ``taken`` per move and sub-move: column 0 the move's first kind, 1 its
-    second), any other ends the call with the move's index, for Python to draw it.  ``state_f`` holds the cost, log
+    a move of code :data:`WALK`, :data:`HEIGHT`, :data:`SPLIT`, :data:`BIRTH_DEATH` or
+    :data:`RELOCATE` (``codes``, with the rows of ``settings`` of :func:`move_code`; the
+    last two on the frame's proposals ``birth`` and ``height``, see :func:`birth_draw`)
+    is drawn, tested and counted here (``tried``, ``taken`` per move and sub-move:
+    column 0 the move's first kind, 1 its second), any other ends the call with the
+    move's index, for Python to draw it.  ``state_f`` holds the cost, log
     prior, best log posterior and empty cost, ``state_i`` the best state's size, a
     changed flag and the pending proposal's outcome; ``best`` the best state's rows.
 
@@ -391,10 +659,16 @@ def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
     heights = after.shape[1] == 3
     m = positions.shape[0]
     people = np.empty(m, dtype=np.int64)
+    off = np.zeros(1, dtype=np.bool_)
+    others = np.empty((m, 2))
+    cdf = np.empty(birth[0].size)
+    unit = np.empty(birth[0].size)
+    born_h = h if heights else no_h  # a new person's height (births, relocations)
     while done < steps:
         if u_at + _STEP_U > nu or z_at + _STEP_Z > nz:
             cursor[0], cursor[1] = u_at, z_at
             return REFILL, done
+        step_u, step_z = u_at, z_at
         u = uniforms[u_at]
         u_at += 1
         move = 0  # bisect_right: the first cumulative weight above u
@@ -410,6 +684,76 @@ def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
             if active[i]:
                 people[n] = i
                 n += 1
+        if code == BIRTH_DEATH and uniforms[u_at] < settings[move, 0]:  # a birth
+            tried[move, 0] += 1
+            ratio, used = birth_draw(positions, active, people, n, settings[move, 1], birth,
+                                     height, uniforms, u_at + 1, normals, z_at, others, cdf,
+                                     unit, slot, xy, h)
+            if used < 0:  # the block ran out of normals: the step again, from a new one
+                tried[move, 0] -= 1
+                cursor[0], cursor[1] = step_u, step_z
+                return REFILL, done - 1
+            u_at += 12
+            z_at += used
+            if ratio > -np.inf:
+                if _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions,
+                               shapes, active, bboxes, obs, empty, weight, loss, kappa, depth,
+                               ids, pcost, new_bboxes, regions, row_ranges, scratch_depth,
+                               scratch_ids, scratch_pcost, drawn_rows, slot, xy, on,
+                               born_h, ratio, sp, per_count, params,
+                               height_params, uniforms[u_at], after, row1, state_f):
+                    taken[move, 0] += 1
+                    _keep_best(positions, shapes, active, state_f, best, state_i)
+                u_at += 1
+            continue
+        if code == BIRTH_DEATH:
+            u_at += 1  # the birth or death
+            tried[move, 1] += 1
+            if n == 0:  # nobody to die: impossible, a rejection
+                continue
+            k = people[min(int(uniforms[u_at] * n), n - 1)]
+            u_at += 1
+            ratio = death_log_ratio(positions, shapes, active, people, n, k, settings[move, 1],
+                                    birth, height, others, cdf, unit)
+            if ratio > -np.inf:
+                slot[0] = k
+                xy[0, 0] = positions[k, 0]
+                xy[0, 1] = positions[k, 1]
+                if _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions,
+                               shapes, active, bboxes, obs, empty, weight, loss, kappa, depth,
+                               ids, pcost, new_bboxes, regions, row_ranges, scratch_depth,
+                               scratch_ids, scratch_pcost, drawn_rows, slot, xy, off, no_h,
+                               ratio, sp, per_count, params, height_params, uniforms[u_at],
+                               after, row1, state_f):
+                    taken[move, 1] += 1
+                    _keep_best(positions, shapes, active, state_f, best, state_i)
+                u_at += 1
+            continue
+        if code == RELOCATE:
+            tried[move, 0] += 1
+            if n == 0:  # nobody to move: impossible, a rejection
+                continue
+            k = people[min(int(uniforms[u_at] * n), n - 1)]
+            ratio, used = relocate_draw(positions, shapes, people, n, k, birth, height, uniforms,
+                                        u_at + 1, normals, z_at, others, cdf, unit, xy, h)
+            if used < 0:  # as a birth's
+                tried[move, 0] -= 1
+                cursor[0], cursor[1] = step_u, step_z
+                return REFILL, done - 1
+            u_at += 12
+            z_at += used
+            slot[0] = k
+            if ratio > -np.inf:
+                if _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions,
+                               shapes, active, bboxes, obs, empty, weight, loss, kappa, depth,
+                               ids, pcost, new_bboxes, regions, row_ranges, scratch_depth,
+                               scratch_ids, scratch_pcost, drawn_rows, slot, xy, on,
+                               born_h, ratio, sp, per_count, params,
+                               height_params, uniforms[u_at], after, row1, state_f):
+                    taken[move, 0] += 1
+                    _keep_best(positions, shapes, active, state_f, best, state_i)
+                u_at += 1
+            continue
         if code == SPLIT:
             sub, ratio = _split_merge(positions, shapes, active, settings[move], uniforms,
                                       u_at, normals[z_at], heights, people, n, pair, pair_xy,

@@ -20,7 +20,7 @@ from bayestrack.geometry import Area
 from bayestrack.render.pack import CameraPack
 
 __all__ = ["OccupancyMap", "occupancy_map", "evidence_bound", "point_heights", "free_above",
-           "CLEARANCES", "HeightMap", "height_map", "CELL", "SMOOTHING"]
+           "CLEARANCES", "HeightMap", "height_map", "cells_at", "CELL", "SMOOTHING"]
 
 
 @dataclass
@@ -437,15 +437,28 @@ class HeightMap:
         out = np.empty(len(xy))
         # samplers ask for one or two points per proposal: one jitted call, not the
         # ~25 us of Python indexing it replaced
-        _cells_at(np.ascontiguousarray(self.top, dtype=np.float64), float(self.area.xmin),
+        cells_at(np.ascontiguousarray(self.top, dtype=np.float64), float(self.area.xmin),
                   float(self.area.ymin), float(self.cell), xy, out)
         return out
 
 
 @njit(cache=True, nogil=True)
-def _cells_at(top, xmin, ymin, cell, xy, out):
+def cells_at(top, xmin, ymin, cell, xy, out):
     """``out[k]``: the value of the cell of ``top`` (ny, nx) under ground point
-    ``xy[k]``, ``nan`` outside the grid."""
+    ``xy[k]``, ``nan`` outside the grid (:meth:`HeightMap.at`; the chain kernel's
+    deaths look their heights' proposal up with it).
+
+    Parameters
+    ----------
+    top : numpy.ndarray
+        (ny, nx) cell values.
+    xmin, ymin, cell : float
+        The grid's corner and cell size, metres.
+    xy : numpy.ndarray
+        (k, 2) ground points.
+    out : numpy.ndarray
+        (k,) receives the values.
+    """
     ny, nx = top.shape
     for k in range(xy.shape[0]):
         ix = math.floor((xy[k, 0] - xmin) / cell)

@@ -63,22 +63,56 @@ class BirthDeath(Move):
         return float(self._log_odds - log_q)
 
     def get_proposal(self, ctx: MoveContext) -> Proposal:
+        if ctx.rng.random() < self.birth_probability:
+            return self.birth_proposal(ctx)
+        return self.death_proposal(ctx)
+
+    def birth_proposal(self, ctx: MoveContext) -> Proposal:
+        """The birth sub-move's proposal (:meth:`get_proposal` once it chose a birth;
+        the chain kernel, which draws the deaths itself, asks for births here).
+
+        Parameters
+        ----------
+        ctx : MoveContext
+            The chain's view.
+
+        Returns
+        -------
+        Proposal
+            The birth.
+        """
         r, rng = ctx.renderer, ctx.rng
-        if rng.random() < self.birth_probability:
-            slot = r.free_slot()
-            if slot < 0:
-                return Proposal.impossible("birth")
-            q = birth_given(ctx)
-            u = q.sample(rng, 1)
-            log_q = float(q.log_density(u)[0])
-            h = None
-            if ctx.heights is not None:
-                h, log_qh = ctx.heights.draw(rng, u)
-                log_q += float(log_qh[0])
-            n = int(np.count_nonzero(r.active))
-            return Proposal("birth", np.array([slot]), u, np.array([True]),
-                            self.birth_log_ratio(n, log_q), new_h=h)
-        k = pick_person(r, rng)
+        slot = r.free_slot()
+        if slot < 0:
+            return Proposal.impossible("birth")
+        q = birth_given(ctx)
+        u = q.sample(rng, 1)
+        log_q = float(q.log_density(u)[0])
+        h = None
+        if ctx.heights is not None:
+            h, log_qh = ctx.heights.draw(rng, u)
+            log_q += float(log_qh[0])
+        n = int(np.count_nonzero(r.active))
+        return Proposal("birth", np.array([slot]), u, np.array([True]),
+                        self.birth_log_ratio(n, log_q), new_h=h)
+
+    def death_proposal(self, ctx: MoveContext) -> Proposal:
+        """The death sub-move's proposal (:meth:`get_proposal` once it chose a death;
+        :func:`~bayestrack.inference.rjmcmc_kernels.chain_steps` draws the same ratio
+        in its kernel).
+
+        Parameters
+        ----------
+        ctx : MoveContext
+            The chain's view.
+
+        Returns
+        -------
+        Proposal
+            The death.
+        """
+        r = ctx.renderer
+        k = pick_person(r, ctx.rng)
         if k is None:
             return Proposal.impossible("death")
         xy = r.positions[k:k + 1].copy()

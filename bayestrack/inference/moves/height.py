@@ -12,7 +12,7 @@ from bayestrack.inference.moves.base import Move, MoveContext, Proposal, pick_pe
 from bayestrack.models.occupancy import HeightMap
 from bayestrack.models.priors import HeightPrior, height_log_pdf, prior_height
 
-__all__ = ["HeightProposal", "HeightWalk"]
+__all__ = ["HeightProposal", "HeightWalk", "height_log_density", "proposal_heights"]
 
 class HeightProposal:
     """The height of a person proposed at ground point u (a birth, a relocation): with
@@ -67,6 +67,28 @@ class HeightProposal:
             return m, np.full(len(m), self.sd)
         return m, np.ascontiguousarray(self._spread_map.at(xy), dtype=np.float64)
 
+    def kernel_args(self) -> tuple | None:
+        """This proposal's density for jitted code (the chain kernel's deaths): the
+        centres' grid, the spreads' grid ((0, 0): ``sd`` everywhere), the grids' corner
+        and cell, ``sd``, the data weight and the prior's parameters, looked up by
+        :func:`~bayestrack.models.occupancy.cells_at` and priced by
+        :func:`height_log_density` as :meth:`log_density` does; ``None`` when ``top`` is
+        not a :class:`~bayestrack.models.occupancy.HeightMap`.
+
+        Returns
+        -------
+        tuple or None
+            The arguments.
+        """
+        centre, spread = self._centre_map, self._spread_map
+        if type(centre) is not HeightMap:
+            return None
+        spread = np.zeros((0, 0)) if spread is None else \
+            np.ascontiguousarray(spread.top, dtype=np.float64)
+        return (np.ascontiguousarray(centre.top, dtype=np.float64), spread,
+                float(centre.area.xmin), float(centre.area.ymin), float(centre.cell), self.sd,
+                self.data_weight, self._params)
+
     def centre(self, xy: np.ndarray) -> np.ndarray:
         """The data part's centre (n,) at each ground point of ``xy`` (n, 2): the top
         of the foreground there, the prior's mean above it where no camera sees above
@@ -97,25 +119,46 @@ class HeightProposal:
         m, sd = self._centres(xy)
         n = len(m)
         h, log_q = np.empty(n), np.empty(n)
-        if _proposal_heights(m, rng.random((3, n)), rng.standard_normal((2, n)), sd,
+        if proposal_heights(m, rng.random((3, n)), rng.standard_normal((2, n)), sd,
                              self.data_weight, self._params, h):
             self.prior.redraw_rejected(rng, h)
-        _mixture_log_density(h, m, sd, self.data_weight, self._params, log_q)
+        height_log_density(h, m, sd, self.data_weight, self._params, log_q)
         return h, log_q
 
     def log_density(self, h: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """log density (n,) of heights ``h`` (n,) proposed at ``xy`` (n, 2)."""
         h = np.ascontiguousarray(h, dtype=np.float64).reshape(-1)
         out = np.empty(len(h))
-        _mixture_log_density(h, *self._centres(xy), self.data_weight, self._params, out)
+        height_log_density(h, *self._centres(xy), self.data_weight, self._params, out)
         return out
 
 
 @njit(cache=True, nogil=True)
-def _proposal_heights(centres, u, z, sd, data_weight, prior_params, out):
+def proposal_heights(centres, u, z, sd, data_weight, prior_params, out):
     """``out[k]``: ``N(centres[k], sd[k])`` with probability ``data_weight`` where the
     centre is known, else a prior draw (:func:`prior_height`, ``nan`` when rejected);
-    returns how many were rejected.  ``u`` (3, n) uniforms, ``z`` (2, n) normals."""
+    returns how many were rejected.  ``u`` (3, n) uniforms, ``z`` (2, n) normals.
+    :meth:`HeightProposal.draw` and the chain kernel's births and relocations draw
+    with it.
+
+    Parameters
+    ----------
+    centres, sd : numpy.ndarray
+        (n,) the data part's centres (``nan``: unknown) and spreads.
+    u, z : numpy.ndarray
+        (3, n) uniforms and (2, n) standard normals.
+    data_weight : float
+        The data part's weight.
+    prior_params : numpy.ndarray
+        The height prior's :meth:`~bayestrack.models.priors.HeightPrior.params`.
+    out : numpy.ndarray
+        (n,) receives the heights.
+
+    Returns
+    -------
+    int
+        The heights rejected (``nan``).
+    """
     missing = 0
     for k in range(out.shape[0]):
         if u[0, k] < data_weight and math.isfinite(centres[k]):
@@ -127,10 +170,26 @@ def _proposal_heights(centres, u, z, sd, data_weight, prior_params, out):
 
 
 @njit(cache=True, nogil=True)
-def _mixture_log_density(h, centres, sd, data_weight, prior_params, out):
+def height_log_density(h, centres, sd, data_weight, prior_params, out):
     """``out[k]``: log of ``w N(h[k]; centres[k], sd[k]) + (1 - w) prior(h[k])``, the
-    prior alone where the centre is ``nan``.  Jitted: every birth, death and relocation
-    asks for one or two heights, where Python's scalar maths cost ~30 us a call."""
+    prior alone where the centre is ``nan`` (:meth:`HeightProposal.log_density`; the
+    chain kernel's deaths price their heights with it).  Jitted: every birth, death and
+    relocation asks for one or two heights, where Python's scalar maths cost ~30 us a
+    call.
+
+    Parameters
+    ----------
+    h : numpy.ndarray
+        (k,) heights.
+    centres, sd : numpy.ndarray
+        (k,) the data part's centres (``nan``: unknown) and spreads.
+    data_weight : float
+        The data part's weight ``w``.
+    prior_params : numpy.ndarray
+        The height prior's :meth:`~bayestrack.models.priors.HeightPrior.params`.
+    out : numpy.ndarray
+        (k,) receives the log densities.
+    """
     log_w = math.log(data_weight) if data_weight > 0 else -np.inf
     log_1w = math.log1p(-data_weight)
     for k in range(h.shape[0]):
