@@ -920,9 +920,10 @@ class RJMCMC:
     a chain calls (the full render, the pixel counts of :meth:`_seen`, the unexplained
     foreground's grid pass, the proposal densities); Python draws only the moves of
     other types (custom moves, proposals or priors) and records the draws.  That Python
-    holds the GIL for about 30 % of a chain's CPU time (37-43 % before the kernel;
+    holds the GIL for 9-14 % of a frame's CPU time (27-31 % while Python drew the
+    births, deaths and relocations, 37-43 % before the kernel;
     ``benchmarks/bench_threads.py rjmcmc``), which bounds the speed-up on any number
-    of threads near 3.4x (see the README for what 2 threads gave).
+    of threads near 7-11x (see the README for what 2 threads gave).
 
     Parameters
     ----------
