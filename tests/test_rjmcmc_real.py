@@ -40,6 +40,11 @@ OAK_OBSERVATION = ObservationModel(loss="robust", noise_z2=0.03, fg_threshold=0.
 # 276 and 278 wrong).
 
 
+#: the short, warm budget of the oak-topview tests
+SHORT_BUDGET = RJMCMCConfig(n_chains=2, burn_in=800, warm_burn_in=300, n_draws=40,
+                            thin=8, walk_sd=0.03)
+
+
 @pytest.mark.parametrize("observation", [OAK_OBSERVATION, None],
                          ids=["hand-set", "cli-defaults"])
 def test_oak_topview_counts(shared_data, observation):
@@ -52,8 +57,7 @@ def test_oak_topview_counts(shared_data, observation):
     truth = gt.set_index("frame")["n"]
     assert {truth[f] for f in frames} == {0, 1}
     model = scene_model(rec, observation=observation)
-    cfg = RJMCMCConfig(n_chains=2, burn_in=800, warm_burn_in=300, n_draws=40, thin=8,
-                       walk_sd=0.03)
+    cfg = SHORT_BUDGET
     modes = np.array([r.mode for r in RJMCMC(model, cfg, rng=0).run(frames)])
     assert np.mean(modes == truth[frames].to_numpy()) >= 0.9, modes
 
@@ -82,8 +86,7 @@ def test_oak_topview_no_second_person_beside_the_walker(shared_data):
     frames = list(range(228, 251))
     judged = [f for f in frames if f >= 240]
     assert {truth[f] for f in judged} == {1}
-    cfg = RJMCMCConfig(n_chains=2, burn_in=800, warm_burn_in=300, n_draws=40, thin=8,
-                       walk_sd=0.03)
+    cfg = SHORT_BUDGET
     model = scene_model(rec)
     assert model.prior.hard_core == 0.4
     wrong, second = {}, {}
@@ -117,8 +120,7 @@ def test_oak_topview_noise_at_reading_keeps_the_bulge_one_person(shared_data):
     frames = list(range(222, 251))
     judged = [f for f in frames if f >= 232]
     assert {truth[f] for f in judged} == {1}
-    cfg = RJMCMCConfig(n_chains=2, burn_in=800, warm_burn_in=300, n_draws=40, thin=8,
-                       walk_sd=0.03)
+    cfg = SHORT_BUDGET
     default = scene_model(rec)
     assert not default.observation_model.noise_at_reading
     wrong = {}
