@@ -410,6 +410,17 @@ def _height_at(height, xy, centre, sd):
 
 
 @njit(cache=True, nogil=True)
+def _person_height_log_q(height, shapes, k, xy):
+    """The height proposal's log density at ``xy`` (1, 2) of the height slot ``k``
+    has (the reverse draw of a death or a relocation)."""
+    h, centre, sd, out = np.empty(1), np.empty(1), np.empty(1), np.empty(1)
+    h[0] = kernels.shape_height(shapes[k, 1], shapes[k, 2])
+    _height_at(height, xy, centre, sd)
+    height_log_density(h, centre, sd, height[6], height[7], out)
+    return out[0]
+
+
+@njit(cache=True, nogil=True)
 def _new_height(height, xy, uniforms, u_at, normals, z_at, h):
     """A new person's height at ``xy`` (1, 2) into ``h`` (1,), as
     :meth:`~bayestrack.inference.moves.HeightProposal.draw` draws it, from three
@@ -536,11 +547,7 @@ def relocate_draw(positions, shapes, people, n, k, birth, height, uniforms, u_at
         if used_h < 0:
             return -np.inf, -1
         used += used_h
-        old_h, centre, sd, out = np.empty(1), np.empty(1), np.empty(1), np.empty(1)
-        old_h[0] = kernels.shape_height(shapes[k, 1], shapes[k, 2])
-        _height_at(height, pts[:1], centre, sd)
-        height_log_density(old_h, centre, sd, height[6], height[7], out)
-        log_q[0] += out[0]
+        log_q[0] += _person_height_log_q(height, shapes, k, pts[:1])
         log_q[1] += log_qh
     return log_q[0] - log_q[1], used
 
@@ -586,15 +593,7 @@ def death_log_ratio(positions, shapes, active, people, n, k, log_odds, birth, he
     xy = positions[k:k + 1]
     log_q = _log_q(xy, cdf, total, weight, birth)[0]
     if height[0].size > 0:
-        h, centre, sd, out = np.empty(1), np.empty(1), np.empty(1), np.empty(1)
-        h[0] = kernels.shape_height(shapes[k, 1], shapes[k, 2])
-        cells_at(height[0], height[2], height[3], height[4], xy, centre)
-        if height[1].size > 0:
-            cells_at(height[1], height[2], height[3], height[4], xy, sd)
-        else:
-            sd[0] = height[5]
-        height_log_density(h, centre, sd, height[6], height[7], out)
-        log_q += out[0]
+        log_q += _person_height_log_q(height, shapes, k, xy)
     return -(log_odds - log_q) if log_q > -np.inf else -np.inf
 
 

@@ -69,7 +69,8 @@ class BirthDeath(Move):
 
     def birth_proposal(self, ctx: MoveContext) -> Proposal:
         """The birth sub-move's proposal (:meth:`get_proposal` once it chose a birth;
-        the chain kernel, which draws the deaths itself, asks for births here).
+        :func:`~bayestrack.inference.rjmcmc_kernels.birth_draw` draws the same in the
+        chain kernel).
 
         Parameters
         ----------
