@@ -683,6 +683,11 @@ def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
             if active[i]:
                 people[n] = i
                 n += 1
+        # Each branch draws its proposal into (moved, moved_xy, moved_on, moved_h) and
+        # its log proposal ratio; the test, the counts and the uniform it consumes are
+        # the same for every move, below.
+        sub = 0
+        moved, moved_xy, moved_on, moved_h, moved_rows = slot, xy, on, no_h, row1
         if code == BIRTH_DEATH and uniforms[u_at] < settings[move, 0]:  # a birth
             tried[move, 0] += 1
             ratio, used = birth_draw(positions, active, people, n, settings[move, 1], birth,
@@ -694,19 +699,10 @@ def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
                 return REFILL, done - 1
             u_at += 12
             z_at += used
-            if ratio > -np.inf:
-                if _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions,
-                               shapes, active, bboxes, obs, empty, weight, loss, kappa, depth,
-                               ids, pcost, new_bboxes, regions, row_ranges, scratch_depth,
-                               scratch_ids, scratch_pcost, drawn_rows, slot, xy, on,
-                               born_h, ratio, sp, per_count, params,
-                               height_params, uniforms[u_at], after, row1, state_f):
-                    taken[move, 0] += 1
-                    _keep_best(positions, shapes, active, state_f, best, state_i)
-                u_at += 1
-            continue
-        if code == BIRTH_DEATH:
+            moved_h = born_h
+        elif code == BIRTH_DEATH:
             u_at += 1  # the birth or death
+            sub = 1
             tried[move, 1] += 1
             if n == 0:  # nobody to die: impossible, a rejection
                 continue
@@ -714,21 +710,11 @@ def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
             u_at += 1
             ratio = death_log_ratio(positions, shapes, active, people, n, k, settings[move, 1],
                                     birth, height, others, cdf, unit)
-            if ratio > -np.inf:
-                slot[0] = k
-                xy[0, 0] = positions[k, 0]
-                xy[0, 1] = positions[k, 1]
-                if _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions,
-                               shapes, active, bboxes, obs, empty, weight, loss, kappa, depth,
-                               ids, pcost, new_bboxes, regions, row_ranges, scratch_depth,
-                               scratch_ids, scratch_pcost, drawn_rows, slot, xy, off, no_h,
-                               ratio, sp, per_count, params, height_params, uniforms[u_at],
-                               after, row1, state_f):
-                    taken[move, 1] += 1
-                    _keep_best(positions, shapes, active, state_f, best, state_i)
-                u_at += 1
-            continue
-        if code == RELOCATE:
+            slot[0] = k
+            xy[0, 0] = positions[k, 0]
+            xy[0, 1] = positions[k, 1]
+            moved_on = off
+        elif code == RELOCATE:
             tried[move, 0] += 1
             if n == 0:  # nobody to move: impossible, a rejection
                 continue
@@ -742,61 +728,44 @@ def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
             u_at += 12
             z_at += used
             slot[0] = k
-            if ratio > -np.inf:
-                if _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions,
-                               shapes, active, bboxes, obs, empty, weight, loss, kappa, depth,
-                               ids, pcost, new_bboxes, regions, row_ranges, scratch_depth,
-                               scratch_ids, scratch_pcost, drawn_rows, slot, xy, on,
-                               born_h, ratio, sp, per_count, params,
-                               height_params, uniforms[u_at], after, row1, state_f):
-                    taken[move, 0] += 1
-                    _keep_best(positions, shapes, active, state_f, best, state_i)
-                u_at += 1
-            continue
-        if code == SPLIT:
+            moved_h = born_h
+        elif code == SPLIT:
             sub, ratio = _split_merge(positions, shapes, active, settings[move], uniforms,
                                       u_at, normals[z_at], heights, people, n, pair, pair_xy,
                                       pair_on, pair_h)
             u_at += 4
             z_at += 1
             tried[move, sub] += 1
-            ph = pair_h if heights else no_h
-            if ratio > -np.inf:
-                if _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions,
-                               shapes, active, bboxes, obs, empty, weight, loss, kappa, depth,
-                               ids, pcost, new_bboxes, regions, row_ranges, scratch_depth,
-                               scratch_ids, scratch_pcost, drawn_rows, pair, pair_xy, pair_on,
-                               ph, ratio, sp, per_count, params,
-                               height_params, uniforms[u_at], after, row2, state_f):
-                    taken[move, sub] += 1
-                    _keep_best(positions, shapes, active, state_f, best, state_i)
-                u_at += 1
-            continue
-        tried[move, 0] += 1
-        if n == 0:  # nobody to move: impossible, a rejection
-            continue
-        k = people[min(int(uniforms[u_at] * n), n - 1)]
-        u_at += 1
-        slot[0] = k
-        if code == WALK:
-            xy[0, 0] = positions[k, 0] + settings[move, 0] * normals[z_at]
-            xy[0, 1] = positions[k, 1] + settings[move, 0] * normals[z_at + 1]
-            z_at += 2
-            dh = no_h
-        else:
-            xy[0, 0] = positions[k, 0]
-            xy[0, 1] = positions[k, 1]
-            h[0] = kernels.shape_height(shapes[k, 1], shapes[k, 2]) \
-                + settings[move, 0] * normals[z_at]
-            z_at += 1
-            dh = h
-        if _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes,
-                       active, bboxes, obs, empty, weight, loss, kappa, depth, ids, pcost,
-                       new_bboxes, regions, row_ranges, scratch_depth, scratch_ids,
-                       scratch_pcost, drawn_rows, slot, xy, on, dh, 0.0, sp, per_count, params,
-                       height_params, uniforms[u_at], after, row1, state_f):
-            taken[move, 0] += 1
-            _keep_best(positions, shapes, active, state_f, best, state_i)
-        u_at += 1
+            moved, moved_xy, moved_on, moved_rows = pair, pair_xy, pair_on, row2
+            moved_h = pair_h if heights else no_h
+        else:  # a walk or a height step: symmetric
+            tried[move, 0] += 1
+            if n == 0:  # nobody to move: impossible, a rejection
+                continue
+            k = people[min(int(uniforms[u_at] * n), n - 1)]
+            u_at += 1
+            slot[0] = k
+            ratio = 0.0
+            if code == WALK:
+                xy[0, 0] = positions[k, 0] + settings[move, 0] * normals[z_at]
+                xy[0, 1] = positions[k, 1] + settings[move, 0] * normals[z_at + 1]
+                z_at += 2
+            else:
+                xy[0, 0] = positions[k, 0]
+                xy[0, 1] = positions[k, 1]
+                h[0] = kernels.shape_height(shapes[k, 1], shapes[k, 2]) \
+                    + settings[move, 0] * normals[z_at]
+                z_at += 1
+                moved_h = h
+        if ratio > -np.inf:
+            if _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes,
+                           active, bboxes, obs, empty, weight, loss, kappa, depth, ids, pcost,
+                           new_bboxes, regions, row_ranges, scratch_depth, scratch_ids,
+                           scratch_pcost, drawn_rows, moved, moved_xy, moved_on, moved_h, ratio,
+                           sp, per_count, params, height_params, uniforms[u_at], after,
+                           moved_rows, state_f):
+                taken[move, sub] += 1
+                _keep_best(positions, shapes, active, state_f, best, state_i)
+            u_at += 1
     cursor[0], cursor[1] = u_at, z_at
     return DONE, done
