@@ -358,7 +358,9 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
             "untempered": EnsembleTrackConfig(sampler=EnsembleConfig(min_ess=None,
                                                                      n_steps=150),
                                               effective_pixels=None)}
-    pooled = {name: ([], []) for name in [*runs, "as sampled"]}
+    # the coarser run is a control of the means only, not of the ellipses
+    pooled = {name: ([], []) for name in ["tempered", "laplace n_eff", "untempered",
+                                          "as sampled"]}
     offsets = {"tempered": [], "coarser": []}
     for seed in range(10, 16):
         simulate(tmp_path / f"rec{seed}", SimulationConfig(people=5, frames=1, size=(188, 120),
@@ -372,8 +374,9 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
             res = est.posterior.result
             i, j = linear_sum_assignment(np.linalg.norm(truth[:, None] - est.positions[None],
                                                         axis=2))
-            pooled[name][0].append(truth[i] - est.positions[j])
-            pooled[name][1].append(est.covariances[j])
+            if name in pooled:
+                pooled[name][0].append(truth[i] - est.positions[j])
+                pooled[name][1].append(est.covariances[j])
             if name in offsets:
                 offsets[name].append(np.abs(res.mean - res.reference)
                                      / np.sqrt(np.einsum("nii->ni", res.cov)))
@@ -393,7 +396,6 @@ def test_blocked_ellipses_cover_realistic_errors(tmp_path):
     assert np.all(np.median(off, axis=0) < [0.35, 0.35, 0.35]), off
     assert np.all(off.max(axis=0) < [2.5, 2.5, 3.0]), off
     assert np.median(np.concatenate(offsets["coarser"])[:, 2]) > 0.35
-    del pooled["coarser"]
     cov, wide, neg, sampled = (ellipse_coverage(np.concatenate(e), np.concatenate(c))
                                for e, c in pooled.values())
     assert cov["num_calibration_pairs"] == 30
