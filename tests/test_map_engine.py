@@ -127,8 +127,9 @@ def test_empty_scene():
 
 
 @pytest.mark.parametrize("ideal", realistic_xfail(
-    "a person 0.269 m off with camera 1 dropped (> 0.15; seed 9; 0.172 m before map "
-    "fitted the girth, which picks the model's radius here)"))
+    "a person 0.44 m (seed 10) or lost (seed 11) with camera 1 dropped (> 0.15); seed 9, "
+    "tested, passes (0.124 m) since the walkers walk on the first frame (0.269 m before, "
+    "standing)"))
 def test_camera_dropout(ideal):
     scene, model, _ = sim_scene(9, 4, 1, ideal=ideal)
     depths = [d.astype(float) for d in scene.render(0).depth]
@@ -344,8 +345,11 @@ def test_covariance_views_from_the_search():
         ref = fresh.view_information(o, X)[0]
         scale = np.abs(ref.sum(axis=0)).max(axis=(1, 2))  # each person's whole block
         assert np.all(np.abs(views - ref).max(axis=(0, 2, 3)) <= 0.02 * scale)
-        np.testing.assert_allclose(engine.covariances(o, X), fresh.covariances(o, X),
-                                   rtol=0.05)
+        # each person's block to 5 % of its largest variance: a per-entry tolerance
+        # fails on cross terms near zero (a correlation of -0.075 against -0.060)
+        cov, cov_ref = engine.covariances(o, X), fresh.covariances(o, X)
+        block = np.abs(np.einsum("nii->ni", cov_ref)).max(axis=1)
+        assert np.all(np.abs(cov - cov_ref).max(axis=(1, 2)) <= 0.05 * block)
     moved = X.copy()
     moved[0, 0] += 0.05
     assert np.array_equal(engine.view_information(o, moved)[0],

@@ -122,7 +122,7 @@ class ArticulatedBodies:
 
 def gait_states(positions: list[np.ndarray], ids: list[np.ndarray],
                 velocities: list[np.ndarray], shapes: np.ndarray,
-                fps: float) -> list[np.ndarray]:
+                fps: float, start_phase: np.ndarray | None = None) -> list[np.ndarray]:
     """Per frame an (n_t, 3) array ``[heading, phase, speed]`` of the people present.
 
     The heading follows the walking direction (kept while standing), the gait phase
@@ -137,6 +137,8 @@ def gait_states(positions: list[np.ndarray], ids: list[np.ndarray],
         Each id's enclosing-cylinder row.
     fps : float
         Frame rate.
+    start_phase : numpy.ndarray, shape (n_ids,), optional
+        Each id's phase when first seen (default 0: legs together, arms down).
 
     Returns
     -------
@@ -156,7 +158,8 @@ def gait_states(positions: list[np.ndarray], ids: list[np.ndarray],
             if speed > 0.15 or i not in heading:
                 heading[i] = float(np.arctan2(v[1], v[0])) if speed > 1e-6 else 0.0
             walked = float(np.hypot(*(p - last[i]))) if i in last else 0.0
-            phase[i] = phase.get(i, 0.0) + 2 * np.pi * walked / (0.8 * stature)
+            first = 0.0 if start_phase is None else float(start_phase[i])
+            phase[i] = phase.get(i, first) + 2 * np.pi * walked / (0.8 * stature)
             last[i] = p.copy()
             rows[k] = (heading[i], phase[i], speed)
         out.append(rows)

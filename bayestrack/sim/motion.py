@@ -296,7 +296,14 @@ class _Walk:
                            1.6 * cfg.speed))
         visits = int(rng.integers(cfg.visits[0], cfg.visits[1] + 1)) if self.enter_leave else -1
         goal = self._pick_goal(pos, r)
-        self.crowd.add(pid=pid, pos=pos, vel=np.zeros(2), goal=goal, radius=r, v0=v0,
+        # Already walking, at the preferred speed towards the goal: started from rest,
+        # everyone stood still facing +x on the first frame and walked slowly on the
+        # next few, the poses nearest the model's cylinders, and every single-frame
+        # test and benchmark measured that frame.
+        ahead = goal - pos
+        dist = float(np.hypot(*ahead))
+        vel = ahead * (v0 / dist) if dist > 1e-9 else np.zeros(2)
+        self.crowd.add(pid=pid, pos=pos, vel=vel, goal=goal, radius=r, v0=v0,
                        pause=0.0, visits=visits, leaving=False, paused=False,
                        best=np.linalg.norm(goal - pos), since=0.0)
 

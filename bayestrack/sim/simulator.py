@@ -235,6 +235,8 @@ class SimulatedScene:
         The sensor noise's generator.
     articulated : bool, optional
         Render articulated bodies instead of cylinders.
+    gait_phase : numpy.ndarray, shape (n_ids,), optional
+        Each id's gait phase when first seen, radians (default 0: legs together).
     """
 
     rig: Rig
@@ -246,6 +248,7 @@ class SimulatedScene:
     rgb: bool = True
     rng: np.random.Generator | None = None
     articulated: bool = False
+    gait_phase: np.ndarray | None = None
     _background: list | None = field(default=None, repr=False)
     _pack: object = field(default=None, repr=False)
     _gait: list | None = field(default=None, repr=False)
@@ -343,7 +346,8 @@ class SimulatedScene:
         """(n_t, 3) ``[heading, phase, speed]`` of the people at frame index ``t``."""
         if self._gait is None:
             tr = self.trajectories
-            self._gait = gait_states(tr.positions, tr.ids, tr.velocities, tr.shapes, tr.fps)
+            self._gait = gait_states(tr.positions, tr.ids, tr.velocities, tr.shapes, tr.fps,
+                                     self.gait_phase)
         return self._gait[t]
 
     def _render_articulated(self, t, rng, noise, pids, positions, shapes, backgrounds):
@@ -378,8 +382,9 @@ class SimulatedScene:
 def build_scene(config: SimulationConfig | None = None, rng=None) -> SimulatedScene:
     """The rig, room, trajectories and colours of ``config`` (no images yet).
 
-    ``rng`` is split into three independent streams: the walkers, their looks, and
-    the sensor noise, which the scene keeps for :meth:`SimulatedScene.render`.
+    ``rng`` is split into independent streams: the walkers, their looks, the sensor
+    noise (which the scene keeps for :meth:`SimulatedScene.render`) and the walkers'
+    gait phases when first seen.
 
     Parameters
     ----------
@@ -394,15 +399,23 @@ def build_scene(config: SimulationConfig | None = None, rng=None) -> SimulatedSc
         The scene, ready to render.
     """
     config = config or SimulationConfig()
-    walk_rng, looks_rng, sensor_rng = as_generator(rng).spawn(3)
+    # a fourth stream, so that the first three (and the recordings' walkers, looks
+    # and noise) are those of a spawn(3)
+    walk_rng, looks_rng, sensor_rng, gait_rng = as_generator(rng).spawn(4)
     room = config.make_room()
     rig = config.make_rig()
     traj = simulate_trajectories(room, config.frames, config.people, config.fps, walk_rng,
                                  config.motion_config, config.body_variation,
                                  config.enter_leave)
     colors = sample_appearance(looks_rng, traj.n_ids)
+    # Everyone in step at phase 0 stood with legs together and arms down on the first
+    # frame, the pose nearest the model's cylinder: single-frame tests and benchmarks
+    # all measured that frame (the ensemble's 50 % ellipses covered 0.60 there, 0.40-0.50
+    # on later frames of the same recordings).
+    phase = gait_rng.uniform(0.0, 2 * np.pi, traj.n_ids)
     return SimulatedScene(rig, room, traj, colors, config.sensor_noise, config.first_frame,
-                          config.rgb, sensor_rng, articulated=config.articulated)
+                          config.rgb, sensor_rng, articulated=config.articulated,
+                          gait_phase=phase)
 
 
 _CAM_DIR = re.compile(r"^cam\d+$")
