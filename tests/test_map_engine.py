@@ -75,14 +75,6 @@ def test_map_under_model_mismatch(seed):
     assert mot(scene, list(MapEngine(model).track(obs, None)))["mota"] >= 0.85
 
 
-def realistic_xfail(figure):
-    """The ``ideal`` parameters of an accuracy test: the model's own family (True)
-    keeps the threshold, realistic data (False) is a known failure (issue 13) with
-    the measured ``figure``."""
-    return [True, pytest.param(False, marks=pytest.mark.xfail(
-        strict=False, reason=f"issue 13: {figure} on realistic data"))]
-
-
 @pytest.mark.parametrize("ideal", [True, False])
 def test_cold_start_detects_from_data_and_estimate_contents(ideal):
     scene, model, obs = sim_scene(7, 5, 1, ideal=ideal)
@@ -126,10 +118,9 @@ def test_empty_scene():
     assert MapEngine(model).fit(obs[0], people=3).n == 0  # no foreground: nobody
 
 
-@pytest.mark.parametrize("ideal", realistic_xfail(
-    "a person 0.44 m (seed 10) or lost (seed 11) with camera 1 dropped (> 0.15); seed 9, "
-    "tested, passes (0.124 m) since the walkers walk on the first frame (0.269 m before, "
-    "standing)"))
+# realistic, seeds 10 and 11 fail (a person 0.44 m off, one lost with camera 1 dropped);
+# seed 9 passes since the walkers walk on the first frame (0.124 m; 0.269 m standing)
+@pytest.mark.parametrize("ideal", [True, False])
 def test_camera_dropout(ideal):
     scene, model, _ = sim_scene(9, 4, 1, ideal=ideal)
     depths = [d.astype(float) for d in scene.render(0).depth]
