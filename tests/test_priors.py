@@ -256,3 +256,49 @@ def test_height_proposal_draws_follow_its_density(prior, seed):
             as_height = HeightProposal(HeightMap(area, 0.2, top), prior, sd=0.08,
                                        data_weight=0.6)
             assert _ks_against(draws, lambda h: density(h, as_height), lo, hi) < 1e-3
+
+
+@pytest.mark.parametrize("seed", [25, 26])
+def test_height_proposal_on_the_cells_own_tops_draws_follow_its_density(seed):
+    """Beside a taller person the plan-view top is theirs; with ``local_share`` the
+    data part also has a component on each cell's own top within the reach
+    (``HeightMap.cells``).  At a child's cell beside an adult's the draws must follow
+    that mixture's density (and carry it, as a birth's); the single Gaussian on the
+    top (``local_share`` 0, the proposal before) must not fit them, and puts no mass
+    near the child's height."""
+    from bayestrack.geometry import Area
+    from bayestrack.inference.moves import HeightProposal
+    from bayestrack.models.occupancy import HeightMap
+
+    prior = HeightPrior()
+    cells = np.full((4, 5), np.nan)
+    cells[1, 2], cells[1, 3] = 1.75, 1.1  # an adult's head, a child's beside it
+    top = np.full(cells.shape, np.nan)
+    for iy, ix in zip(*np.nonzero(np.isfinite(cells))):  # the reach: one cell
+        window = top[max(iy - 1, 0):iy + 2, max(ix - 1, 0):ix + 2]
+        window[:] = np.fmax(window, cells[iy, ix])
+    area = Area(0.0, 1.0, 0.0, 0.8)
+    heights = HeightMap(area, 0.2, top, None, cells, 1)
+    point = [0.7, 0.3]  # the child's cell: top 1.75, own cells 1.75 and 1.1
+    xy = np.tile(point, (30000, 1))
+    rng = np.random.default_rng(seed)
+    q = HeightProposal(heights, prior, sd=0.05, data_weight=0.8, local_share=0.5)
+    draws = q.sample(rng, xy)
+    lo, hi = min(draws.min(), prior.range[0]) - 0.1, max(draws.max(), prior.range[1]) + 0.1
+
+    def density(h, proposal):
+        return proposal.log_density(h, np.tile(point, (len(h), 1)))
+
+    assert _ks_against(draws, lambda h: density(h, q), lo, hi) > 1e-3
+    h, log_q = q.draw(rng, xy[:50])
+    np.testing.assert_allclose(log_q, q.log_density(h, xy[:50]), rtol=1e-12)
+    # the child's component: a fifth of the draws (0.8 x 0.5 over two cells)
+    near = np.mean(np.abs(draws - 1.1) < 0.1)
+    assert 0.18 <= near <= 0.26, near
+    single = HeightProposal(heights, prior, sd=0.05, data_weight=0.8)
+    assert _ks_against(draws, lambda h: density(h, single), lo, hi) < 1e-3
+    assert np.mean(np.abs(single.sample(rng, xy) - 1.1) < 0.1) < 0.05
+    # a map without its cells' own tops is the single Gaussian, whatever the share
+    bare = HeightProposal(HeightMap(area, 0.2, top), prior, sd=0.05, data_weight=0.8,
+                          local_share=0.5)
+    np.testing.assert_array_equal(bare.log_density(h, xy[:50]), single.log_density(h, xy[:50]))

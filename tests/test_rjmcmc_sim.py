@@ -233,3 +233,43 @@ def test_people_cut_by_every_border_are_not_counted_in_view_with_certainty(seed)
 
     old = [Uncut(model, cfg, rng=seed + 100 * j).run_frame(obs, init=starts) for j in range(3)]
     assert [r.mode for r in old].count(10) >= 2, [np.round(r.count_probs[7:12], 2) for r in old]
+
+
+def test_a_child_beside_an_adult_gets_its_height_proposed():
+    """Realistic crowd (10 people, seed 6, first frame): a 1.09 m child 0.62 m from
+    the nearest person, where the plan-view top (the highest point within a head's
+    reach) is 1.47 m, someone else's.  Births and relocations near the child (within
+    0.1 m) must propose heights near the child's (within 0.1 m) with the share on the
+    cells' own tops (``height_local_share``, the default): measured 0.15 of the draws.
+    Negative control: the data part on the top alone (share 0, the proposal before)
+    proposes them 0.02 of the time, mostly from the prior, so the crowds' chains that
+    lost such a child seldom bore it again.  The price, over the scene's ten people:
+    heights near each person's own 0.49 of the time instead of 0.57.  (Of the crowds
+    of seeds 1-14 only seeds 1 and 6 have a child whose top is off by more than
+    0.1 m; seed 1's child, 1.06 m from anyone, gains less: 0.11 -> 0.19.)"""
+    scene = build_scene(SimulationConfig(people=10, frames=1, cameras=3, size=(188, 120),
+                                         rgb=False, crowd=True), rng=6)
+    X = scene.ground_truth()[["x", "y", "height"]].to_numpy(float)
+    model = SceneModel(scene.rig, shape=METHOD_SPEC.shape,
+                       observation=dataclasses.replace(METHOD_SPEC.observation,
+                                                       sensor=scene.fitted_noise()),
+                       prior=METHOD_SPEC.prior,
+                       backgrounds=[scene.background_measurement(i)
+                                    for i in range(len(scene.rig))])
+    obs = model.observe(scene.render(0).depth)
+    child = int(np.argmin(X[:, 2]))
+    assert X[child, 2] < 1.15 and model.height_map(obs).at(X[child:child + 1, :2])[0] > 1.4
+
+    def near_own_height(share: float) -> np.ndarray:
+        q = RJMCMC(model, RJMCMCConfig(height_local_share=share)).height_proposal(obs)
+        rng = np.random.default_rng(7)
+        out = []
+        for p in X:
+            h = q.sample(rng, p[:2] + rng.uniform(-0.1, 0.1, (4000, 2)))
+            out.append(np.mean(np.abs(h - p[2]) < 0.1))
+        return np.array(out)
+
+    assert RJMCMCConfig().height_local_share == 0.5
+    new, old = near_own_height(0.5), near_own_height(0.0)
+    assert new[child] >= 0.1 and old[child] <= 0.04, (new[child], old[child])
+    assert new.mean() >= 0.75 * old.mean(), (new.mean(), old.mean())

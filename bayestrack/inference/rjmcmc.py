@@ -488,8 +488,9 @@ class RJMCMCConfig:
     With ``heights`` each person's height is part of the state (issue 19): births
     and relocations draw it from the plan-view height of the foreground at the new
     position (``N(top, height_proposal_sd)`` with weight ``height_data_weight``, the
-    prior above the top where no camera sees above it, else the height prior, see
-    :class:`~bayestrack.inference.moves.HeightProposal`), and
+    prior above the top where no camera sees above it, a share ``height_local_share``
+    of that weight on the own tops of the cells within a head's reach, else the height
+    prior, see :class:`~bayestrack.inference.moves.HeightProposal`), and
     ``height_walk`` is the weight of the height random walk of ``height_sd`` metres.
     Heights are used only with the model's own log prior (a custom ``log_prior``
     given to :class:`RJMCMC` takes positions).
@@ -527,7 +528,7 @@ class RJMCMCConfig:
         The linking gate, metres.
     heights : bool, optional
         Heights in the state.
-    height_proposal_sd, height_data_weight : float, optional
+    height_proposal_sd, height_data_weight, height_local_share : float, optional
         The height proposal (:class:`~bayestrack.inference.moves.HeightProposal`).
     warm_start : bool, optional
         Continue each frame's chains from the previous frame's states.
@@ -560,6 +561,7 @@ class RJMCMCConfig:
     height_sd: float = 0.03
     height_proposal_sd: float = 0.1
     height_data_weight: float = 0.8
+    height_local_share: float = 0.5
     warm_start: bool = True
 
     def __post_init__(self):
@@ -580,9 +582,9 @@ class RJMCMCConfig:
             raise ValueError("RJMCMCConfig.unexplained_proposal must be in [0, 1) and "
                              "unexplained_radius positive")
         if self.height_walk < 0 or not self.height_sd > 0 or not self.height_proposal_sd > 0 \
-                or not 0 <= self.height_data_weight < 1:
+                or not 0 <= self.height_data_weight < 1 or not 0 <= self.height_local_share <= 1:
             raise ValueError("RJMCMCConfig height settings: height_walk >= 0, sds > 0, "
-                             "height_data_weight in [0, 1)")
+                             "height_data_weight in [0, 1), height_local_share in [0, 1]")
         if self.min_seen_pixels < 0 or not 0 <= self.min_seen_fraction <= 1 \
                 or not 0 <= self.min_in_image_fraction <= 1:
             raise ValueError("RJMCMCConfig.min_seen_pixels must be non-negative and "
@@ -883,7 +885,8 @@ class _KernelLoop:
 _NO_BIRTH_FORMS = ((np.zeros((1, 1)), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1, 1, np.zeros((1, 1)),
                     0.0, 0.0, 1.0, np.zeros((0, 2)), 0.0, 1.0, np.zeros((2, 2)), 0.0, 0.0, 0.0,
                     np.ones(1), 0.0, 0.0),
-                   (np.zeros((0, 0)), np.zeros((0, 0)), 0.0, 0.0, 1.0, 1.0, 0.0, np.zeros(9)))
+                   (np.zeros((0, 0)), np.zeros((0, 0)), 0.0, 0.0, 1.0, 1.0, 0.0, np.zeros(9),
+                    np.zeros((0, 0)), 0, 0.0))
 
 
 def _birth_forms(birth, heights: HeightProposal | None, with_heights: bool
@@ -1018,7 +1021,7 @@ class RJMCMC:
         cfg = self.config
         return HeightProposal(self.model.height_map(obs, cell=cfg.occupancy_cell),
                               self.model.prior.height, cfg.height_proposal_sd,
-                              cfg.height_data_weight)
+                              cfg.height_data_weight, cfg.height_local_share)
 
     def _as_state(self, X, hq) -> np.ndarray:
         """A chain's (n, 3) state from positions (heights from the frame's height map,

@@ -32,11 +32,11 @@ from numba import njit
 from bayestrack.inference.birth_kernels import given_log_density, given_point, unexplained_cdf
 from bayestrack.inference.moves.base import changed_state
 from bayestrack.inference.moves.birth_death import BirthDeath
-from bayestrack.inference.moves.height import HeightWalk, height_log_density, proposal_heights
+from bayestrack.inference.moves.height import (HeightWalk, height_components, height_log_density,
+                                               height_slots, proposal_heights)
 from bayestrack.inference.moves.relocate import Relocate
 from bayestrack.inference.moves.random_walk import GaussianStep, RandomWalk
 from bayestrack.inference.moves.split_merge import DiscSplit, SplitMerge
-from bayestrack.models.occupancy import cells_at
 from bayestrack.models.priors import prior_height, scene_prior_energy
 from bayestrack.models.shape import HEAD_SCALING, PersonShape, shape_rows
 from bayestrack.render import kernels
@@ -399,24 +399,25 @@ def _new_point(uniforms, u_at, normals, z_at, unit, cdf, weight, birth, out):
 
 
 @njit(cache=True, nogil=True)
-def _height_at(height, xy, centre, sd):
-    """The height proposal's centre and spread (1,) at ``xy`` (1, 2), as
-    :meth:`~bayestrack.inference.moves.HeightProposal.log_density` looks them up."""
-    cells_at(height[0], height[2], height[3], height[4], xy, centre)
-    if height[1].size > 0:
-        cells_at(height[1], height[2], height[3], height[4], xy, sd)
-    else:
-        sd[0] = height[5]
+def _height_at(height, xy):
+    """The height proposal's components (1, k) at ``xy`` (1, 2), as
+    :meth:`~bayestrack.inference.moves.HeightProposal.log_density` finds them
+    (:func:`~bayestrack.inference.moves.height.height_components`): centres, spreads
+    and weights."""
+    k = height_slots(height)
+    centre, sd, weight = np.empty((1, k)), np.empty((1, k)), np.empty((1, k))
+    height_components(height, xy, centre, sd, weight)
+    return centre, sd, weight
 
 
 @njit(cache=True, nogil=True)
 def _person_height_log_q(height, shapes, k, xy):
     """The height proposal's log density at ``xy`` (1, 2) of the height slot ``k``
     has (the reverse draw of a death or a relocation)."""
-    h, centre, sd, out = np.empty(1), np.empty(1), np.empty(1), np.empty(1)
+    h, out = np.empty(1), np.empty(1)
     h[0] = kernels.shape_height(shapes[k, 1], shapes[k, 2])
-    _height_at(height, xy, centre, sd)
-    height_log_density(h, centre, sd, height[6], height[7], out)
+    centre, sd, weight = _height_at(height, xy)
+    height_log_density(h, centre, sd, weight, height[6], height[7], out)
     return out[0]
 
 
@@ -427,20 +428,19 @@ def _new_height(height, xy, uniforms, u_at, normals, z_at, h):
     uniforms at ``u_at`` and normals from ``z_at`` on (two, and one per adult drawn
     again outside the prior's range, as ``HeightPrior.redraw_rejected`` draws them);
     returns ``(log density, normals used)``, ``(nan, -1)`` when the block ran out."""
-    centre, sd, hu, hz, out = np.empty(1), np.empty(1), np.empty((3, 1)), np.empty((2, 1)), \
-        np.empty(1)
-    _height_at(height, xy, centre, sd)
+    hu, hz, out = np.empty((3, 1)), np.empty((2, 1)), np.empty(1)
+    centre, sd, weight = _height_at(height, xy)
     for q in range(3):
         hu[q, 0] = uniforms[u_at + q]
     hz[0, 0], hz[1, 0] = normals[z_at], normals[z_at + 1]
     used = 2
-    proposal_heights(centre, hu, hz, sd, height[6], height[7], h)
+    proposal_heights(centre, sd, weight, hu, hz, height[7], h)
     while math.isnan(h[0]):  # an adult outside the range: the adult drawn again
         if z_at + used >= normals.shape[0]:
             return np.nan, -1
         h[0] = prior_height(1.0, 0.0, normals[z_at + used], height[7])
         used += 1
-    height_log_density(h, centre, sd, height[6], height[7], out)
+    height_log_density(h, centre, sd, weight, height[6], height[7], out)
     return out[0], used
 
 

@@ -423,12 +423,20 @@ class HeightMap:
     cut : numpy.ndarray of bool, shape (ny, nx), optional
         Where no camera sees the space above the cell's top empty (:func:`free_above`):
         the top is then a lower bound of a person's height there.
+    cells : numpy.ndarray, shape (ny, nx), optional
+        Each cell's own highest point (``nan``: none), before the reach: beside a
+        taller person ``top`` is theirs, a cell's own top can be a child's
+        (:class:`~bayestrack.inference.moves.HeightProposal`).
+    reach : int, optional
+        The reach of ``top`` over ``cells``, in cells.
     """
 
     area: Area
     cell: float
     top: np.ndarray  # (ny, nx) metres, nan where nothing is seen
     cut: np.ndarray | None = None  # (ny, nx) bool: no camera sees above the top
+    cells: np.ndarray | None = None  # (ny, nx) metres: each cell's own top
+    reach: int = 0
 
     def at(self, xy: np.ndarray) -> np.ndarray:
         """The height (n,) of the cells of the ground points ``xy`` (n, 2); ``nan``
@@ -506,11 +514,12 @@ def height_map(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, area: 
         iy = np.floor((pts[:, 1] - area.ymin) / cell).astype(int)
         ok = (ix >= 0) & (iy >= 0) & (ix < nx) & (iy < ny)
         np.maximum.at(top, (iy[ok], ix[ok]), pts[ok, 2])
-    size = 2 * int(round(reach / cell)) + 1
-    top = ndimage.maximum_filter(top, size=size, mode="constant", cval=-np.inf)
+    near = int(round(reach / cell))
+    cells = np.where(np.isfinite(top), top, np.nan)
+    top = ndimage.maximum_filter(top, size=2 * near + 1, mode="constant", cval=-np.inf)
     top = np.where(np.isfinite(top), top, np.nan)
     iy, ix = np.nonzero(np.isfinite(top))
     centres = np.column_stack([area.xmin + (ix + 0.5) * cell, area.ymin + (iy + 0.5) * cell])
     cut = np.zeros(top.shape, dtype=bool)
     cut[iy, ix] = np.isinf(free_above(pack, raw, centres, top[iy, ix]))
-    return HeightMap(area, cell, top, cut)
+    return HeightMap(area, cell, top, cut, cells, near)

@@ -12,18 +12,33 @@ from bayestrack.inference.moves.base import Move, MoveContext, Proposal, pick_pe
 from bayestrack.models.occupancy import HeightMap
 from bayestrack.models.priors import HeightPrior, height_log_pdf, prior_height
 
-__all__ = ["HeightProposal", "HeightWalk", "height_log_density", "proposal_heights"]
+__all__ = ["HeightProposal", "HeightWalk", "height_components", "height_log_density",
+           "height_slots", "proposal_heights"]
+
 
 class HeightProposal:
     """The height of a person proposed at ground point u (a birth, a relocation): with
-    weight ``data_weight``, ``N(top(u), sd)`` with ``top`` the plan-view height of the
-    frame's foreground there (:class:`~bayestrack.models.occupancy.HeightMap`, or any
-    object with ``at(xy)``; ``nan`` where nothing is seen), otherwise the height prior.
-    The prior part keeps the density positive over the prior's whole support, so
-    that every person can die; where nothing is seen it is all there is.
+    weight ``data_weight``, the data part, otherwise the height prior.  The data part
+    is ``N(top(u), sd)``, with ``top`` the plan-view height of the frame's foreground
+    there (:class:`~bayestrack.models.occupancy.HeightMap`, or any object with
+    ``at(xy)``; ``nan`` where nothing is seen), and, with a share ``local_share`` of
+    its weight and a ``HeightMap`` that keeps its cells' own tops (``cells``), an
+    equal mixture of ``N(t_c, sd)`` over the own tops ``t_c`` of the cells within the
+    map's reach of u.  The prior part keeps the density positive over the prior's
+    whole support, so that every person can die; where nothing is seen it is all
+    there is.
 
-    ``top`` depends on the frame only, never on a chain's state, so ``log_density``
-    is the density of the draw in both directions of a move.
+    Why the cells' own tops: ``top`` is the highest point within a head's reach
+    (0.15 m, two cells of 0.1 m), so beside a taller person it is theirs.  On the
+    realistic crowds (10 people, seed 6) a 1.09 m child 0.62 m from the nearest
+    person had ``top`` within 0.1 m of their height at none of the ground points
+    within 0.1 m of them (1.47 m at their own), their own cells at about half; at 12
+    people (seed 1) a 1.15 m child beside an adult, worth +930 nats, was never born
+    again in two of four chains that had lost them (the measurements above
+    :data:`~bayestrack.inference.rjmcmc.RJMCMC_MODEL`).
+
+    ``top`` and the cells depend on the frame only, never on a chain's state, so
+    ``log_density`` is the density of the draw in both directions of a move.
 
     Parameters
     ----------
@@ -32,68 +47,81 @@ class HeightProposal:
     prior : bayestrack.models.priors.HeightPrior
         The height prior.
     sd : float, optional
-        Spread of the data part, metres.
+        Spread of the data part's components, metres.
     data_weight : float, optional
         Weight of the data part, in [0, 1).
+    local_share : float, optional
+        Share of the data part on the cells' own tops, in [0, 1].
     """
 
-    def __init__(self, top, prior: HeightPrior, sd: float = 0.05, data_weight: float = 0.8):
-        if not sd > 0 or not 0 <= data_weight < 1:
-            raise ValueError("HeightProposal needs sd > 0 and 0 <= data_weight < 1")
+    def __init__(self, top, prior: HeightPrior, sd: float = 0.05, data_weight: float = 0.8,
+                 local_share: float = 0.0):
+        if not sd > 0 or not 0 <= data_weight < 1 or not 0 <= local_share <= 1:
+            raise ValueError("HeightProposal needs sd > 0, 0 <= data_weight < 1 and "
+                             "0 <= local_share <= 1")
         self.top = top
         self.prior = prior
         self.sd = float(sd)
         self.data_weight = float(data_weight)
+        self.local_share = float(local_share)
         self._params = prior.params()
+        self._args = None
+        if not isinstance(top, HeightMap):
+            return
         # Where no camera sees above a cell's top (HeightMap.cut) it is a bound, not
         # a height: the data part there is the prior above it (its mean and sd), not
         # N(top, sd).  On bench_rjmcmc's reference scene 2-5 of 10 people have their
         # crown outside every image; births there were drawn near the cut, and only
         # 0.03 m height steps took a chain on to the heights the prior favours.
-        self._centre_map, self._spread_map = top, None
-        cut = getattr(top, "cut", None)
+        centre = np.ascontiguousarray(top.top, dtype=np.float64)
+        spread = np.zeros((0, 0))
+        cut = top.cut
         if cut is not None and np.any(cut):
-            centre = np.array(top.top, dtype=np.float64)
+            centre = centre.copy()
             spread = np.full(centre.shape, self.sd)
             mean, above_sd = prior.above(centre[cut])
             centre[cut], spread[cut] = mean, np.maximum(above_sd, self.sd)
-            self._centre_map = HeightMap(top.area, top.cell, centre)
-            self._spread_map = HeightMap(top.area, top.cell, spread)
+        cells = np.zeros((0, 0)) if top.cells is None or self.local_share == 0 else \
+            np.ascontiguousarray(top.cells, dtype=np.float64)
+        self._args = (centre, spread, float(top.area.xmin), float(top.area.ymin),
+                      float(top.cell), self.sd, self.data_weight, self._params, cells,
+                      int(top.reach), self.local_share)
 
-    def _centres(self, xy) -> tuple[np.ndarray, np.ndarray]:
-        xy = np.asarray(xy, float).reshape(-1, 2)
-        m = np.ascontiguousarray(self._centre_map.at(xy), dtype=np.float64)
-        if self._spread_map is None:
-            return m, np.full(len(m), self.sd)
-        return m, np.ascontiguousarray(self._spread_map.at(xy), dtype=np.float64)
+    def _components(self, xy) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The data part's components at ``xy`` (n, 2): centres, spreads and weights,
+        (n, k) each (:func:`height_components`)."""
+        xy = np.ascontiguousarray(np.asarray(xy, float).reshape(-1, 2))
+        if self._args is None:
+            m = np.ascontiguousarray(self.top.at(xy), dtype=np.float64).reshape(-1, 1)
+            return m, np.full(m.shape, self.sd), np.where(np.isfinite(m), self.data_weight, 0.0)
+        k = height_slots(self._args)
+        m, sd, w = np.empty((len(xy), k)), np.empty((len(xy), k)), np.empty((len(xy), k))
+        height_components(self._args, xy, m, sd, w)
+        return m, sd, w
 
     def kernel_args(self) -> tuple | None:
-        """This proposal's density for jitted code (the chain kernel's deaths): the
-        centres' grid, the spreads' grid ((0, 0): ``sd`` everywhere), the grids' corner
-        and cell, ``sd``, the data weight and the prior's parameters, looked up by
-        :func:`~bayestrack.models.occupancy.cells_at` and priced by
-        :func:`height_log_density` as :meth:`log_density` does; ``None`` when ``top`` is
-        not a :class:`~bayestrack.models.occupancy.HeightMap`.
+        """This proposal for jitted code (the chain kernel's births, deaths and
+        relocations): the centres' grid, the spreads' grid ((0, 0): ``sd``
+        everywhere), the grids' corner and cell, ``sd``, the data weight, the prior's
+        parameters, the cells' own tops ((0, 0): none), the reach in cells and the
+        local share, turned into components by :func:`height_components` and drawn
+        and priced by :func:`proposal_heights` and :func:`height_log_density` as
+        :meth:`draw` and :meth:`log_density` do; ``None`` when ``top`` is not a
+        :class:`~bayestrack.models.occupancy.HeightMap`.
 
         Returns
         -------
         tuple or None
             The arguments.
         """
-        centre, spread = self._centre_map, self._spread_map
-        if type(centre) is not HeightMap:
-            return None
-        spread = np.zeros((0, 0)) if spread is None else \
-            np.ascontiguousarray(spread.top, dtype=np.float64)
-        return (np.ascontiguousarray(centre.top, dtype=np.float64), spread,
-                float(centre.area.xmin), float(centre.area.ymin), float(centre.cell), self.sd,
-                self.data_weight, self._params)
+        return self._args
 
     def centre(self, xy: np.ndarray) -> np.ndarray:
-        """The data part's centre (n,) at each ground point of ``xy`` (n, 2): the top
-        of the foreground there, the prior's mean above it where no camera sees above
-        it, ``nan`` where nothing is seen."""
-        return self._centres(xy)[0]
+        """The data part's first centre (n,) at each ground point of ``xy`` (n, 2): the
+        top of the foreground there, the prior's mean above it where no camera sees
+        above it, ``nan`` where nothing is seen."""
+        m, _, w = self._components(xy)
+        return np.where(w.sum(axis=1) > 0, m[:, 0], np.nan)
 
     def sample(self, rng: np.random.Generator, xy: np.ndarray) -> np.ndarray:
         """One height (n,) per ground point of ``xy`` (n, 2)."""
@@ -116,39 +144,89 @@ class HeightProposal:
         tuple of numpy.ndarray
             The heights and their log densities.
         """
-        m, sd = self._centres(xy)
+        m, sd, w = self._components(xy)
         n = len(m)
         h, log_q = np.empty(n), np.empty(n)
-        if proposal_heights(m, rng.random((3, n)), rng.standard_normal((2, n)), sd,
-                             self.data_weight, self._params, h):
+        if proposal_heights(m, sd, w, rng.random((3, n)), rng.standard_normal((2, n)),
+                            self._params, h):
             self.prior.redraw_rejected(rng, h)
-        height_log_density(h, m, sd, self.data_weight, self._params, log_q)
+        height_log_density(h, m, sd, w, self.data_weight, self._params, log_q)
         return h, log_q
 
     def log_density(self, h: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """log density (n,) of heights ``h`` (n,) proposed at ``xy`` (n, 2)."""
         h = np.ascontiguousarray(h, dtype=np.float64).reshape(-1)
         out = np.empty(len(h))
-        height_log_density(h, *self._centres(xy), self.data_weight, self._params, out)
+        height_log_density(h, *self._components(xy), self.data_weight, self._params, out)
         return out
 
 
 @njit(cache=True, nogil=True)
-def proposal_heights(centres, u, z, sd, data_weight, prior_params, out):
-    """``out[k]``: ``N(centres[k], sd[k])`` with probability ``data_weight`` where the
-    centre is known, else a prior draw (:func:`prior_height`, ``nan`` when rejected);
-    returns how many were rejected.  ``u`` (3, n) uniforms, ``z`` (2, n) normals.
+def height_slots(height):
+    """The data part's components per point of :meth:`HeightProposal.kernel_args`
+    ``height``: the top, and one per cell within the reach when it keeps cells."""
+    if height[8].size == 0:
+        return 1
+    side = 2 * height[9] + 1
+    return 1 + side * side
+
+
+@njit(cache=True, nogil=True)
+def height_components(height, xy, centres, sd, weights):
+    """The data part of :class:`HeightProposal` (its :meth:`~HeightProposal.
+    kernel_args` ``height``) at the ground points ``xy`` (n, 2), into ``centres``,
+    ``sd`` and ``weights`` (n, :func:`height_slots`): component 0 the top (the prior
+    above it where it is cut), weight ``data_weight`` less the local share, then the
+    cells within the reach with an own top, the local share split equally among them
+    (the top takes it all where there are none); weight 0 where nothing is seen or
+    past the cells found.  One definition for Python and the chain kernel.
+    """
+    top, spread, xmin, ymin, cell = height[0], height[1], height[2], height[3], height[4]
+    data_weight, cells, reach, share = height[6], height[8], height[9], height[10]
+    ny, nx = top.shape
+    k_all = centres.shape[1]
+    for k in range(xy.shape[0]):
+        for j in range(k_all):
+            centres[k, j], sd[k, j], weights[k, j] = np.nan, height[5], 0.0
+        ix = math.floor((xy[k, 0] - xmin) / cell)
+        iy = math.floor((xy[k, 1] - ymin) / cell)
+        if not (0 <= ix < nx and 0 <= iy < ny) or not math.isfinite(top[iy, ix]):
+            continue
+        centres[k, 0] = top[iy, ix]
+        if spread.size > 0:
+            sd[k, 0] = spread[iy, ix]
+        found = 0
+        if cells.size > 0:
+            for dy in range(-reach, reach + 1):
+                for dx in range(-reach, reach + 1):
+                    cy, cx = iy + dy, ix + dx
+                    if 0 <= cx < nx and 0 <= cy < ny and math.isfinite(cells[cy, cx]):
+                        found += 1
+                        centres[k, found] = cells[cy, cx]
+        if found == 0:
+            weights[k, 0] = data_weight
+            continue
+        weights[k, 0] = data_weight * (1.0 - share)
+        for j in range(1, found + 1):
+            weights[k, j] = data_weight * share / found
+
+
+@njit(cache=True, nogil=True)
+def proposal_heights(centres, sd, weights, u, z, prior_params, out):
+    """``out[k]``: ``N(centres[k, j], sd[k, j])`` with probability ``weights[k, j]``,
+    else (``u[0, k]`` past the weights' sum) a prior draw (:func:`prior_height`,
+    ``nan`` when rejected); returns how many were rejected.  ``u`` (3, n) uniforms,
+    ``z`` (2, n) normals: the component is chosen by ``u[0, k]``, so that a proposal
+    of one component draws as the single Gaussian did.
     :meth:`HeightProposal.draw` and the chain kernel's births and relocations draw
     with it.
 
     Parameters
     ----------
-    centres, sd : numpy.ndarray
-        (n,) the data part's centres (``nan``: unknown) and spreads.
+    centres, sd, weights : numpy.ndarray
+        (n, k) the data part's components (:func:`height_components`).
     u, z : numpy.ndarray
         (3, n) uniforms and (2, n) standard normals.
-    data_weight : float
-        The data part's weight.
     prior_params : numpy.ndarray
         The height prior's :meth:`~bayestrack.models.priors.HeightPrior.params`.
     out : numpy.ndarray
@@ -161,8 +239,16 @@ def proposal_heights(centres, u, z, sd, data_weight, prior_params, out):
     """
     missing = 0
     for k in range(out.shape[0]):
-        if u[0, k] < data_weight and math.isfinite(centres[k]):
-            out[k] = centres[k] + sd[k] * z[0, k]
+        pick = -1
+        cum = 0.0
+        for j in range(centres.shape[1]):
+            if weights[k, j] > 0:
+                cum += weights[k, j]
+                if u[0, k] < cum:
+                    pick = j
+                    break
+        if pick >= 0:
+            out[k] = centres[k, pick] + sd[k, pick] * z[0, k]
         else:
             out[k] = prior_height(u[1, k], u[2, k], z[1, k], prior_params)
             missing += math.isnan(out[k])
@@ -170,38 +256,54 @@ def proposal_heights(centres, u, z, sd, data_weight, prior_params, out):
 
 
 @njit(cache=True, nogil=True)
-def height_log_density(h, centres, sd, data_weight, prior_params, out):
-    """``out[k]``: log of ``w N(h[k]; centres[k], sd[k]) + (1 - w) prior(h[k])``, the
-    prior alone where the centre is ``nan`` (:meth:`HeightProposal.log_density`; the
-    chain kernel's deaths price their heights with it).  Jitted: every birth, death and
-    relocation asks for one or two heights, where Python's scalar maths cost ~30 us a
-    call.
+def height_log_density(h, centres, sd, weights, data_weight, prior_params, out):
+    """``out[k]``: log of ``sum_j weights[k, j] N(h[k]; centres[k, j], sd[k, j]) +
+    (1 - data_weight) prior(h[k])``, the prior alone where no weight is positive
+    (nothing seen; :meth:`HeightProposal.log_density`; the chain kernel's births,
+    deaths and relocations price their heights with it).  Jitted: every birth, death
+    and relocation asks for one or two heights, where Python's scalar maths cost
+    ~30 us a call.
 
     Parameters
     ----------
     h : numpy.ndarray
-        (k,) heights.
-    centres, sd : numpy.ndarray
-        (k,) the data part's centres (``nan``: unknown) and spreads.
+        (n,) heights.
+    centres, sd, weights : numpy.ndarray
+        (n, k) the data part's components (:func:`height_components`), weights
+        summing to ``data_weight`` or 0.
     data_weight : float
-        The data part's weight ``w``.
+        The data part's weight.
     prior_params : numpy.ndarray
         The height prior's :meth:`~bayestrack.models.priors.HeightPrior.params`.
     out : numpy.ndarray
-        (k,) receives the log densities.
+        (n,) receives the log densities.
     """
-    log_w = math.log(data_weight) if data_weight > 0 else -np.inf
     log_1w = math.log1p(-data_weight)
+    terms = np.empty(centres.shape[1] + 1)
     for k in range(h.shape[0]):
         prior = height_log_pdf(h[k], prior_params)[0]
-        if not math.isfinite(centres[k]):
+        m = 0
+        for j in range(centres.shape[1]):
+            if weights[k, j] > 0:
+                z = (h[k] - centres[k, j]) / sd[k, j]
+                terms[m] = math.log(weights[k, j]) - 0.5 * z * z \
+                    - 0.5 * math.log(2.0 * math.pi) - math.log(sd[k, j])
+                m += 1
+        if m == 0:
             out[k] = prior
             continue
-        z = (h[k] - centres[k]) / sd[k]
-        a = log_w - 0.5 * z * z - 0.5 * math.log(2.0 * math.pi) - math.log(sd[k])
-        b = log_1w + prior
-        hi = max(a, b)
-        out[k] = hi if hi == -np.inf else hi + math.log(math.exp(a - hi) + math.exp(b - hi))
+        terms[m] = log_1w + prior
+        m += 1
+        hi = terms[0]
+        for j in range(1, m):
+            hi = max(hi, terms[j])
+        if hi == -np.inf:
+            out[k] = hi
+            continue
+        acc = 0.0
+        for j in range(m):
+            acc += math.exp(terms[j] - hi)
+        out[k] = hi + math.log(acc)
 
 
 @dataclass
