@@ -33,8 +33,9 @@ OAK_OBSERVATION = ObservationModel(loss="robust", noise_z2=0.03, fg_threshold=0.
 # person, 700-3100 nats above the best one-person state; tempering (tau 0.3, 0.1,
 # 0.03: 11 of 13) did not help.  The command line itself (`count
 # --method rjmcmc --frames 200:300`, its default budget, the full recording) is right
-# on 75 of the 79 frames more than 5 from a change (77 of the 82 at least 5 away), not
-# 13 of 13: 232-235 (and 231) count one person as two.  276, a person leaving the
+# on 82 of the 83 frames at least 5 from a change, seeds 0-2 (231 counts one person as
+# two; 232-235 too, 78 of 83, before rjmcmc's model took the noise at the reading,
+# RJMCMC_MODEL).  276, a person leaving the
 # view, counted as a 0.94 m person wholly in the image until births drew heights
 # above a cut top from the prior (0.86 with the 0.3 m hard core: 232-237, 244-246,
 # 276 and 278 wrong).
@@ -108,7 +109,7 @@ def test_oak_topview_noise_at_reading_keeps_the_bulge_one_person(shared_data):
     (``observation.noise_at_reading``) it is one person there.  Measured with this
     short budget from frame 222: seeds 0-2 all right on 232-250 with it (231 stays
     two) and all wrong on 231-235 without it, the negative control (seed 0 here).
-    Not rjmcmc's default: see the comment above ``RJMCMC_MODEL``.  The claim is of
+    rjmcmc's default (``RJMCMC_MODEL``, whose comment measures it).  The claim is of
     the full recording's noise fit (sd = 0.0166 z^2, foreground 0.56 m beyond 3 sd):
     the repository's trimmed copy (frames 200-319) fits 0.028 + 0.013 z^2 and 0.42 m,
     under which the bulge stays two people on 232-235 with the setting too (seed 0;
@@ -122,7 +123,7 @@ def test_oak_topview_noise_at_reading_keeps_the_bulge_one_person(shared_data):
     assert {truth[f] for f in judged} == {1}
     cfg = SHORT_BUDGET
     default = scene_model(rec)
-    assert not default.observation_model.noise_at_reading
+    assert default.observation_model.noise_at_reading
     wrong = {}
     for at_reading, seeds in ((True, (0, 1)), (False, (0,))):
         m = scene_model(rec, observation=replace(default.observation_model,

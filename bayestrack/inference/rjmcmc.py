@@ -103,21 +103,24 @@ __all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "
 #: -115, -620 and -840 nats on 231-235 (4010, 3070, 1660, 540 and 420 without; each
 #: hypothesis refined from the chains' states, the pair on the 0.4 m core) and
 #: ``count --frames 200:300`` is right on 82 of the 83 frames (78 without; seeds 0, 1
-#: and 2 alike; 231 still two).  It is not the default: on the realistic crowds (seeds
-#: 1-6, 10-12 and 8-10 people, 6 frames each, 3 chain seeds) the exact count falls from
-#: 206 to 197 of 216 frames, each comparison 1-3 frames worse, and the frames lost are
-#: chains stuck in a worse mode, not a posterior that moved: at 12 people (seed 1,
-#: frame 5) two of four chains lack a 1.15 m child 0.46 m from an adult and sit
-#: 900-1000 nats below the other two, while the child's presence is worth +930 nats
-#: (+970 without).  Births there rarely take: the height proposal's data part is centred
-#: on the plan-view top, 1.40 m at the child (the adult's), while the child's cylinder
-#: gains only below 1.2 m (+930 at 1.0).  A wider data part
-#: (``engine.height_proposal_sd`` 0.2 instead of 0.1) with the noise at the reading
-#: keeps oak's 82 of 83 (seeds 0-2) and brings the crowds to 203 of 216 (87 of the 90
-#: crowd frames above, as the default today), but one of those frames lost a 1.0 m
-#: child in every chain, so neither is the default.
+#: and 2 alike; 231 still two), hence ``observation.noise_at_reading`` here.  It
+#: waited on the sampler: on the realistic crowds (seeds 1-6, 10-12 and 8-10 people,
+#: 6 frames each, 3 chain seeds) it took the exact count from 205 to 199 of 216 frames
+#: (206 to 197 in an earlier session), chains stuck without a child beside an adult
+#: (at 12 people, seed 1, frame 5, a 1.15 m child 0.46 m from an adult, worth +930
+#: nats, that two of four chains never bore again): the height proposal's data part
+#: was centred on the plan-view top alone, 1.40 m there (the adult's).  With a share
+#: of it on the cells' own tops (``engine.height_local_share`` 0.5,
+#: :class:`~bayestrack.inference.moves.HeightProposal`) the same crowds give 209 of
+#: 216 with the noise at the reading and 211 without, against 205 for the earlier
+#: defaults (same run, same recordings and chain seeds; the frames still lost, 1-2 a
+#: seed and chain, are mostly chains that lose a child and find them again slowly, at
+#: the area's edge too, in every variant); held-out crowds (seeds 7-9, 8-12 people,
+#: 54 frames) 53 either way, and the plain realistic sims (3-8 people, seeds 1-3, 30
+#: frames) all right either way.
 RJMCMC_MODEL = {**COUNTING_MODEL, "shape.girth_scaling": GIRTH_SCALING,
-                "shape.girth_shorter_only": True, "prior.hard_core": 0.4}
+                "shape.girth_shorter_only": True, "prior.hard_core": 0.4,
+                "observation.noise_at_reading": True}
 
 #: The scene prior of the counting methods (see
 #: :data:`~bayestrack.models.spec.COUNTING_MODEL` for why beta = 1).

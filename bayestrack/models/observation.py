@@ -92,8 +92,8 @@ class ObservationModel:
     1.0-1.3 m has sd 0.02-0.03 m, not the floor's 0.125 m (0.057 against 0.135 with
     ``sigma``), and a model surface 0.25-0.3 m off a reading passed as 2 sd where it
     is 5.  The foreground test keeps the empty scene's noise (it asks whether a
-    reading left the empty scene).  Off by default; what it does to rjmcmc's counts
-    is measured in the comment above :data:`~bayestrack.inference.rjmcmc.RJMCMC_MODEL`.
+    reading left the empty scene).  Off by default here; ``rjmcmc``'s model turns it
+    on, measured in the comment above :data:`~bayestrack.inference.rjmcmc.RJMCMC_MODEL`.
 
     ``stature_sd``: a person's height (stature) is observed as the top of the
     foreground over them (:meth:`SceneModel.statures
