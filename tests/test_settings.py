@@ -151,9 +151,9 @@ def test_config_output_round_trips_through_config(name, tmp_path, capsys):
 
 def test_model_defaults_are_declared_and_shown(capsys):
     """One posterior per run: map, batch and ensemble share the common model; rjmcmc
-    declares the counting one with its own shape and hard core (``RJMCMC_MODEL``), pf
-    its own (``PF_MODEL``); the table's ``model`` column shows each method's
-    differences."""
+    declares the counting one with its own shape, hard core and noise at the reading
+    (``RJMCMC_MODEL``), pf its own (``PF_MODEL``); the table's ``model`` column shows
+    each method's differences."""
     from bayestrack.inference.particle import PF_MODEL
     from bayestrack.inference.rjmcmc import RJMCMC_MODEL
 
@@ -167,7 +167,7 @@ def test_model_defaults_are_declared_and_shown(capsys):
     assert get_method("pf").default_settings().model == apply_settings(common, PF_MODEL.items())
     assert counting.model.observation.loss == "robust" and counting.model.prior.beta == 1.0
     rj = settings_columns(get_method("rjmcmc"), counting)["model"]
-    assert "observation.loss=robust prior.beta=1.0" in rj
+    assert "observation.loss=robust observation.noise_at_reading=True prior.beta=1.0" in rj
     assert "prior.hard_core=0.4" in rj and "shape.girth_shorter_only=True" in rj
     assert settings_columns(get_method("map"), get_method("map").default_settings())["model"] == ""
     text = (main(["config", "--method", "rjmcmc"]), capsys.readouterr().out)[1]
