@@ -302,3 +302,13 @@ def test_height_proposal_on_the_cells_own_tops_draws_follow_its_density(seed):
     bare = HeightProposal(HeightMap(area, 0.2, top), prior, sd=0.05, data_weight=0.8,
                           local_share=0.5)
     np.testing.assert_array_equal(bare.log_density(h, xy[:50]), single.log_density(h, xy[:50]))
+    # where no camera sees above the child's own top it is a bound: that component is
+    # the prior above it (a person leaving the view is not a short one wholly in it)
+    cells_cut = np.zeros(cells.shape, dtype=bool)
+    cells_cut[1, 3] = True
+    bounded = HeightProposal(HeightMap(area, 0.2, top, None, cells, 1, cells_cut), prior,
+                             sd=0.05, data_weight=0.8, local_share=0.5)
+    draws = bounded.sample(rng, xy)
+    assert _ks_against(draws, lambda h: density(h, bounded), lo, hi) > 1e-3
+    assert np.mean(np.abs(draws - 1.1) < 0.1) < 0.05
+    assert _ks_against(draws, lambda h: density(h, q), lo, hi) < 1e-3

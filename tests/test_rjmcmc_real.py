@@ -72,7 +72,9 @@ def test_oak_topview_no_second_person_beside_the_walker(shared_data):
     Measured with this short budget at 0.4 m: seeds 0-2 on the full recording all
     right from 236, seeds 0-1 on the trimmed copy from 238-239 (there, at frame 244, a
     pair exactly 0.40 m apart is still 54 nats above one person, 48 below from
-    0.42 m).  Negative control: the former 0.3 m hard core keeps the second cylinder
+    0.42 m).  Negative control: the former 0.3 m hard core (with the former noise at
+    the floor's depth: with rjmcmc's noise at the reading the 0.3 m core gave P(2) = 0
+    on every judged frame of the trimmed copy, seeds 0-2) keeps the second cylinder
     on some frames of some chains, pooled over seeds 0-2 (the sampler before the chain
     kernel: seeds 0-2 gave 4, 1 and 0 of these 12 frames wrong on the full recording,
     6 for seed 0 on the trimmed copy; with the kernel's random blocks 2, 0 and 0, seed
@@ -92,7 +94,12 @@ def test_oak_topview_no_second_person_beside_the_walker(shared_data):
     assert model.prior.hard_core == 0.4
     wrong, second = {}, {}
     for hard_core, seeds in ((0.4, (0,)), (0.3, (0, 1, 2))):
-        m = scene_model(rec, prior=replace(model.prior, hard_core=hard_core))
+        # the control is the former model: the 0.3 m core with the noise at the
+        # floor's depth, as it was measured (the noise at the reading also makes the
+        # bulge one person, so with it the control has nothing left to show)
+        m = scene_model(rec, prior=replace(model.prior, hard_core=hard_core),
+                        observation=None if hard_core == 0.4 else
+                        replace(model.observation_model, noise_at_reading=False))
         for seed in seeds:
             res = {r.frame: r for r in RJMCMC(m, cfg, rng=seed).run(frames)}
             wrong[hard_core, seed] = [f for f in judged if res[f].mode != 1]

@@ -889,7 +889,7 @@ _NO_BIRTH_FORMS = ((np.zeros((1, 1)), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1, 1, n
                     0.0, 0.0, 1.0, np.zeros((0, 2)), 0.0, 1.0, np.zeros((2, 2)), 0.0, 0.0, 0.0,
                     np.ones(1), 0.0, 0.0),
                    (np.zeros((0, 0)), np.zeros((0, 0)), 0.0, 0.0, 1.0, 1.0, 0.0, np.zeros(9),
-                    np.zeros((0, 0)), 0, 0.0))
+                    np.zeros((0, 0)), 0, 0.0, np.zeros((0, 0))))
 
 
 def _birth_forms(birth, heights: HeightProposal | None, with_heights: bool

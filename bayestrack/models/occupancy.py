@@ -429,6 +429,8 @@ class HeightMap:
         (:class:`~bayestrack.inference.moves.HeightProposal`).
     reach : int, optional
         The reach of ``top`` over ``cells``, in cells.
+    cells_cut : numpy.ndarray of bool, shape (ny, nx), optional
+        ``cut`` of ``cells``: where no camera sees above a cell's own top.
     """
 
     area: Area
@@ -437,6 +439,7 @@ class HeightMap:
     cut: np.ndarray | None = None  # (ny, nx) bool: no camera sees above the top
     cells: np.ndarray | None = None  # (ny, nx) metres: each cell's own top
     reach: int = 0
+    cells_cut: np.ndarray | None = None  # (ny, nx) bool: no camera sees above it
 
     def at(self, xy: np.ndarray) -> np.ndarray:
         """The height (n,) of the cells of the ground points ``xy`` (n, 2); ``nan``
@@ -518,8 +521,12 @@ def height_map(pack: CameraPack, raw: np.ndarray, foreground: np.ndarray, area: 
     cells = np.where(np.isfinite(top), top, np.nan)
     top = ndimage.maximum_filter(top, size=2 * near + 1, mode="constant", cval=-np.inf)
     top = np.where(np.isfinite(top), top, np.nan)
-    iy, ix = np.nonzero(np.isfinite(top))
-    centres = np.column_stack([area.xmin + (ix + 0.5) * cell, area.ymin + (iy + 0.5) * cell])
-    cut = np.zeros(top.shape, dtype=bool)
-    cut[iy, ix] = np.isinf(free_above(pack, raw, centres, top[iy, ix]))
-    return HeightMap(area, cell, top, cut, cells, near)
+
+    def bound(grid):  # where no camera sees above the grid's heights (free_above)
+        iy, ix = np.nonzero(np.isfinite(grid))
+        centres = np.column_stack([area.xmin + (ix + 0.5) * cell, area.ymin + (iy + 0.5) * cell])
+        cut = np.zeros(grid.shape, dtype=bool)
+        cut[iy, ix] = np.isinf(free_above(pack, raw, centres, grid[iy, ix]))
+        return cut
+
+    return HeightMap(area, cell, top, bound(top), cells, near, bound(cells))

@@ -73,19 +73,29 @@ class HeightProposal:
         # N(top, sd).  On bench_rjmcmc's reference scene 2-5 of 10 people have their
         # crown outside every image; births there were drawn near the cut, and only
         # 0.03 m height steps took a chain on to the heights the prior favours.
-        centre = np.ascontiguousarray(top.top, dtype=np.float64)
-        spread = np.zeros((0, 0))
-        cut = top.cut
-        if cut is not None and np.any(cut):
-            centre = centre.copy()
-            spread = np.full(centre.shape, self.sd)
-            mean, above_sd = prior.above(centre[cut])
-            centre[cut], spread[cut] = mean, np.maximum(above_sd, self.sd)
-        cells = np.zeros((0, 0)) if top.cells is None or self.local_share == 0 else \
-            np.ascontiguousarray(top.cells, dtype=np.float64)
+        # The cells' own tops likewise (HeightMap.cells_cut): births of a person
+        # leaving the view at oak-topview's frame 276 drew a 0.94 m person wholly in
+        # the image from them.
+        centre, spread = self._bounded(top.top, top.cut)
+        cells, cell_spread = (np.zeros((0, 0)), np.zeros((0, 0))) \
+            if top.cells is None or self.local_share == 0 else \
+            self._bounded(top.cells, top.cells_cut)
         self._args = (centre, spread, float(top.area.xmin), float(top.area.ymin),
                       float(top.cell), self.sd, self.data_weight, self._params, cells,
-                      int(top.reach), self.local_share)
+                      int(top.reach), self.local_share, cell_spread)
+
+    def _bounded(self, heights, cut) -> tuple[np.ndarray, np.ndarray]:
+        """A grid of heights as the data part's centres and spreads: the prior above
+        a height where it is a bound (``cut``); the spreads (0, 0), ``sd``
+        everywhere, where none is."""
+        centre = np.ascontiguousarray(heights, dtype=np.float64)
+        if cut is None or not np.any(cut):
+            return centre, np.zeros((0, 0))
+        centre = centre.copy()
+        spread = np.full(centre.shape, self.sd)
+        mean, above_sd = self.prior.above(centre[cut])
+        centre[cut], spread[cut] = mean, np.maximum(above_sd, self.sd)
+        return centre, spread
 
     def _components(self, xy) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The data part's components at ``xy`` (n, 2): centres, spreads and weights,
@@ -103,8 +113,8 @@ class HeightProposal:
         """This proposal for jitted code (the chain kernel's births, deaths and
         relocations): the centres' grid, the spreads' grid ((0, 0): ``sd``
         everywhere), the grids' corner and cell, ``sd``, the data weight, the prior's
-        parameters, the cells' own tops ((0, 0): none), the reach in cells and the
-        local share, turned into components by :func:`height_components` and drawn
+        parameters, the cells' own tops ((0, 0): none), the reach in cells, the local
+        share and the cells' spreads ((0, 0): ``sd``), turned into components by :func:`height_components` and drawn
         and priced by :func:`proposal_heights` and :func:`height_log_density` as
         :meth:`draw` and :meth:`log_density` do; ``None`` when ``top`` is not a
         :class:`~bayestrack.models.occupancy.HeightMap`.
@@ -177,12 +187,14 @@ def height_components(height, xy, centres, sd, weights):
     kernel_args` ``height``) at the ground points ``xy`` (n, 2), into ``centres``,
     ``sd`` and ``weights`` (n, :func:`height_slots`): component 0 the top (the prior
     above it where it is cut), weight ``data_weight`` less the local share, then the
-    cells within the reach with an own top, the local share split equally among them
+    cells within the reach with an own top (the prior above it where that is cut),
+    the local share split equally among them
     (the top takes it all where there are none); weight 0 where nothing is seen or
     past the cells found.  One definition for Python and the chain kernel.
     """
     top, spread, xmin, ymin, cell = height[0], height[1], height[2], height[3], height[4]
     data_weight, cells, reach, share = height[6], height[8], height[9], height[10]
+    cell_spread = height[11]
     ny, nx = top.shape
     k_all = centres.shape[1]
     for k in range(xy.shape[0]):
@@ -203,6 +215,8 @@ def height_components(height, xy, centres, sd, weights):
                     if 0 <= cx < nx and 0 <= cy < ny and math.isfinite(cells[cy, cx]):
                         found += 1
                         centres[k, found] = cells[cy, cx]
+                        if cell_spread.size > 0:
+                            sd[k, found] = cell_spread[cy, cx]
         if found == 0:
             weights[k, 0] = data_weight
             continue
