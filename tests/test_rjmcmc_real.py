@@ -33,8 +33,9 @@ OAK_OBSERVATION = ObservationModel(loss="robust", noise_z2=0.03, fg_threshold=0.
 # person, 700-3100 nats above the best one-person state; tempering (tau 0.3, 0.1,
 # 0.03: 11 of 13) did not help.  The command line itself (`count
 # --method rjmcmc --frames 200:300`, its default budget, the full recording) is right
-# on 75 of the 79 frames more than 5 from a change (77 of the 82 at least 5 away), not
-# 13 of 13: 232-235 (and 231) count one person as two.  276, a person leaving the
+# on 82 of the 83 frames at least 5 from a change, seeds 0-2 (231 counts one person as
+# two; 232-235 too, 78 of 83, before rjmcmc's model took the noise at the reading,
+# RJMCMC_MODEL).  276, a person leaving the
 # view, counted as a 0.94 m person wholly in the image until births drew heights
 # above a cut top from the prior (0.86 with the 0.3 m hard core: 232-237, 244-246,
 # 276 and 278 wrong).
@@ -71,7 +72,9 @@ def test_oak_topview_no_second_person_beside_the_walker(shared_data):
     Measured with this short budget at 0.4 m: seeds 0-2 on the full recording all
     right from 236, seeds 0-1 on the trimmed copy from 238-239 (there, at frame 244, a
     pair exactly 0.40 m apart is still 54 nats above one person, 48 below from
-    0.42 m).  Negative control: the former 0.3 m hard core keeps the second cylinder
+    0.42 m).  Negative control: the former 0.3 m hard core (with the former noise at
+    the floor's depth: with rjmcmc's noise at the reading the 0.3 m core gave P(2) = 0
+    on every judged frame of the trimmed copy, seeds 0-2) keeps the second cylinder
     on some frames of some chains, pooled over seeds 0-2 (the sampler before the chain
     kernel: seeds 0-2 gave 4, 1 and 0 of these 12 frames wrong on the full recording,
     6 for seed 0 on the trimmed copy; with the kernel's random blocks 2, 0 and 0, seed
@@ -91,7 +94,12 @@ def test_oak_topview_no_second_person_beside_the_walker(shared_data):
     assert model.prior.hard_core == 0.4
     wrong, second = {}, {}
     for hard_core, seeds in ((0.4, (0,)), (0.3, (0, 1, 2))):
-        m = scene_model(rec, prior=replace(model.prior, hard_core=hard_core))
+        # the control is the former model: the 0.3 m core with the noise at the
+        # floor's depth, as it was measured (the noise at the reading also makes the
+        # bulge one person, so with it the control has nothing left to show)
+        m = scene_model(rec, prior=replace(model.prior, hard_core=hard_core),
+                        observation=None if hard_core == 0.4 else
+                        replace(model.observation_model, noise_at_reading=False))
         for seed in seeds:
             res = {r.frame: r for r in RJMCMC(m, cfg, rng=seed).run(frames)}
             wrong[hard_core, seed] = [f for f in judged if res[f].mode != 1]
@@ -108,7 +116,7 @@ def test_oak_topview_noise_at_reading_keeps_the_bulge_one_person(shared_data):
     (``observation.noise_at_reading``) it is one person there.  Measured with this
     short budget from frame 222: seeds 0-2 all right on 232-250 with it (231 stays
     two) and all wrong on 231-235 without it, the negative control (seed 0 here).
-    Not rjmcmc's default: see the comment above ``RJMCMC_MODEL``.  The claim is of
+    rjmcmc's default (``RJMCMC_MODEL``, whose comment measures it).  The claim is of
     the full recording's noise fit (sd = 0.0166 z^2, foreground 0.56 m beyond 3 sd):
     the repository's trimmed copy (frames 200-319) fits 0.028 + 0.013 z^2 and 0.42 m,
     under which the bulge stays two people on 232-235 with the setting too (seed 0;
@@ -122,7 +130,7 @@ def test_oak_topview_noise_at_reading_keeps_the_bulge_one_person(shared_data):
     assert {truth[f] for f in judged} == {1}
     cfg = SHORT_BUDGET
     default = scene_model(rec)
-    assert not default.observation_model.noise_at_reading
+    assert default.observation_model.noise_at_reading
     wrong = {}
     for at_reading, seeds in ((True, (0, 1)), (False, (0,))):
         m = scene_model(rec, observation=replace(default.observation_model,
