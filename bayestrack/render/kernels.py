@@ -972,20 +972,38 @@ def render_cost(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
 
 
 @njit(cache=True, error_model="numpy", **NO_REFCOUNT)
-def _lost_pixels(zd, n, i0, depth, ids, changed_flag, moved):
+def _lost_pixels(zd, n, i0, depth, ids, c0, c1, changed_flag, moved):
     """First and last ``j < n`` where a changed person owned pixel ``i0 + j`` and its
     new hit ``zd[j]`` is not nearer than the committed depth (``n, -1`` if none):
     the only pixels where the others must be drawn again.  ``moved[j]``: whether a
-    changed person owned the pixel.  Branch-free min/max and unsigned indices (a
-    signed one costs a wraparound branch per load), so it vectorises."""
+    changed person owned the pixel, i.e. whether its id is ``c0`` or ``c1`` (the
+    changed slots when at most two change, ``c1 = c0`` for one) or, with ``c0 = -2``
+    (more than two), whether ``changed_flag`` (by id + 1) says so.  Branch-free
+    min/max and unsigned indices (a signed one costs a wraparound branch per load),
+    so it vectorises; the table's lookup (a gather per pixel) does not, so the one
+    or two changed people of every sampler's moves are compared instead (the pixels
+    2x faster alone, one-person incremental updates 1.04x, issue 17)."""
     lo = n
     hi = -1
     s = np.uint64(i0)
+    if c0 == -2:
+        for j in range(np.uint64(n)):
+            i = s + j
+            mv = changed_flag[np.uint64(ids[i] + 1)]
+            moved[j] = mv
+            lost = (mv != 0) & (not zd[j] < depth[i])
+            jj = np.int64(j)
+            lo = min(lo, jj if lost else n)
+            hi = max(hi, jj if lost else -1)
+        return lo, hi
+    a = np.int32(c0)
+    b = np.int32(c1)
     for j in range(np.uint64(n)):
         i = s + j
-        mv = changed_flag[np.uint64(ids[i] + 1)]
-        moved[j] = mv
-        lost = (mv != 0) & (not zd[j] < depth[i])
+        own = ids[i]
+        mv = (own == a) | (own == b)
+        moved[j] = np.int64(mv)
+        lost = mv & (not zd[j] < depth[i])
         jj = np.int64(j)
         lo = min(lo, jj if lost else n)
         hi = max(hi, jj if lost else -1)
@@ -1143,6 +1161,9 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
     for j in range(nc):
         is_changed[changed[j]] = True
         changed_flag[changed[j] + 1] = 1
+    # the changed slots as _lost_pixels compares them (-2: more than two, by the table)
+    c0 = changed[0] if 0 < nc <= 2 else -2
+    c1 = changed[nc - 1] if 0 < nc <= 2 else -2
     maxw = dims[:, 1].max()
     maxh = dims[:, 2].max()
     zd = np.empty(maxw)
@@ -1252,8 +1273,8 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
             # Everyone unchanged is at least as far as the committed depth, so a changed
             # person now strictly nearer than that is in front; only on the pixels a
             # changed person owned and no longer wins are the others drawn again.
-            nlo, nhi = _lost_pixels(zd, rhi - rlo + 1, row + rlo, depth, ids, changed_flag,
-                                    moved)
+            nlo, nhi = _lost_pixels(zd, rhi - rlo + 1, row + rlo, depth, ids, c0, c1,
+                                    changed_flag, moved)
             nlo += rlo
             nhi += rlo
             if nlo <= nhi:
