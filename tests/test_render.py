@@ -413,3 +413,43 @@ def test_segment_costs_are_summed_in_a_fixed_order(seed):
         assert kernels.ordered_sum(x, o, n) == want
     # negative control: the serial order gives another sum on such values
     assert kernels.ordered_sum(x, 0, 400) != sum(x.tolist())
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_row_spans_equal_row_span_row_by_row(seed):
+    """kernels.row_spans (every row of a box in one vector loop, the incremental
+    update's first pass) gives each row the columns kernels.row_span gives it, to the
+    pixel: the spans decide which pixels a proposal visits and in which order its
+    change is summed, so any difference would change the bits of the change.  Random
+    cameras (one distorted, whose rows keep the whole box) and people, and rows their
+    rays miss; negative control: a radius 1 % larger moves some span."""
+    rng = np.random.default_rng(40 + seed)
+    rig = random_rig(rng)
+    cams = list(rig.cameras) + [make_camera("wide", [1.0, 1.0, 3.0], [2.5, 2.0, 0.0], 120, 90,
+                                            f=70, dist=[-0.25, 0.08, 0.001, -0.001, 0.0])]
+    pack = CameraPack(cams)
+    positions, shapes = random_crowd(rng, 8)
+    out = np.zeros((pack.dims[:, 2].max(), 2, 2), dtype=np.int64)
+    box = np.zeros(4, dtype=np.int64)
+    rows = moved = 0
+    for ci in range(len(cams)):
+        cx, cy = pack.centers[ci, 0], pack.centers[ci, 1]
+        for k in range(len(positions)):
+            px, py = positions[k]
+            rr = max(shapes[k, 0], shapes[k, 2])
+            kernels.person_bbox(pack.proj, pack.dims, ci, px, py, *shapes[k], box)
+            if box[0] > box[1]:
+                continue
+            v0, v1 = 0, pack.dims[ci, 2] - 1  # every row, the box's and others
+            kernels.row_spans(pack.basis, pack.dims, ci, v0, v1, cx, cy, px, py, rr, box[0],
+                              box[1], out, 1)
+            kernels.row_spans(pack.basis, pack.dims, ci, v0, v1, cx, cy, px, py, 1.01 * rr,
+                              box[0], box[1], out, 0)
+            for v in range(v0, v1 + 1):
+                want = kernels.row_span(pack.basis, pack.dims, ci, v, cx, cy, px, py, rr,
+                                        box[0], box[1])
+                assert tuple(out[v, 1]) == want
+                rows += 1
+                moved += tuple(out[v, 0]) != tuple(out[v, 1])
+    assert rows > 500
+    assert moved > 0

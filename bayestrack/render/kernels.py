@@ -321,7 +321,8 @@ def row_span(basis, dims, ci, v, cx, cy, px, py, rr, u0, u1):
     condition (distance of the ray's ground track to the axis at most rr) is a
     quadratic inequality in u, solved once per row instead of tested per pixel.
     Cameras with distortion, and rows where the quadratic opens downwards, keep the
-    whole box row."""
+    whole box row.  :func:`row_spans` gives every row of a box the same spans in one
+    loop (keep the two the same: ``tests/test_render.py`` compares them)."""
     if dims[ci, 3] > 0:
         return u0, u1
     ax = basis[ci, 0, 0]
@@ -345,6 +346,52 @@ def row_span(basis, dims, ci, v, cx, cy, px, py, rr, u0, u1):
     lo = (-qb - root) / (2.0 * qa)
     hi = (-qb + root) / (2.0 * qa)
     return max(u0, int(math.floor(lo)) - 1), min(u1, int(math.ceil(hi)) + 1)
+
+
+@njit(cache=True, error_model="numpy", **NO_REFCOUNT)
+def row_spans(basis, dims, ci, v0, v1, cx, cy, px, py, rr, u0, u1, out, q):
+    """:func:`row_span` of every row ``v0 <= v <= v1`` into ``out[v, q]`` (lo, hi;
+    lo > hi where the row's rays all miss), the same numbers to the bit: the same
+    operations in the same order, with what does not depend on the row computed once
+    and the rows in one branch-free loop, which LLVM vectorises (a row's square root
+    and two divisions were most of the cost of a proposal's first pass, which
+    bounds every row of the region while a sampler's rejected proposal prices a few:
+    issue 17)."""
+    if dims[ci, 3] > 0:
+        for v in range(v0, v1 + 1):
+            out[v, q, 0] = u0
+            out[v, q, 1] = u1
+        return
+    ax = basis[ci, 0, 0]
+    ay = basis[ci, 1, 0]
+    ex = px - cx
+    ey = py - cy
+    g = ex * ay - ey * ax
+    r2 = rr * rr
+    qa = g * g - r2 * (ax * ax + ay * ay)
+    if qa <= 1e-12:
+        for v in range(v0, v1 + 1):
+            out[v, q, 0] = u0
+            out[v, q, 1] = u1
+        return
+    bx1 = basis[ci, 0, 1]
+    bx2 = basis[ci, 0, 2]
+    by1 = basis[ci, 1, 1]
+    by2 = basis[ci, 1, 2]
+    for v in range(v0, v1 + 1):
+        bx = bx1 * v + bx2
+        by = by1 * v + by2
+        h = ex * by - ey * bx
+        qb = 2.0 * (g * h - r2 * (ax * bx + ay * by))
+        qc = h * h - r2 * (bx * bx + by * by)
+        disc = qb * qb - 4.0 * qa * qc
+        # a negative discriminant's NaN roots are selected away
+        root = math.sqrt(disc)
+        lo = (-qb - root) / (2.0 * qa)
+        hi = (-qb + root) / (2.0 * qa)
+        hit = disc >= 0.0
+        out[v, q, 0] = max(u0, int(math.floor(lo)) - 1) if hit else 1
+        out[v, q, 1] = min(u1, int(math.ceil(hi)) + 1) if hit else 0
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -1172,13 +1219,15 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
     wid = np.empty(maxw, dtype=np.int64)
     moved = np.empty(maxw, dtype=np.int64)
     tmp = np.empty(maxw + 8)
-    new_spans = np.empty((C, maxh, nc, 2), dtype=np.int64)
+    # per camera and row, the changed people's spans: old ones at j, new ones at nc + j
+    spans = np.empty((C, maxh, 2 * nc, 2), dtype=np.int64)
     others = np.empty(m, dtype=np.int64)
     cutting = limit < np.inf
     row_bound = np.zeros((C, maxh)) if cutting else np.zeros((1, 1))
     bound = 0.0
-    # Pass 1: the region, the columns each row visits and the changed people's new
-    # spans; with a limit, the bound of every row.
+    # Pass 1: the region, the changed people's old and new spans on every row of their
+    # boxes (row_spans), the columns each row visits; with a limit, the bound of every
+    # row.
     for ci in range(C):
         off = dims[ci, 0]
         width = dims[ci, 1]
@@ -1205,29 +1254,30 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
             grow_region(reg, nb)
         if reg[0] > reg[1]:
             continue
+        sp = spans[ci]
+        for v in range(reg[2], reg[3] + 1):
+            for q in range(2 * nc):
+                sp[v, q, 0] = 1
+                sp[v, q, 1] = 0
+        for j in range(nc):
+            k = changed[j]
+            if active[k] and bboxes[ci, k, 0] <= bboxes[ci, k, 1]:
+                row_spans(basis, dims, ci, bboxes[ci, k, 2], bboxes[ci, k, 3], cx, cy,
+                          positions[k, 0], positions[k, 1], max(shapes[k, 0], shapes[k, 2]),
+                          bboxes[ci, k, 0], bboxes[ci, k, 1], sp, j)
+            nb = new_bboxes[ci, j]
+            if new_active[j] and nb[0] <= nb[1]:
+                row_spans(basis, dims, ci, nb[2], nb[3], cx, cy, new_xy[j, 0], new_xy[j, 1],
+                          max(new_shapes[j, 0], new_shapes[j, 2]), nb[0], nb[1], sp, nc + j)
         for v in range(reg[2], reg[3] + 1):
             rlo = width
             rhi = -1
-            for j in range(nc):
-                k = changed[j]
-                rr = max(shapes[k, 0], shapes[k, 2])
-                new_rr = max(new_shapes[j, 0], new_shapes[j, 2])
-                if active[k] and bboxes[ci, k, 2] <= v <= bboxes[ci, k, 3]:
-                    lo, hi = row_span(basis, dims, ci, v, cx, cy, positions[k, 0],
-                                      positions[k, 1], rr, bboxes[ci, k, 0], bboxes[ci, k, 1])
-                    if lo <= hi:
-                        rlo = min(rlo, lo)
-                        rhi = max(rhi, hi)
-                new_spans[ci, v, j, 0] = 1
-                new_spans[ci, v, j, 1] = 0
-                if new_active[j] and new_bboxes[ci, j, 2] <= v <= new_bboxes[ci, j, 3]:
-                    lo, hi = row_span(basis, dims, ci, v, cx, cy, new_xy[j, 0], new_xy[j, 1],
-                                      new_rr, new_bboxes[ci, j, 0], new_bboxes[ci, j, 1])
-                    if lo <= hi:
-                        new_spans[ci, v, j, 0] = lo
-                        new_spans[ci, v, j, 1] = hi
-                        rlo = min(rlo, lo)
-                        rhi = max(rhi, hi)
+            for q in range(2 * nc):
+                lo = sp[v, q, 0]
+                hi = sp[v, q, 1]
+                if lo <= hi:
+                    rlo = min(rlo, lo)
+                    rhi = max(rhi, hi)
             row_ranges[ci, v, 0] = rlo
             row_ranges[ci, v, 1] = rhi
             if cutting and rlo <= rhi:
@@ -1263,8 +1313,8 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
                               empty, weight, depth, ids, keep, pcost)
             _fill_empty(zd, zid, 0, rhi - rlo + 1)
             for j in range(nc):
-                lo = new_spans[ci, v, j, 0]
-                hi = new_spans[ci, v, j, 1]
+                lo = spans[ci, v, nc + j, 0]
+                hi = spans[ci, v, nc + j, 1]
                 if lo <= hi:
                     k = changed[j]
                     row_hits(ray_xyz, basis, row_planes, dims, ci, v, lo, hi - lo + 1, cx, cy,
