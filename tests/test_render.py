@@ -453,3 +453,34 @@ def test_row_spans_equal_row_span_row_by_row(seed):
                 moved += tuple(out[v, 0]) != tuple(out[v, 1])
     assert rows > 500
     assert moved > 0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_robust_row_change_is_summed_in_its_stated_order(seed):
+    """kernels._settle_sum adds a row's changes of robust cost in the order its
+    docstring states (that of the single loop that priced and summed them before, so
+    that every change stays the same to the bit): serially below 12 pixels, else four
+    lanes combined (l0 + l2) + (l1 + l3) and the rest in order.  Values of mixed
+    magnitude and sign, so that another order gives another sum (checked)."""
+    rng = np.random.default_rng(seed)
+    new = rng.normal(0, 1, 400) * 10.0 ** rng.integers(-8, 9, 400)
+    old = rng.normal(0, 1, 400) * 10.0 ** rng.integers(-8, 9, 400)
+    for c0, i0, n in [(0, 0, 0), (3, 5, 7), (1, 2, 11), (0, 9, 12), (7, 0, 131), (0, 0, 390)]:
+        x = [new[c0 + j] - old[i0 + j] for j in range(n)]
+        if n < 12:
+            want = 0.0
+            for v in x:
+                want += v
+        else:
+            lanes = [0.0] * 4
+            full = n // 4
+            for q in range(full):
+                for lane in range(4):
+                    lanes[lane] += x[4 * q + lane]
+            want = (lanes[0] + lanes[2]) + (lanes[1] + lanes[3])
+            for v in x[4 * full:]:
+                want += v
+        assert kernels._settle_sum(new, old, c0, i0, n) == want
+    # negative control: the serial order gives another sum on such values
+    x = (new[:390] - old[:390]).tolist()
+    assert kernels._settle_sum(new, old, 0, 0, 390) != sum(x)

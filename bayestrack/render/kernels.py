@@ -1079,7 +1079,7 @@ def _settled_pixel(best, bid, w, wi, d, o, e, lost):
 
 @njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **NO_REFCOUNT)
 def _settle(zd, zid, wd, wid, n, i0, obs, empty, weight, keep, log_kappa, depth, ids, pcost,
-            moved, sdepth, sids, spcost, c0):
+            moved, sdepth, sids, spcost, c0, tmp):
     """The proposed depth and owner of pixels ``i0 .. i0 + n - 1`` into ``sdepth``/
     ``sids`` from ``c0`` on (the proposal's pixels are stored one after another, see
     :func:`propose`), and their change of cost, from the changed people's new hits
@@ -1090,11 +1090,47 @@ def _settle(zd, zid, wd, wid, n, i0, obs, empty, weight, keep, log_kappa, depth,
     depths.  Branch-free (selects, garbage in ``wd`` outside the lost pixels is never
     selected; ``moved`` from :func:`_lost_pixels`, since a table lookup here stops
     vectorisation; ``keep`` is the same for the whole loop, which LLVM splits in two)
-    so it vectorises; the reassociated sum is in an order LLVM chooses (see
-    :func:`_finish`)."""
+    so it vectorises; the Gaussian change is summed in an order LLVM chooses; the
+    robust one is left to :func:`_settle_sum` (0 is returned), in the same order.
+
+    The robust cost is dear (two polynomials and a division, most of an update's
+    time) and a third of the pixels visited do not change (occluded, or beside the
+    silhouette): their costs are not computed.  The pixels that change are gathered
+    (``zd``, ``wd``, ``tmp`` and ``zid`` hold their observation, depth, weight and
+    column once the row is settled) and priced by one vector loop, with the same
+    expression as :func:`_finish`, so each pixel's cost is the full render's to the
+    bit (an RJMCMC-like stream at the mode 1.1x faster, robust one-person updates
+    1.03x, issue 17)."""
     total = 0.0
     s = np.uint64(i0)
     b0 = np.uint64(c0)
+    if keep:
+        for j in range(np.uint64(n)):
+            i = s + j
+            nd, nid = _settled_pixel(zd[j], zid[j], wd[j], wid[j], depth[i], ids[i], empty[i],
+                                     moved[j] != 0)
+            sdepth[b0 + j] = nd
+            sids[b0 + j] = nid
+            spcost[b0 + j] = pcost[i]
+        # the changed pixels, one after another (every pixel is written, the count
+        # grows only on a changed one: no branch)
+        m = np.uint64(0)
+        for j in range(np.uint64(n)):
+            i = s + j
+            nd = sdepth[b0 + j]
+            wt = weight[i]
+            zd[m] = obs[i]
+            wd[m] = nd
+            tmp[m] = wt
+            zid[m] = np.int64(j)
+            m += np.uint64((wt > 0.0) & (nd != depth[i]))
+        for q in range(m):
+            y = zd[q]
+            nd = wd[q]
+            zd[q] = robust_cost(0.5 * tmp[q] * (y - nd) * (y - nd), log_kappa)
+        for q in range(m):
+            spcost[b0 + np.uint64(zid[q])] = zd[q]
+        return 0.0
     for j in range(np.uint64(n)):
         i = s + j
         d = depth[i]
@@ -1105,15 +1141,43 @@ def _settle(zd, zid, wd, wid, n, i0, obs, empty, weight, keep, log_kappa, depth,
         wt = weight[i]
         y = obs[i]
         changed = (wt > 0.0) & (nd != d)
-        if keep:
-            old = pcost[i]
-            c = robust_cost(0.5 * wt * (y - nd) * (y - nd), log_kappa)
-            c = c if changed else old
-            spcost[b0 + j] = c
-            total += c - old
-        else:
-            c = 0.5 * wt * ((y - nd) * (y - nd) - (y - d) * (y - d))
-            total += c if changed else 0.0
+        c = 0.5 * wt * ((y - nd) * (y - nd) - (y - d) * (y - d))
+        total += c if changed else 0.0
+    return total
+
+
+@njit(cache=True, error_model="numpy", **NO_REFCOUNT)
+def _settle_sum(spcost, pcost, c0, i0, n):
+    """The change of the robust cost of a row's pixels settled by :func:`_settle`, the
+    sum of ``spcost[c0 + j] - pcost[i0 + j]`` over ``j < n`` (0 where a pixel does not
+    change), in the order of the single loop that priced and summed them before
+    (LLVM's vector reduction there, kept so that every change is the same to the
+    bit): from 12 pixels on, four lanes, lane ``q`` taking ``j = q + 4 i`` below the
+    last multiple of four, combined ``(l0 + l2) + (l1 + l3)``, then the rest in
+    order; fewer pixels in order.  No fastmath flags, and called from a kernel
+    without them (inlined into one with them, LLVM reassociates it), so LLVM keeps
+    this order."""
+    s = np.uint64(i0)
+    b0 = np.uint64(c0)
+    if n < 12:
+        total = 0.0
+        for j in range(np.uint64(n)):
+            total += spcost[b0 + j] - pcost[s + j]
+        return total
+    l0 = 0.0
+    l1 = 0.0
+    l2 = 0.0
+    l3 = 0.0
+    full = np.uint64(n // 4)
+    for q in range(full):
+        j = np.uint64(4) * q
+        l0 += spcost[b0 + j] - pcost[s + j]
+        l1 += spcost[b0 + j + np.uint64(1)] - pcost[s + j + np.uint64(1)]
+        l2 += spcost[b0 + j + np.uint64(2)] - pcost[s + j + np.uint64(2)]
+        l3 += spcost[b0 + j + np.uint64(3)] - pcost[s + j + np.uint64(3)]
+    total = (l0 + l2) + (l1 + l3)
+    for j in range(np.uint64(4) * full, np.uint64(n)):
+        total += spcost[b0 + j] - pcost[s + j]
     return total
 
 
@@ -1345,7 +1409,9 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
                                  shapes[k, 1], shapes[k, 2], k, wd, wid, lo - rlo, tmp)
             total += _settle(zd, zid, wd, wid, rhi - rlo + 1, row + rlo, obs, empty, weight,
                              keep, log_kappa, depth, ids, pcost, moved, scratch_depth,
-                             scratch_ids, scratch_pcost, stored)
+                             scratch_ids, scratch_pcost, stored, tmp)
+            if keep:
+                total += _settle_sum(scratch_pcost, pcost, stored, row + rlo, rhi - rlo + 1)
             stored += rhi - rlo + 1
             if cutting:
                 bound -= row_bound[ci, v]
