@@ -1213,17 +1213,24 @@ def boxes_meeting(bboxes, ci, active, skip, region, out):
 def _lowest_change(n, i0, obs, weight, depth, pcost, keep, lowest):
     """A lower bound of the change of cost of pixels ``i0 .. i0 + n - 1`` whatever is
     drawn there: no pixel can cost less than a perfect fit, ``lowest`` (robust loss,
-    ``pcost`` the committed costs) or 0 (Gaussian, recomputed from ``depth``)."""
+    ``pcost`` the committed costs) or 0 (Gaussian, recomputed from ``depth``).
+
+    The robust bound reads ``pcost`` alone: a pixel left out of the likelihood
+    (weight 0) never changes and holds cost 0, so its term ``lowest - 0 < 0`` is a
+    (by at most ``kappa``) looser bound of its change 0, and the weights need not be
+    read for every row of the region, most of which a rejected proposal never
+    prices (issue 17)."""
     total = 0.0
     s = np.uint64(i0)
+    if keep:
+        for j in range(np.uint64(n)):
+            total += lowest - pcost[s + j]
+        return total
     for j in range(np.uint64(n)):
         i = s + j
         w = weight[i]
-        if keep:
-            c = lowest - pcost[i]
-        else:
-            r = obs[i] - depth[i]
-            c = -0.5 * w * r * r
+        r = obs[i] - depth[i]
+        c = -0.5 * w * r * r
         total += c if w > 0.0 else 0.0
     return total
 
