@@ -413,3 +413,74 @@ def test_segment_costs_are_summed_in_a_fixed_order(seed):
         assert kernels.ordered_sum(x, o, n) == want
     # negative control: the serial order gives another sum on such values
     assert kernels.ordered_sum(x, 0, 400) != sum(x.tolist())
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_row_spans_equal_row_span_row_by_row(seed):
+    """kernels.row_spans (every row of a box in one vector loop, the incremental
+    update's first pass) gives each row the columns kernels.row_span gives it, to the
+    pixel: the spans decide which pixels a proposal visits and in which order its
+    change is summed, so any difference would change the bits of the change.  Random
+    cameras (one distorted, whose rows keep the whole box) and people, and rows their
+    rays miss; negative control: a radius 1 % larger moves some span."""
+    rng = np.random.default_rng(40 + seed)
+    rig = random_rig(rng)
+    cams = list(rig.cameras) + [make_camera("wide", [1.0, 1.0, 3.0], [2.5, 2.0, 0.0], 120, 90,
+                                            f=70, dist=[-0.25, 0.08, 0.001, -0.001, 0.0])]
+    pack = CameraPack(cams)
+    positions, shapes = random_crowd(rng, 8)
+    out = np.zeros((pack.dims[:, 2].max(), 2, 2), dtype=np.int64)
+    box = np.zeros(4, dtype=np.int64)
+    rows = moved = 0
+    for ci in range(len(cams)):
+        cx, cy = pack.centers[ci, 0], pack.centers[ci, 1]
+        for k in range(len(positions)):
+            px, py = positions[k]
+            rr = max(shapes[k, 0], shapes[k, 2])
+            kernels.person_bbox(pack.proj, pack.dims, ci, px, py, *shapes[k], box)
+            if box[0] > box[1]:
+                continue
+            v0, v1 = 0, pack.dims[ci, 2] - 1  # every row, the box's and others
+            kernels.row_spans(pack.basis, pack.dims, ci, v0, v1, cx, cy, px, py, rr, box[0],
+                              box[1], out, 1)
+            kernels.row_spans(pack.basis, pack.dims, ci, v0, v1, cx, cy, px, py, 1.01 * rr,
+                              box[0], box[1], out, 0)
+            for v in range(v0, v1 + 1):
+                want = kernels.row_span(pack.basis, pack.dims, ci, v, cx, cy, px, py, rr,
+                                        box[0], box[1])
+                assert tuple(out[v, 1]) == want
+                rows += 1
+                moved += tuple(out[v, 0]) != tuple(out[v, 1])
+    assert rows > 500
+    assert moved > 0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_robust_row_change_is_summed_in_its_stated_order(seed):
+    """kernels._settle_sum adds a row's changes of robust cost in the order its
+    docstring states (that of the single loop that priced and summed them before, so
+    that every change stays the same to the bit): serially below 12 pixels, else four
+    lanes combined (l0 + l2) + (l1 + l3) and the rest in order.  Values of mixed
+    magnitude and sign, so that another order gives another sum (checked)."""
+    rng = np.random.default_rng(seed)
+    new = rng.normal(0, 1, 400) * 10.0 ** rng.integers(-8, 9, 400)
+    old = rng.normal(0, 1, 400) * 10.0 ** rng.integers(-8, 9, 400)
+    for c0, i0, n in [(0, 0, 0), (3, 5, 7), (1, 2, 11), (0, 9, 12), (7, 0, 131), (0, 0, 390)]:
+        x = [new[c0 + j] - old[i0 + j] for j in range(n)]
+        if n < 12:
+            want = 0.0
+            for v in x:
+                want += v
+        else:
+            lanes = [0.0] * 4
+            full = n // 4
+            for q in range(full):
+                for lane in range(4):
+                    lanes[lane] += x[4 * q + lane]
+            want = (lanes[0] + lanes[2]) + (lanes[1] + lanes[3])
+            for v in x[4 * full:]:
+                want += v
+        assert kernels._settle_sum(new, old, c0, i0, n) == want
+    # negative control: the serial order gives another sum on such values
+    x = (new[:390] - old[:390]).tolist()
+    assert kernels._settle_sum(new, old, 0, 0, 390) != sum(x)

@@ -321,7 +321,8 @@ def row_span(basis, dims, ci, v, cx, cy, px, py, rr, u0, u1):
     condition (distance of the ray's ground track to the axis at most rr) is a
     quadratic inequality in u, solved once per row instead of tested per pixel.
     Cameras with distortion, and rows where the quadratic opens downwards, keep the
-    whole box row."""
+    whole box row.  :func:`row_spans` gives every row of a box the same spans in one
+    loop (keep the two the same: ``tests/test_render.py`` compares them)."""
     if dims[ci, 3] > 0:
         return u0, u1
     ax = basis[ci, 0, 0]
@@ -345,6 +346,52 @@ def row_span(basis, dims, ci, v, cx, cy, px, py, rr, u0, u1):
     lo = (-qb - root) / (2.0 * qa)
     hi = (-qb + root) / (2.0 * qa)
     return max(u0, int(math.floor(lo)) - 1), min(u1, int(math.ceil(hi)) + 1)
+
+
+@njit(cache=True, error_model="numpy", **NO_REFCOUNT)
+def row_spans(basis, dims, ci, v0, v1, cx, cy, px, py, rr, u0, u1, out, q):
+    """:func:`row_span` of every row ``v0 <= v <= v1`` into ``out[v, q]`` (lo, hi;
+    lo > hi where the row's rays all miss), the same numbers to the bit: the same
+    operations in the same order, with what does not depend on the row computed once
+    and the rows in one branch-free loop, which LLVM vectorises (a row's square root
+    and two divisions were most of the cost of a proposal's first pass, which
+    bounds every row of the region while a sampler's rejected proposal prices a few:
+    issue 17)."""
+    if dims[ci, 3] > 0:
+        for v in range(v0, v1 + 1):
+            out[v, q, 0] = u0
+            out[v, q, 1] = u1
+        return
+    ax = basis[ci, 0, 0]
+    ay = basis[ci, 1, 0]
+    ex = px - cx
+    ey = py - cy
+    g = ex * ay - ey * ax
+    r2 = rr * rr
+    qa = g * g - r2 * (ax * ax + ay * ay)
+    if qa <= 1e-12:
+        for v in range(v0, v1 + 1):
+            out[v, q, 0] = u0
+            out[v, q, 1] = u1
+        return
+    bx1 = basis[ci, 0, 1]
+    bx2 = basis[ci, 0, 2]
+    by1 = basis[ci, 1, 1]
+    by2 = basis[ci, 1, 2]
+    for v in range(v0, v1 + 1):
+        bx = bx1 * v + bx2
+        by = by1 * v + by2
+        h = ex * by - ey * bx
+        qb = 2.0 * (g * h - r2 * (ax * bx + ay * by))
+        qc = h * h - r2 * (bx * bx + by * by)
+        disc = qb * qb - 4.0 * qa * qc
+        # a negative discriminant's NaN roots are selected away
+        root = math.sqrt(disc)
+        lo = (-qb - root) / (2.0 * qa)
+        hi = (-qb + root) / (2.0 * qa)
+        hit = disc >= 0.0
+        out[v, q, 0] = max(u0, int(math.floor(lo)) - 1) if hit else 1
+        out[v, q, 1] = min(u1, int(math.ceil(hi)) + 1) if hit else 0
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -972,20 +1019,38 @@ def render_cost(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
 
 
 @njit(cache=True, error_model="numpy", **NO_REFCOUNT)
-def _lost_pixels(zd, n, i0, depth, ids, changed_flag, moved):
+def _lost_pixels(zd, n, i0, depth, ids, c0, c1, changed_flag, moved):
     """First and last ``j < n`` where a changed person owned pixel ``i0 + j`` and its
     new hit ``zd[j]`` is not nearer than the committed depth (``n, -1`` if none):
     the only pixels where the others must be drawn again.  ``moved[j]``: whether a
-    changed person owned the pixel.  Branch-free min/max and unsigned indices (a
-    signed one costs a wraparound branch per load), so it vectorises."""
+    changed person owned the pixel, i.e. whether its id is ``c0`` or ``c1`` (the
+    changed slots when at most two change, ``c1 = c0`` for one) or, with ``c0 = -2``
+    (more than two), whether ``changed_flag`` (by id + 1) says so.  Branch-free
+    min/max and unsigned indices (a signed one costs a wraparound branch per load),
+    so it vectorises; the table's lookup (a gather per pixel) does not, so the one
+    or two changed people of every sampler's moves are compared instead (the pixels
+    2x faster alone, one-person incremental updates 1.04x, issue 17)."""
     lo = n
     hi = -1
     s = np.uint64(i0)
+    if c0 == -2:
+        for j in range(np.uint64(n)):
+            i = s + j
+            mv = changed_flag[np.uint64(ids[i] + 1)]
+            moved[j] = mv
+            lost = (mv != 0) & (not zd[j] < depth[i])
+            jj = np.int64(j)
+            lo = min(lo, jj if lost else n)
+            hi = max(hi, jj if lost else -1)
+        return lo, hi
+    a = np.int32(c0)
+    b = np.int32(c1)
     for j in range(np.uint64(n)):
         i = s + j
-        mv = changed_flag[np.uint64(ids[i] + 1)]
-        moved[j] = mv
-        lost = (mv != 0) & (not zd[j] < depth[i])
+        own = ids[i]
+        mv = (own == a) | (own == b)
+        moved[j] = np.int64(mv)
+        lost = mv & (not zd[j] < depth[i])
         jj = np.int64(j)
         lo = min(lo, jj if lost else n)
         hi = max(hi, jj if lost else -1)
@@ -1014,7 +1079,7 @@ def _settled_pixel(best, bid, w, wi, d, o, e, lost):
 
 @njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **NO_REFCOUNT)
 def _settle(zd, zid, wd, wid, n, i0, obs, empty, weight, keep, log_kappa, depth, ids, pcost,
-            moved, sdepth, sids, spcost, c0):
+            moved, sdepth, sids, spcost, c0, tmp):
     """The proposed depth and owner of pixels ``i0 .. i0 + n - 1`` into ``sdepth``/
     ``sids`` from ``c0`` on (the proposal's pixels are stored one after another, see
     :func:`propose`), and their change of cost, from the changed people's new hits
@@ -1025,11 +1090,47 @@ def _settle(zd, zid, wd, wid, n, i0, obs, empty, weight, keep, log_kappa, depth,
     depths.  Branch-free (selects, garbage in ``wd`` outside the lost pixels is never
     selected; ``moved`` from :func:`_lost_pixels`, since a table lookup here stops
     vectorisation; ``keep`` is the same for the whole loop, which LLVM splits in two)
-    so it vectorises; the reassociated sum is in an order LLVM chooses (see
-    :func:`_finish`)."""
+    so it vectorises; the Gaussian change is summed in an order LLVM chooses; the
+    robust one is left to :func:`_settle_sum` (0 is returned), in the same order.
+
+    The robust cost is dear (two polynomials and a division, most of an update's
+    time) and a third of the pixels visited do not change (occluded, or beside the
+    silhouette): their costs are not computed.  The pixels that change are gathered
+    (``zd``, ``wd``, ``tmp`` and ``zid`` hold their observation, depth, weight and
+    column once the row is settled) and priced by one vector loop, with the same
+    expression as :func:`_finish`, so each pixel's cost is the full render's to the
+    bit (an RJMCMC-like stream at the mode 1.1x faster, robust one-person updates
+    1.03x, issue 17)."""
     total = 0.0
     s = np.uint64(i0)
     b0 = np.uint64(c0)
+    if keep:
+        for j in range(np.uint64(n)):
+            i = s + j
+            nd, nid = _settled_pixel(zd[j], zid[j], wd[j], wid[j], depth[i], ids[i], empty[i],
+                                     moved[j] != 0)
+            sdepth[b0 + j] = nd
+            sids[b0 + j] = nid
+            spcost[b0 + j] = pcost[i]
+        # the changed pixels, one after another (every pixel is written, the count
+        # grows only on a changed one: no branch)
+        m = np.uint64(0)
+        for j in range(np.uint64(n)):
+            i = s + j
+            nd = sdepth[b0 + j]
+            wt = weight[i]
+            zd[m] = obs[i]
+            wd[m] = nd
+            tmp[m] = wt
+            zid[m] = np.int64(j)
+            m += np.uint64((wt > 0.0) & (nd != depth[i]))
+        for q in range(m):
+            y = zd[q]
+            nd = wd[q]
+            zd[q] = robust_cost(0.5 * tmp[q] * (y - nd) * (y - nd), log_kappa)
+        for q in range(m):
+            spcost[b0 + np.uint64(zid[q])] = zd[q]
+        return 0.0
     for j in range(np.uint64(n)):
         i = s + j
         d = depth[i]
@@ -1040,15 +1141,43 @@ def _settle(zd, zid, wd, wid, n, i0, obs, empty, weight, keep, log_kappa, depth,
         wt = weight[i]
         y = obs[i]
         changed = (wt > 0.0) & (nd != d)
-        if keep:
-            old = pcost[i]
-            c = robust_cost(0.5 * wt * (y - nd) * (y - nd), log_kappa)
-            c = c if changed else old
-            spcost[b0 + j] = c
-            total += c - old
-        else:
-            c = 0.5 * wt * ((y - nd) * (y - nd) - (y - d) * (y - d))
-            total += c if changed else 0.0
+        c = 0.5 * wt * ((y - nd) * (y - nd) - (y - d) * (y - d))
+        total += c if changed else 0.0
+    return total
+
+
+@njit(cache=True, error_model="numpy", **NO_REFCOUNT)
+def _settle_sum(spcost, pcost, c0, i0, n):
+    """The change of the robust cost of a row's pixels settled by :func:`_settle`, the
+    sum of ``spcost[c0 + j] - pcost[i0 + j]`` over ``j < n`` (0 where a pixel does not
+    change), in the order of the single loop that priced and summed them before
+    (LLVM's vector reduction there, kept so that every change is the same to the
+    bit): from 12 pixels on, four lanes, lane ``q`` taking ``j = q + 4 i`` below the
+    last multiple of four, combined ``(l0 + l2) + (l1 + l3)``, then the rest in
+    order; fewer pixels in order.  No fastmath flags, and called from a kernel
+    without them (inlined into one with them, LLVM reassociates it), so LLVM keeps
+    this order."""
+    s = np.uint64(i0)
+    b0 = np.uint64(c0)
+    if n < 12:
+        total = 0.0
+        for j in range(np.uint64(n)):
+            total += spcost[b0 + j] - pcost[s + j]
+        return total
+    l0 = 0.0
+    l1 = 0.0
+    l2 = 0.0
+    l3 = 0.0
+    full = np.uint64(n // 4)
+    for q in range(full):
+        j = np.uint64(4) * q
+        l0 += spcost[b0 + j] - pcost[s + j]
+        l1 += spcost[b0 + j + np.uint64(1)] - pcost[s + j + np.uint64(1)]
+        l2 += spcost[b0 + j + np.uint64(2)] - pcost[s + j + np.uint64(2)]
+        l3 += spcost[b0 + j + np.uint64(3)] - pcost[s + j + np.uint64(3)]
+    total = (l0 + l2) + (l1 + l3)
+    for j in range(np.uint64(4) * full, np.uint64(n)):
+        total += spcost[b0 + j] - pcost[s + j]
     return total
 
 
@@ -1084,17 +1213,24 @@ def boxes_meeting(bboxes, ci, active, skip, region, out):
 def _lowest_change(n, i0, obs, weight, depth, pcost, keep, lowest):
     """A lower bound of the change of cost of pixels ``i0 .. i0 + n - 1`` whatever is
     drawn there: no pixel can cost less than a perfect fit, ``lowest`` (robust loss,
-    ``pcost`` the committed costs) or 0 (Gaussian, recomputed from ``depth``)."""
+    ``pcost`` the committed costs) or 0 (Gaussian, recomputed from ``depth``).
+
+    The robust bound reads ``pcost`` alone: a pixel left out of the likelihood
+    (weight 0) never changes and holds cost 0, so its term ``lowest - 0 < 0`` is a
+    (by at most ``kappa``) looser bound of its change 0, and the weights need not be
+    read for every row of the region, most of which a rejected proposal never
+    prices (issue 17)."""
     total = 0.0
     s = np.uint64(i0)
+    if keep:
+        for j in range(np.uint64(n)):
+            total += lowest - pcost[s + j]
+        return total
     for j in range(np.uint64(n)):
         i = s + j
         w = weight[i]
-        if keep:
-            c = lowest - pcost[i]
-        else:
-            r = obs[i] - depth[i]
-            c = -0.5 * w * r * r
+        r = obs[i] - depth[i]
+        c = -0.5 * w * r * r
         total += c if w > 0.0 else 0.0
     return total
 
@@ -1143,6 +1279,9 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
     for j in range(nc):
         is_changed[changed[j]] = True
         changed_flag[changed[j] + 1] = 1
+    # the changed slots as _lost_pixels compares them (-2: more than two, by the table)
+    c0 = changed[0] if 0 < nc <= 2 else -2
+    c1 = changed[nc - 1] if 0 < nc <= 2 else -2
     maxw = dims[:, 1].max()
     maxh = dims[:, 2].max()
     zd = np.empty(maxw)
@@ -1151,13 +1290,15 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
     wid = np.empty(maxw, dtype=np.int64)
     moved = np.empty(maxw, dtype=np.int64)
     tmp = np.empty(maxw + 8)
-    new_spans = np.empty((C, maxh, nc, 2), dtype=np.int64)
+    # per camera and row, the changed people's spans: old ones at j, new ones at nc + j
+    spans = np.empty((C, maxh, 2 * nc, 2), dtype=np.int64)
     others = np.empty(m, dtype=np.int64)
     cutting = limit < np.inf
     row_bound = np.zeros((C, maxh)) if cutting else np.zeros((1, 1))
     bound = 0.0
-    # Pass 1: the region, the columns each row visits and the changed people's new
-    # spans; with a limit, the bound of every row.
+    # Pass 1: the region, the changed people's old and new spans on every row of their
+    # boxes (row_spans), the columns each row visits; with a limit, the bound of every
+    # row.
     for ci in range(C):
         off = dims[ci, 0]
         width = dims[ci, 1]
@@ -1184,29 +1325,30 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
             grow_region(reg, nb)
         if reg[0] > reg[1]:
             continue
+        sp = spans[ci]
+        for v in range(reg[2], reg[3] + 1):
+            for q in range(2 * nc):
+                sp[v, q, 0] = 1
+                sp[v, q, 1] = 0
+        for j in range(nc):
+            k = changed[j]
+            if active[k] and bboxes[ci, k, 0] <= bboxes[ci, k, 1]:
+                row_spans(basis, dims, ci, bboxes[ci, k, 2], bboxes[ci, k, 3], cx, cy,
+                          positions[k, 0], positions[k, 1], max(shapes[k, 0], shapes[k, 2]),
+                          bboxes[ci, k, 0], bboxes[ci, k, 1], sp, j)
+            nb = new_bboxes[ci, j]
+            if new_active[j] and nb[0] <= nb[1]:
+                row_spans(basis, dims, ci, nb[2], nb[3], cx, cy, new_xy[j, 0], new_xy[j, 1],
+                          max(new_shapes[j, 0], new_shapes[j, 2]), nb[0], nb[1], sp, nc + j)
         for v in range(reg[2], reg[3] + 1):
             rlo = width
             rhi = -1
-            for j in range(nc):
-                k = changed[j]
-                rr = max(shapes[k, 0], shapes[k, 2])
-                new_rr = max(new_shapes[j, 0], new_shapes[j, 2])
-                if active[k] and bboxes[ci, k, 2] <= v <= bboxes[ci, k, 3]:
-                    lo, hi = row_span(basis, dims, ci, v, cx, cy, positions[k, 0],
-                                      positions[k, 1], rr, bboxes[ci, k, 0], bboxes[ci, k, 1])
-                    if lo <= hi:
-                        rlo = min(rlo, lo)
-                        rhi = max(rhi, hi)
-                new_spans[ci, v, j, 0] = 1
-                new_spans[ci, v, j, 1] = 0
-                if new_active[j] and new_bboxes[ci, j, 2] <= v <= new_bboxes[ci, j, 3]:
-                    lo, hi = row_span(basis, dims, ci, v, cx, cy, new_xy[j, 0], new_xy[j, 1],
-                                      new_rr, new_bboxes[ci, j, 0], new_bboxes[ci, j, 1])
-                    if lo <= hi:
-                        new_spans[ci, v, j, 0] = lo
-                        new_spans[ci, v, j, 1] = hi
-                        rlo = min(rlo, lo)
-                        rhi = max(rhi, hi)
+            for q in range(2 * nc):
+                lo = sp[v, q, 0]
+                hi = sp[v, q, 1]
+                if lo <= hi:
+                    rlo = min(rlo, lo)
+                    rhi = max(rhi, hi)
             row_ranges[ci, v, 0] = rlo
             row_ranges[ci, v, 1] = rhi
             if cutting and rlo <= rhi:
@@ -1242,8 +1384,8 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
                               empty, weight, depth, ids, keep, pcost)
             _fill_empty(zd, zid, 0, rhi - rlo + 1)
             for j in range(nc):
-                lo = new_spans[ci, v, j, 0]
-                hi = new_spans[ci, v, j, 1]
+                lo = spans[ci, v, nc + j, 0]
+                hi = spans[ci, v, nc + j, 1]
                 if lo <= hi:
                     k = changed[j]
                     row_hits(ray_xyz, basis, row_planes, dims, ci, v, lo, hi - lo + 1, cx, cy,
@@ -1252,8 +1394,8 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
             # Everyone unchanged is at least as far as the committed depth, so a changed
             # person now strictly nearer than that is in front; only on the pixels a
             # changed person owned and no longer wins are the others drawn again.
-            nlo, nhi = _lost_pixels(zd, rhi - rlo + 1, row + rlo, depth, ids, changed_flag,
-                                    moved)
+            nlo, nhi = _lost_pixels(zd, rhi - rlo + 1, row + rlo, depth, ids, c0, c1,
+                                    changed_flag, moved)
             nlo += rlo
             nhi += rlo
             if nlo <= nhi:
@@ -1274,7 +1416,9 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
                                  shapes[k, 1], shapes[k, 2], k, wd, wid, lo - rlo, tmp)
             total += _settle(zd, zid, wd, wid, rhi - rlo + 1, row + rlo, obs, empty, weight,
                              keep, log_kappa, depth, ids, pcost, moved, scratch_depth,
-                             scratch_ids, scratch_pcost, stored)
+                             scratch_ids, scratch_pcost, stored, tmp)
+            if keep:
+                total += _settle_sum(scratch_pcost, pcost, stored, row + rlo, rhi - rlo + 1)
             stored += rhi - rlo + 1
             if cutting:
                 bound -= row_bound[ci, v]
