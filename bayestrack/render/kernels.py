@@ -357,11 +357,6 @@ def row_spans(basis, dims, ci, v0, v1, cx, cy, px, py, rr, u0, u1, out, q):
     and two divisions were most of the cost of a proposal's first pass, which
     bounds every row of the region while a sampler's rejected proposal prices a few:
     issue 17)."""
-    if dims[ci, 3] > 0:
-        for v in range(v0, v1 + 1):
-            out[v, q, 0] = u0
-            out[v, q, 1] = u1
-        return
     ax = basis[ci, 0, 0]
     ay = basis[ci, 1, 0]
     ex = px - cx
@@ -369,7 +364,7 @@ def row_spans(basis, dims, ci, v0, v1, cx, cy, px, py, rr, u0, u1, out, q):
     g = ex * ay - ey * ax
     r2 = rr * rr
     qa = g * g - r2 * (ax * ax + ay * ay)
-    if qa <= 1e-12:
+    if dims[ci, 3] > 0 or qa <= 1e-12:  # row_span's whole-box cases
         for v in range(v0, v1 + 1):
             out[v, q, 0] = u0
             out[v, q, 1] = u1
