@@ -120,14 +120,34 @@ def test_alignment_undoes_label_switching(seed):
 
 @pytest.mark.parametrize("level", [0.5, 0.9])
 def test_credible_ellipse(level):
+    """The drawn ellipse holds ``level`` of a Student t of the default degrees of
+    freedom and the given covariance (drawn by scipy), and with ``dof=inf`` of a
+    Gaussian, whose quantile is chi-square's; each fails the other's draws at 50 %."""
+    from scipy.stats import multivariate_t
+
+    from bayestrack.models.tempering import POSITION_DOF
+
     mean, cov = np.array([1.0, 2.0]), np.array([[0.04, 0.015], [0.015, 0.02]])
-    pts = credible_ellipse(mean, cov, level, 50)
-    d = pts - mean
-    m2 = np.einsum("ij,jk,ik->i", d, np.linalg.inv(cov), d)
-    assert np.allclose(m2, chi2.ppf(level, 2))
-    x = np.random.default_rng(0).multivariate_normal(mean, cov, 20000) - mean
-    inside = np.einsum("ij,jk,ik->i", x, np.linalg.inv(cov), x) <= m2[0]
-    assert abs(inside.mean() - level) < 0.015
+    rng = np.random.default_rng(0)
+    draws = {np.inf: rng.multivariate_normal(mean, cov, 20000) - mean,
+             POSITION_DOF: multivariate_t(np.zeros(2), cov * (POSITION_DOF - 2) / POSITION_DOF,
+                                          df=POSITION_DOF, seed=rng).rvs(20000)}
+    radius2 = {}
+    for dof, x in draws.items():
+        d = credible_ellipse(mean, cov, level, 50, dof=dof) - mean
+        m2 = np.einsum("ij,jk,ik->i", d, np.linalg.inv(cov), d)
+        assert np.allclose(m2, m2[0])
+        radius2[dof] = m2[0]
+        inside = np.einsum("ij,jk,ik->i", x, np.linalg.inv(cov), x) <= m2[0]
+        assert abs(inside.mean() - level) < 0.015
+    assert np.isclose(radius2[np.inf], chi2.ppf(level, 2))
+    assert np.allclose(credible_ellipse(mean, cov, level, 50),
+                       credible_ellipse(mean, cov, level, 50, dof=POSITION_DOF))
+    if level == 0.5:
+        for dof, other in [(np.inf, POSITION_DOF), (POSITION_DOF, np.inf)]:
+            x = draws[other]
+            held = np.mean(np.einsum("ij,jk,ik->i", x, np.linalg.inv(cov), x) <= radius2[dof])
+            assert abs(held - level) > 0.05, (dof, held)
 
 
 def test_positions_of_one_person_in_a_scene():
@@ -422,18 +442,23 @@ def test_blocked_ellipses_cover_realistic_errors(ensemble_coverage_runs):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 13: with the walkers walking on the first "
-                   "frame the ensemble's 50 % ellipses hold 0.70 here (0.64 on seeds 0-23; "
-                   "0.63 with them standing); the errors are heavier-tailed than a Gaussian "
-                   "of the reported covariance (the closing note of session 15)")
 def test_blocked_50_percent_ellipses_hold_half(ensemble_coverage_runs):
     """The 50 % ellipses of :func:`test_blocked_ellipses_cover_realistic_errors` hold
-    about half of the true positions (0.35-0.68 for 30 people)."""
+    about half of the true positions (0.35-0.68 for 30 people) with the covariance read
+    as the Student t every engine's stands for
+    (:data:`~bayestrack.models.tempering.POSITION_DOF`).  The negative control: read as
+    a Gaussian's, the same ellipses hold more (0.70 here against 0.60; 0.64 on seeds 0-23 and on
+    held-out seeds 24-59, against 0.51 and 0.56 as a t: the errors are heavier-tailed
+    than a Gaussian of the covariance)."""
     from bayestrack.eval import ellipse_coverage
 
     pooled, _ = ensemble_coverage_runs
-    cov = ellipse_coverage(*(np.concatenate(part) for part in pooled["tempered"]))
+    parts = [np.concatenate(part) for part in pooled["tempered"]]
+    cov = ellipse_coverage(*parts)
+    gaussian = ellipse_coverage(*parts, dof=np.inf)
     assert 0.35 <= cov["ellipse_coverage_50"] <= 0.68, cov
+    assert gaussian["ellipse_coverage_50"] > cov["ellipse_coverage_50"], gaussian
+    assert abs(gaussian["ellipse_coverage_90"] - cov["ellipse_coverage_90"]) <= 0.04
 
 
 def test_view_reshaping_turns_the_single_factor_into_views():

@@ -7,6 +7,7 @@ import pytest
 
 from bayestrack.errors import BayestrackError
 from bayestrack.eval import ellipse_coverage, evaluate_detections, evaluate_tracks
+from bayestrack.models.tempering import POSITION_DOF, credible_radius2
 
 FRAMES = 20
 PEOPLE = 3
@@ -168,20 +169,58 @@ def _random_cov(rng, n):
     return R @ (sd[..., None] ** 2 * np.eye(2)) @ np.swapaxes(R, -1, -2)
 
 
+def _errors(rng, cov, dof=POSITION_DOF):
+    """Errors of covariance ``cov``: Student t of ``dof`` degrees of freedom (what a
+    reported covariance stands for), Gaussian for ``dof = inf``."""
+    z = np.einsum("nij,nj->ni", np.linalg.cholesky(cov), rng.standard_normal((len(cov), 2)))
+    if np.isinf(dof):
+        return z
+    return z * np.sqrt((dof - 2) / rng.chisquare(dof, len(cov)))[:, None]
+
+
+@pytest.mark.parametrize("dof", [POSITION_DOF, 3.0, np.inf])
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
-def test_ellipse_coverage_matches_levels(seed):
+def test_ellipse_coverage_matches_levels(seed, dof):
+    """Errors drawn with the covariance and shape ``ellipse_coverage`` reads fall in
+    its ellipses as often as the levels say; read with the Gaussian's quantile a
+    t's errors do not, and read as a t a Gaussian's do not (the 50 % ellipses)."""
     rng = np.random.default_rng(seed)
     n = 4000
     cov = _random_cov(rng, n)
-    err = np.einsum("nij,nj->ni", np.linalg.cholesky(cov), rng.standard_normal((n, 2)))
-    c = ellipse_coverage(err, cov)
+    err = _errors(rng, cov, dof)
+    c = ellipse_coverage(err, cov, dof=dof)
     for q in (0.5, 0.9):
         assert abs(c[f"ellipse_coverage_{round(q * 100)}"] - q) < 4 * np.sqrt(q * (1 - q) / n)
-    assert c["mean_nees"] == pytest.approx(2.0, abs=4 * 2 / np.sqrt(n))
-    # negative control: a covariance four times too small is detected as overconfident
-    small = ellipse_coverage(err, cov / 4)
+    # a t's squared distances have a heavy tail: their mean converges slowly, and
+    # with 4 degrees of freedom or fewer their variance is infinite
+    if dof > 4:
+        assert c["mean_nees"] == pytest.approx(2.0, abs=(4 if np.isinf(dof) else 20) * 2
+                                               / np.sqrt(n))
+    # negative controls: a covariance four times too small is overconfident; the
+    # wrong shape misplaces the 50 % ellipse
+    small = ellipse_coverage(err, cov / 4, dof=dof)
     assert small["ellipse_coverage_50"] < 0.5 - 10 * np.sqrt(0.25 / n)
     assert small["ellipse_coverage_90"] < 0.9 - 10 * np.sqrt(0.09 / n)
+    other = ellipse_coverage(err, cov, dof=POSITION_DOF if np.isinf(dof) else np.inf)
+    assert abs(other["ellipse_coverage_50"] - 0.5) > 8 * np.sqrt(0.25 / n), other
+
+
+def test_credible_radius_is_the_f_quantile():
+    """``credible_radius2`` against scipy's F(2, nu) quantile (``d2 nu / (2 (nu - 2))``
+    of a t of covariance C follows it) and chi-square's as ``nu`` grows."""
+    from scipy.stats import chi2, f
+
+    for nu in (2.5, 3.0, POSITION_DOF, 30.0):
+        for q in (0.1, 0.5, 0.9, 0.99):
+            assert credible_radius2(q, nu) == pytest.approx(
+                f.ppf(q, 2, nu) * 2 * (nu - 2) / nu, rel=1e-9)
+    for q in (0.5, 0.9):
+        assert credible_radius2(q, np.inf) == pytest.approx(chi2.ppf(q, 2), rel=1e-12)
+        assert credible_radius2(q, 1e7) == pytest.approx(chi2.ppf(q, 2), rel=1e-5)
+    with pytest.raises(ValueError, match="dof"):
+        credible_radius2(0.5, 2.0)
+    with pytest.raises(ValueError, match="level"):
+        credible_radius2(1.0)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -191,7 +230,7 @@ def test_track_calibration_through_evaluate(seed):
     gt = pd.DataFrame([{"frame": f, "id": i, "x": 1.0 + 0.01 * f, "y": 1.5 * i}
                        for f in range(frames) for i in range(people)])
     cov = _random_cov(rng, len(gt))
-    err = np.einsum("nij,nj->ni", np.linalg.cholesky(cov), rng.standard_normal((len(gt), 2)))
+    err = _errors(rng, cov)
     tr = gt.copy()
     tr[["x", "y"]] -= err
     tr["sxx"], tr["sxy"], tr["syy"] = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]

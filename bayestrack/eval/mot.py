@@ -16,12 +16,12 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 from scipy.spatial.distance import cdist
-from scipy.stats import chi2
 
 from bayestrack.errors import RecordingError
 from bayestrack.eval.heights import height_metrics
 from bayestrack.eval.hota import evaluate_hota
 from bayestrack.io.tables import require_columns
+from bayestrack.models.tempering import POSITION_DOF, credible_radius2
 
 __all__ = ["evaluate_tracks", "evaluate_detections", "ellipse_coverage", "matched_errors",
            "CREDIBLE_LEVELS",
@@ -129,12 +129,15 @@ def matched_errors(truth, estimates, gate: float = 0.5):
 
 
 def ellipse_coverage(errors: np.ndarray, cov: np.ndarray,
-                     levels: tuple[float, ...] = CREDIBLE_LEVELS) -> dict:
+                     levels: tuple[float, ...] = CREDIBLE_LEVELS,
+                     dof: float = POSITION_DOF) -> dict:
     """How often the truth falls inside the stated credible ellipses.
 
-    The squared Mahalanobis distance of a 2-D Gaussian is chi-square with 2 degrees
-    of freedom, so the level-``q`` ellipse is ``d2 <= chi2.ppf(q, 2)``.  A covariance
-    that is not positive definite has an empty ellipse.
+    The level-``q`` ellipse of a reported covariance ``C`` is ``e^T C^-1 e <= r2``,
+    ``r2`` of :func:`~bayestrack.models.tempering.credible_radius2`: the position read
+    as a Student t of ``dof`` degrees of freedom and covariance ``C`` (``dof = inf``:
+    a Gaussian, ``r2`` the chi-square quantile with 2 degrees of freedom).  A
+    covariance that is not positive definite has an empty ellipse.
 
     Parameters
     ----------
@@ -144,6 +147,9 @@ def ellipse_coverage(errors: np.ndarray, cov: np.ndarray,
         The stated covariance of each estimate, m^2.
     levels : tuple of float, optional
         Credible levels of the ellipses.
+    dof : float, optional
+        Degrees of freedom the covariances are read with (the engines' claim,
+        :data:`~bayestrack.models.tempering.POSITION_DOF`, by default).
 
     Returns
     -------
@@ -166,7 +172,7 @@ def ellipse_coverage(errors: np.ndarray, cov: np.ndarray,
     with np.errstate(divide="ignore", invalid="ignore"):
         d2 = np.where(ok, (syy * ex ** 2 - 2 * sxy * ex * ey + sxx * ey ** 2) / det, np.inf)
     for q in levels:
-        out[f"ellipse_coverage_{round(q * 100)}"] = float(np.mean(d2 <= chi2.ppf(q, 2)))
+        out[f"ellipse_coverage_{round(q * 100)}"] = float(np.mean(d2 <= credible_radius2(q, dof)))
     out["mean_nees"] = float(np.mean(d2))
     return out
 

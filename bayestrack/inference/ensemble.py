@@ -42,7 +42,8 @@ from bayestrack.methods import Method, register
 from bayestrack.models.observation import Observation
 from bayestrack.models.priors import scene_prior_energies
 from bayestrack.models.scene import auto_level
-from bayestrack.models.tempering import (SAMPLED_SHAPE_BIAS_PIXELS, shape_bias_factor,
+from bayestrack.models.tempering import (POSITION_DOF, SAMPLED_SHAPE_BIAS_PIXELS,
+                                         credible_radius2, shape_bias_factor,
                                          view_reshaping)
 from bayestrack.random import as_generator
 from bayestrack.tracking.motion import ConstantVelocityModel
@@ -190,10 +191,12 @@ class EnsembleConfig:
 
 
 def credible_ellipse(mean: np.ndarray, cov: np.ndarray, level: float = 0.95,
-                     n_points: int = 64) -> np.ndarray:
-    """(n_points, 2) boundary of the Gaussian credible region of probability
-    ``level``: ``{x : (x - m)^T C^-1 (x - m) <= -2 log(1 - level)}`` (the chi-square
-    quantile with 2 degrees of freedom).
+                     n_points: int = 64, dof: float = POSITION_DOF) -> np.ndarray:
+    """(n_points, 2) boundary of the credible region of probability ``level``:
+    ``{x : (x - m)^T C^-1 (x - m) <= r2}``, ``r2`` of
+    :func:`~bayestrack.models.tempering.credible_radius2` (the position read as a
+    Student t of ``dof`` degrees of freedom and covariance ``C``; ``dof = inf``: a
+    Gaussian, ``r2 = -2 log(1 - level)``).
 
     Parameters
     ----------
@@ -205,15 +208,16 @@ def credible_ellipse(mean: np.ndarray, cov: np.ndarray, level: float = 0.95,
         Probability of the region, in (0, 1).
     n_points : int, optional
         Vertices of the polygon.
+    dof : float, optional
+        Degrees of freedom the covariance is read with (the engines' claim,
+        :data:`~bayestrack.models.tempering.POSITION_DOF`, by default).
 
     Returns
     -------
     np.ndarray
         (n_points, 2) vertices of the boundary, metres.
     """
-    if not 0 < level < 1:
-        raise ValueError("level must be in (0, 1)")
-    radius = np.sqrt(-2.0 * np.log1p(-level))
+    radius = np.sqrt(credible_radius2(level, dof))
     vals, vecs = np.linalg.eigh(np.asarray(cov, float))
     t = np.linspace(0, 2 * np.pi, n_points, endpoint=False)
     circle = np.column_stack([np.cos(t), np.sin(t)]) * radius

@@ -211,6 +211,49 @@ Sampled at a finer level.  The figures above sampled cameras at most 100 pixels 
 set, the 50 % ones at its edge or above (0.58-0.64), as map's own on these frames.
 An ``n_eff`` of 0.125 moved both down together (376 x 240 seeds 18-41: 0.51 / 0.82;
 188 x 120 seeds 0-17: 0.60 / 0.89), not into both bands.
+
+Shape: a covariance stands for a Student t.  Every coverage above read a reported
+covariance ``C`` as a Gaussian's, and every engine's 50 % ellipses over-covered by
+about 0.05-0.14 when its 90 % ones were right: the errors' squared Mahalanobis
+distances ``d2 = e^T C^-1 e`` are more peaked and heavier-tailed than chi-square(2)
+(walking people, the simulator's default since session 15: median 0.8-1.3 against
+1.39, 90 % point 3.9-5.8 against 4.61).  No scale of ``C`` puts both ellipses in their
+bands; a shape does.  The factor a person's likelihood is tempered by is itself
+uncertain (how far a body departs from the cylinder in a view varies from person to
+person and frame to frame, "Per view" above), so let the true covariance of a
+person's error be ``s C`` with ``s`` inverse-gamma of mean 1, ``s ~ IG(nu/2,
+(nu - 2)/2)``.  Marginal over ``s`` the error is a bivariate Student t with ``nu``
+degrees of freedom, scale matrix ``C (nu - 2)/nu`` and covariance ``C`` (what the
+engines report keeps its meaning; mean NEES is still 2).  Its ``d2 nu / (2 (nu - 2))``
+follows ``F(2, nu)``, whose distribution function is ``1 - (1 + 2x/nu)^(-nu/2)``,
+so the level-``q`` region is
+
+    d2 <= (nu - 2) ((1 - q)^(-2/nu) - 1),
+
+-2 log(1 - q) as ``nu`` grows (the Gaussian's).  At ``nu`` = 5 the 50 % radius^2 is
+0.96 (Gaussian 1.39) and the 90 % one 4.54 (4.61): the 90 % ellipses, on which the
+``n_eff`` above were calibrated, hardly move, the 50 % ones shrink by 17 % in radius.
+:func:`credible_radius2` is this one definition; coverage (:func:`ellipse_coverage
+<bayestrack.eval.ellipse_coverage>`), the drawn ellipses (:func:`credible_ellipse
+<bayestrack.inference.ensemble.credible_ellipse>`, the plots and the animation) and
+``evaluate`` all read covariances through it.  ``nu`` (:data:`POSITION_DOF`) was
+chosen on map's and the ensemble's estimates of the walking-start recordings (5
+people, 3 cameras; 4 frames at 376 x 240, seeds 0-11, 240 matched people; one frame
+at 188 x 120, seeds 0-23, 120), as the ``nu`` whose 50 % coverages are nearest 0.5
+on all four sets (90 % as good as unchanged: 0.85, 0.83, 0.88, 0.94 at ``nu`` = 5,
+the Gaussian's 0.85, 0.83, 0.88, 0.95), Gaussian against t:
+
+    nu          map 376    ensemble 376   map 188    ensemble 188
+    Gaussian    0.60       0.59           0.64       0.64
+    10          0.56       0.57           0.60       0.62
+    6           0.53       0.55           0.55       0.57
+    5           0.52       0.52           0.54       0.51
+    4           0.47       0.47           0.51       0.46
+
+(maximum likelihood of ``nu`` with ``C`` fixed gives 4 on each set, flat to 6).
+``nu`` = 5 means the person's variance factor ``s`` has a relative sd of
+``sqrt(2/(nu - 4))`` = 1.4: on realistic data a person's NEES varies by that much
+between people (log NEES 2.7 against a chi-square's 1.6, "Per view").
 """
 from __future__ import annotations
 
@@ -222,7 +265,7 @@ __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
            "border_outline_fractions", "view_weights", "view_covariance",
            "view_reshaping",
            "SHAPE_BIAS_PIXELS", "SAMPLED_SHAPE_BIAS_PIXELS", "VIEW_PIXELS",
-           "SEEN_EXPONENT", "VIEW_FOCAL"]
+           "SEEN_EXPONENT", "VIEW_FOCAL", "credible_radius2", "POSITION_DOF"]
 
 #: ``n_eff`` of :func:`shape_bias_covariance` calibrated on realistic simulation
 #: (module notes).
@@ -244,6 +287,40 @@ SEEN_EXPONENT = 6.0
 #: length ``f`` it is worth ``VIEW_PIXELS * VIEW_FOCAL / f`` (module notes): the
 #: focal length of the 188 x 120 simulations the constants were calibrated on.
 VIEW_FOCAL = 125.0
+
+
+#: Degrees of freedom of the Student t a reported position covariance stands for
+#: (module notes: "Shape"); ``inf`` reads covariances as Gaussians'.
+POSITION_DOF = 5.0
+
+
+def credible_radius2(level: float, dof: float = POSITION_DOF) -> float:
+    """Squared Mahalanobis radius ``r2`` of the level-``q`` credible region of a 2-D
+    position whose reported covariance is ``C``: the region is ``{e : e^T C^-1 e <=
+    r2}``.  The position is read as a bivariate Student t of ``dof`` degrees of
+    freedom and covariance ``C`` (module notes: "Shape"), ``r2 = (dof - 2)((1 -
+    q)^(-2/dof) - 1)``; ``dof = inf`` gives the Gaussian's ``-2 log(1 - q)``.
+
+    Parameters
+    ----------
+    level : float
+        Probability of the region, in (0, 1).
+    dof : float, optional
+        Degrees of freedom, more than 2 (a t of fewer has no covariance).
+
+    Returns
+    -------
+    float
+        The squared radius, in units of the covariance.
+    """
+    if not 0 < level < 1:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    if not dof > 2:
+        raise ValueError(f"dof must be more than 2 (a t of fewer has no covariance), "
+                         f"got {dof!r}")
+    if np.isinf(dof):
+        return float(-2.0 * np.log1p(-level))
+    return float((dof - 2.0) * np.expm1(-2.0 / dof * np.log1p(-level)))
 
 
 def residual_correlation(residuals, masks) -> tuple[float, float]:
