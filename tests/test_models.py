@@ -9,7 +9,7 @@ from bayestrack.models import ObservationModel, PersonShape, SceneModel, ScenePr
 from bayestrack.models.priors import box_energy, distance_residuals
 from bayestrack.render import render_depth
 
-from conftest import overhead_rig
+from conftest import make_camera, overhead_rig
 
 
 def _scene(rng, n=3, loss="gaussian", rig=None):
@@ -156,3 +156,70 @@ def test_girth_shorter_only_narrows_short_people_and_keeps_tall_ones():
     with pytest.raises(ValueError):
         height_slopes(short)
     assert height_slopes(PersonShape(girth_shorter_only=True))[2] == 0.0
+
+
+def test_person_entry_depth_is_where_the_ray_enters_the_box():
+    """Against points marched along each ray: just farther than the entry depth the
+    point is inside the widened area's box, just nearer it is outside (or behind the
+    camera), and a ray given NaN is outside at every step."""
+    from bayestrack.models.observation import person_entry_depth
+    from bayestrack.render import CameraPack
+
+    area = Area(0.0, 3.0, 0.0, 2.0)
+    cams = [make_camera("top", [1.5, 1.0, 3.0], [1.5, 1.0, 0.0], 40, 30),
+            make_camera("side", [-1.0, -1.0, 2.5], [3.0, 2.5, 0.0], 40, 30),
+            make_camera("low", [1.5, 1.0, 1.2], [4.0, 1.0, 1.2], 40, 30)]  # inside the box
+    pack = CameraPack(cams)
+    entry = person_entry_depth(pack, area, margin=0.5, height=2.3)
+    centers = np.repeat(pack.centers, np.diff(pack.offsets), axis=0)
+    lo, hi = np.array([-0.5, -0.5, 0.0]), np.array([3.5, 2.5, 2.3])
+
+    def inside(t):
+        p = centers + t[:, None] * pack.rays
+        return np.all((p >= lo - 1e-9) & (p <= hi + 1e-9), axis=1)
+
+    hit = np.isfinite(entry)
+    assert 0.3 < hit.mean() < 1
+    assert inside(np.where(hit, entry + 1e-6, 0.0))[hit].all()
+    outside = hit & (entry > 0)
+    assert not inside(np.where(outside, entry - 1e-6, 0.0))[outside].any()
+    low = slice(pack.offsets[2], pack.offsets[3])
+    assert np.all(entry[low] == 0)
+    for t in np.linspace(0.01, 20.0, 400):
+        assert not inside(np.full(len(entry), t))[~hit].any()
+
+
+def test_the_likelihoods_noise_is_taken_where_a_person_would_be():
+    """With depth-dependent noise, ``noise_depth="person"`` weighs a pixel by the
+    noise at the given person depth and ``"empty"`` (the default) by the empty scene's; the
+    foreground test keeps the empty scene's noise either way; a foreground pixel
+    with ``noise_at_reading`` takes the depth it reads; without depth-dependent noise
+    the weights do not depend on it."""
+    from bayestrack.render import CameraPack
+
+    rig = overhead_rig()
+    pack = CameraPack(rig)
+    empty = np.full(pack.n_pixels, 6.0)
+    depths = [np.full((c.height, c.width), 5.0) for c in rig.cameras]
+    depths[0][:5] = 2.0  # foreground
+    person = np.full(pack.n_pixels, 3.0)
+    person[-10:] = np.nan  # a ray that misses the box: the empty scene's depth
+    weight = lambda z: 1 / (0.05 ** 2 + (0.01 * z ** 2) ** 2)  # noqa: E731
+    at_person = ObservationModel(noise_z2=0.01, noise_depth="person").prepare(pack, depths,
+                                                                               empty, person)
+    at_empty = ObservationModel(noise_z2=0.01).prepare(pack, depths, empty, person)
+    assert at_person.foreground.any()
+    assert np.array_equal(at_person.foreground, at_empty.foreground)
+    assert np.allclose(at_person.weight[:-10], weight(3.0))
+    assert np.allclose(at_person.weight[-10:], weight(6.0))
+    assert np.allclose(at_empty.weight, weight(6.0))
+    reading = ObservationModel(noise_z2=0.01, noise_at_reading=True,
+                               noise_depth="person").prepare(pack, depths, empty, person)
+    fg = reading.foreground
+    assert np.allclose(reading.weight[fg], weight(2.0))
+    assert np.allclose(reading.weight[~fg][:-10], weight(3.0))
+    flat = ObservationModel()
+    assert np.array_equal(flat.prepare(pack, depths, empty).weight,
+                          flat.prepare(pack, depths, empty, person).weight)
+    with pytest.raises(ValueError, match="noise_depth"):
+        ObservationModel(noise_depth="floor")

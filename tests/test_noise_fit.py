@@ -141,3 +141,58 @@ def test_nanquantile_columns_is_numpys_to_the_last_bit(seed, dtype):
     # negative control: another quantile is told apart
     assert not np.array_equal(nanquantile_columns(x, 0.5), nanquantile_columns(x, 0.6),
                               equal_nan=True) or T == 1
+
+
+@pytest.fixture(scope="module")
+def fitted_noise_errors(tmp_path_factory):
+    """map's median error (m) on realistic recordings long enough for the noise to be
+    fitted (5 people, 20 frames, 188 x 120, seeds 1-3), with the likelihood's noise
+    taken at the empty scene's depth (the default), where a person on the ray would
+    be, and with the noise not fitted."""
+    from scipy.optimize import linear_sum_assignment
+
+    from bayestrack.inference.map_engine import MapEngine
+
+    folder = tmp_path_factory.mktemp("fitted")
+    variants = {"empty": ObservationModel(), "person": ObservationModel(noise_depth="person"),
+                "not fitted": ObservationModel(estimate_noise=False)}
+    errors = {name: [] for name in variants}
+    for seed in (1, 2, 3):
+        rec = load_recording(simulate(folder / f"rec{seed}",
+                                      SimulationConfig(people=5, frames=20, size=(188, 120),
+                                                       rgb=False), rng=seed))
+        gt = rec.ground_truth()
+        for name, om in variants.items():
+            model = SceneModel.from_recording(rec, observation=om)
+            assert (model.observation_model.sensor is None) == (name == "not fitted")
+            obs = [model.observe(rec.depth_frame(f)) for f in rec.frames]
+            for f, est in zip(rec.frames, MapEngine(model).track(obs)):
+                truth = gt[gt.frame == f][["x", "y"]].to_numpy()
+                d = np.linalg.norm(truth[:, None] - est.positions[None], axis=2)
+                i, j = linear_sum_assignment(d)
+                errors[name] += list(d[i, j])
+    return {name: float(np.median(e)) for name, e in errors.items()}
+
+
+@pytest.mark.slow  # three realistic recordings of 20 frames, tracked three ways: ~60 s
+def test_noise_at_a_persons_depth_costs_map_no_accuracy(fitted_noise_errors):
+    """With the noise fitted, ``noise_depth="person"`` keeps map's median error at
+    what it is with the noise not fitted; the negative control, the empty scene's
+    depth, lets the far side of a person's edge weigh less and the errors grow
+    (median 2.2 against 1.3 cm; :class:`ObservationModel`)."""
+    median = fitted_noise_errors
+    assert median["person"] <= 1.15 * median["not fitted"], median
+    assert median["empty"] >= 1.4 * median["person"], median
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 13, item 2: with the noise fitted from the "
+                   "recording (the default) map's median error is 1.7 times what it is "
+                   "without (the likelihood takes the noise at the empty scene's depth); "
+                   "noise_depth='person' fixes it but costs pf identities and lets "
+                   "flying pixels at furniture edges hold a ghost (ObservationModel)")
+def test_the_default_fitted_noise_costs_map_no_accuracy(fitted_noise_errors):
+    """Every engine uses the fitted noise by default (issue 13): it should cost map no
+    accuracy against the noise not fitted."""
+    median = fitted_noise_errors
+    assert median["empty"] <= 1.15 * median["not fitted"], median

@@ -18,8 +18,10 @@ explain (reflections, a person's arms, mixed pixels at edges).
 Sensor noise: per camera ``sd(z) = a + b z^2`` (:class:`~bayestrack.models.noise_fit.SensorNoise`,
 fitted from the recording or fixed by rig.yaml, see :mod:`bayestrack.models.noise_fit`)
 adds to ``sigma`` in quadrature and widens the foreground margin by ``3 sd(z)``; the
-margin takes ``z`` of the empty scene, the likelihood's noise of a foreground pixel
-either that too or, with ``noise_at_reading``, the depth the pixel reads.
+margin takes ``z`` of the empty scene; the likelihood's noise takes the empty scene's
+too (``noise_depth="empty"``, the default) or where the pixel's ray enters the space a
+person can fill (``"person"``, :func:`person_entry_depth`), and for a foreground pixel
+with ``noise_at_reading`` the depth it reads.
 """
 from __future__ import annotations
 
@@ -32,7 +34,17 @@ from bayestrack.models.noise_fit import SensorNoise
 from bayestrack.render import kernels
 from bayestrack.render.pack import CameraPack
 
-__all__ = ["ObservationModel", "Observation", "empty_scene_depth"]
+__all__ = ["ObservationModel", "Observation", "empty_scene_depth", "person_entry_depth"]
+
+#: How far (m) a person's body may reach beyond the area's border: the box prior
+#: lets a person stand a little outside it, and a body is about 0.3 m in radius.
+PERSON_BOX_MARGIN = 0.5
+
+#: The top (m) of the tallest person the models look for (the detectors' 2.3 m).
+PERSON_BOX_HEIGHT = 2.3
+
+#: Where the likelihood takes a pixel's sensor noise (:class:`ObservationModel`).
+NOISE_DEPTHS = ("person", "empty")
 
 
 def empty_scene_depth(pack: CameraPack, backgrounds: Sequence[np.ndarray | None],
@@ -60,6 +72,44 @@ def empty_scene_depth(pack: CameraPack, backgrounds: Sequence[np.ndarray | None]
     return np.minimum(np.where(known, bg, ground), max_range)
 
 
+def person_entry_depth(pack: CameraPack, area, margin: float = PERSON_BOX_MARGIN,
+                       height: float = PERSON_BOX_HEIGHT) -> np.ndarray:
+    """Flat per pixel, the z-depth at which its ray enters the box a person can fill:
+    the area widened by ``margin`` on every side, from the ground to ``height`` (0
+    for a camera inside it; NaN where the ray misses the box).
+
+    Parameters
+    ----------
+    pack : bayestrack.render.CameraPack
+        The cameras (posed, for a moving rig).
+    area : bayestrack.geometry.Area
+        The observed area.
+    margin : float, optional
+        How far a body reaches beyond the area, metres.
+    height : float, optional
+        The box's top, metres.
+
+    Returns
+    -------
+    numpy.ndarray
+        (pixels,) z-depths, metres.
+    """
+    rays = pack.rays
+    centers = np.repeat(pack.centers, np.diff(pack.offsets), axis=0)
+    lo = np.array([area.xmin - margin, area.ymin - margin, 0.0])
+    hi = np.array([area.xmax + margin, area.ymax + margin, height])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_lo = (lo - centers) / rays
+        t_hi = (hi - centers) / rays
+    # a ray parallel to a slab is inside it for every depth, or for none
+    parallel = rays == 0
+    inside = (centers >= lo) & (centers <= hi)
+    near = np.where(parallel, np.where(inside, -np.inf, np.inf), np.minimum(t_lo, t_hi))
+    far = np.where(parallel, np.where(inside, np.inf, -np.inf), np.maximum(t_lo, t_hi))
+    enter, leave = np.maximum(near.max(axis=1), 0.0), far.min(axis=1)
+    return np.where(leave > enter, enter, np.nan)
+
+
 @dataclass(frozen=True)
 class ObservationModel:
     """Noise and foreground parameters of the depth likelihood.
@@ -83,6 +133,26 @@ class ObservationModel:
     Laplace covariance is 1/tau times larger.  1 is the untempered likelihood.  (For
     the robust loss scaling the weights tempers the Gaussian inlier part; the outlier
     floor ``kappa`` stays, so a pixel's cost is still capped.)
+
+    ``noise_depth``: the depth the likelihood's sensor noise of a pixel is taken at
+    (the foreground test keeps the empty scene's: it asks whether a reading left the
+    empty scene).  ``"empty"`` (the default): the empty scene's depth, what lies
+    behind a person there.  Against a far wall or the floor beyond the area a
+    depth-dependent sensor's noise discounts that side of a person's edge (up to
+    tenfold on the simulator), and the fit slides onto the cheaper side: with the
+    noise fitted from a recording (the simulator's 0.002 + 0.0025 z^2; 20 frames, 5
+    people, 188 x 120) map's median error is 2.50, 2.33, 1.82 and 1.90 cm on seeds
+    1, 2, 3 and 6, against 1.45, 1.14, 1.00 and 1.70 with the noise not fitted.
+    ``"person"``: where the pixel's ray enters the space a person can fill
+    (:func:`person_entry_depth`), which depends on the ray alone, so both sides of an
+    edge weigh alike: 1.43, 1.30, 0.99 and 1.62 cm (at the depth where the ray
+    leaves that space 2.23, 2.09, 1.40; at its middle 1.67, 1.56, 1.29, 1.55).  Not
+    the default: through the command line (seeds 0-7, the same recordings) it
+    lowers map's MOTP from 2.0-4.5 cm to 1.3-3.7, but the foreground a sensor's
+    flying pixels leave at a cabinet's edge then weighs as much as a person's, and
+    on seed 1 map kept a 0.9 m ghost there for 9 frames (MOTA 0.90 against 0.97),
+    and pf's IDF1 fell on four seeds of eight (0.92-1.00 to 0.83-1.00): a pixel's
+    sensor noise is not what decides those, the foreground's model is.
 
     ``noise_at_reading``: the sensor noise of a foreground pixel (in the likelihood's
     weight) at the depth it reads, the surface in front of the camera, instead of at
@@ -125,6 +195,8 @@ class ObservationModel:
         Per-camera noise.
     estimate_noise : bool, optional
         Fit ``sensor`` from the recording when not given.
+    noise_depth : {"person", "empty"}, optional
+        Where the likelihood takes a pixel's sensor noise.
     noise_at_reading : bool, optional
         A foreground pixel's sensor noise at the depth it reads.
     tempering : float, optional
@@ -142,6 +214,7 @@ class ObservationModel:
     depth_range: float = 10.0
     sensor: tuple[SensorNoise | None, ...] | None = None
     estimate_noise: bool = True
+    noise_depth: str = "empty"
     noise_at_reading: bool = False
     tempering: float = 1.0
     stature_sd: float | None = 0.02
@@ -157,6 +230,9 @@ class ObservationModel:
             raise ValueError("ObservationModel.loss must be 'gaussian' or 'robust'")
         if not 0 <= self.outlier_fraction < 1:
             raise ValueError("ObservationModel.outlier_fraction must be in [0, 1)")
+        if self.noise_depth not in NOISE_DEPTHS:
+            raise ValueError(f"ObservationModel.noise_depth must be one of "
+                             f"{', '.join(map(repr, NOISE_DEPTHS))}, got {self.noise_depth!r}")
 
     @property
     def loss_code(self) -> int:
@@ -194,9 +270,11 @@ class ObservationModel:
         return a, b, margin
 
     def prepare(self, pack: CameraPack, depths: Sequence[np.ndarray | None],
-                empty: np.ndarray) -> "Observation":
+                empty: np.ndarray, person_depth: np.ndarray | None = None) -> "Observation":
         """The flat arrays of one frame from raw per-camera depth (metres; ``None`` for
-        a camera without a frame) and the empty-scene depth."""
+        a camera without a frame) and the empty-scene depth; ``person_depth``
+        (:func:`person_entry_depth`) is where ``noise_depth="person"`` takes the
+        likelihood's noise (the empty scene's depth where it is NaN or not given)."""
         raw = pack.flatten([None if d is None else np.asarray(d, dtype=np.float64)
                             for d in depths], fill=0.0)
         measured = np.isfinite(raw) & (raw > 0) & (raw < self.depth_range)
@@ -204,8 +282,13 @@ class ObservationModel:
         sd = a + b * empty ** 2
         foreground = measured & (raw < empty - margin - 3 * sd)
         obs = np.where(foreground, raw, empty)
+        at = empty
+        if self.noise_depth == "person" and person_depth is not None:
+            at = np.where(np.isnan(person_depth), empty, person_depth)
         if self.noise_at_reading:
-            sd = a + b * obs ** 2
+            at = np.where(foreground, raw, at)
+        if at is not empty:
+            sd = a + b * at ** 2
         noise = np.sqrt(self.sigma ** 2 + sd ** 2)
         weight = np.where(measured, self.tempering / noise ** 2, 0.0)
         present = np.array([d is not None for d in depths])

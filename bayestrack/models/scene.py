@@ -30,7 +30,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from bayestrack.geometry import Rig
-from bayestrack.models.observation import Observation, ObservationModel, empty_scene_depth
+from bayestrack.models.observation import (Observation, ObservationModel, empty_scene_depth,
+                                          person_entry_depth)
 from bayestrack.models.occupancy import (CLEARANCES, HeightMap, OccupancyMap, free_above,
                                          height_map, occupancy_map, point_heights)
 from bayestrack.models.priors import (ScenePrior, box_residuals, distance_residuals,
@@ -127,6 +128,7 @@ class SceneModel:
         self.backgrounds = list(backgrounds) if backgrounds is not None else [None] * len(rig)
         self.empty = empty_scene_depth(self.pack, self.backgrounds, observation.depth_range)
         self.recording = recording
+        self._person_depth_cache = None
         self._cache: OrderedDict[int, Observation] = OrderedDict()
         self._cache_frames = cache_frames
         self._renderer: SceneRenderer | None = None
@@ -266,7 +268,20 @@ class SceneModel:
     # -- observations -------------------------------------------------------
     def observe(self, depths: Sequence[np.ndarray | None]) -> Observation:
         """Prepare one frame from per-camera depth in metres (``None``: no frame)."""
-        return self.observation_model.prepare(self.pack, depths, self.empty)
+        return self.observation_model.prepare(self.pack, depths, self.empty,
+                                              self._person_depth())
+
+    def _person_depth(self) -> np.ndarray | None:
+        """:func:`~bayestrack.models.observation.person_entry_depth` of the cameras as
+        posed, where the likelihood needs it (``None`` elsewhere: no camera's noise
+        grows with depth, or the noise is taken at the empty scene's depth)."""
+        om = self.observation_model
+        if om.noise_depth != "person" or not np.any(om.pixel_noise(self.pack)[1] > 0):
+            return None
+        key = self.pack.centers.tobytes() + self.pack.rays[:1].tobytes()
+        if self._person_depth_cache is None or self._person_depth_cache[0] != key:
+            self._person_depth_cache = (key, person_entry_depth(self.pack, self.area))
+        return self._person_depth_cache[1]
 
     def frame(self, frame: int | Observation) -> Observation:
         """The prepared observation of a frame index (cached), or ``frame`` itself."""
