@@ -129,7 +129,8 @@ def _run_robot(args) -> int:
                          fps=args.fps, cameras=1 if args.cameras is None else args.cameras,
                          size=tuple(args.size), rgb=not args.no_rgb,
                          first_frame=args.first_frame,
-                         noise=DepthNoise.off() if args.no_noise else DepthNoise())
+                         noise=DepthNoise.off() if args.no_noise else None,
+                         ideal=args.ideal)
     out = simulate_robot(args.out, config, rng=args.seed, overwrite=args.overwrite,
                          progress=lambda it, n: progress(it, total=n, desc="simulate"))
     print(f"wrote {out} (robot on a {args.robot} path, {config.frames} frames at "

@@ -6,7 +6,9 @@ mounted on it about 1.2 m up, pitched down.  People walk in the corridor or room
 with the simulator's walkers (:func:`~bayestrack.sim.motion.simulate_trajectories`),
 passing the robot and each other.  Each frame is rendered by the simulator's own
 :class:`~bayestrack.sim.simulator.SimulatedScene` with that frame's cameras, so the
-depth noise, dropouts and colours are those of the static rooms.
+people, depth noise, dropouts and colours are those of the static rooms: by default
+articulated walking bodies of varied statures and the realistic stereo noise;
+``RobotConfig(ideal=True)`` draws the model's own cylinders with the old noise.
 
 A recording written by :func:`simulate_robot` is a moving rig (FORMAT.md): ``rig.yaml``
 holds the mountings on the base, ``odometry.csv`` the true pose of the base,
@@ -29,11 +31,13 @@ from bayestrack.io import Odometry, RecordingWriter
 from bayestrack.io.odometry import rig_at_pose
 from bayestrack.models.moving import MIN_VISIBLE_AREA, surface_by_id
 from bayestrack.random import as_generator
+from bayestrack.sim.bodies import ArticulatedBodies
 from bayestrack.sim.motion import MotionConfig, simulate_trajectories
 from bayestrack.sim.noise import DepthNoise
-from bayestrack.sim.people import BodyVariation, sample_appearance
+from bayestrack.sim.people import BodyVariation
 from bayestrack.sim.scene import Room
-from bayestrack.sim.simulator import FrameImages, SimulatedScene, prepare_output
+from bayestrack.sim.simulator import (FrameImages, SimulatedScene, mode_bodies, mode_noise,
+                                      prepare_output, walkers_scene)
 
 __all__ = ["ROBOT_PATHS", "RobotConfig", "OdometryNoise", "RobotScene", "build_robot_scene",
            "simulate_robot", "robot_mounting"]
@@ -141,11 +145,14 @@ class RobotConfig:
     first_frame : int, optional
         Number of the first frame.
     noise : bayestrack.sim.noise.DepthNoise, optional
-        Sensor noise.
+        Sensor noise (default: the realistic stereo noise, the old one with ``ideal``).
     odometry_noise : OdometryNoise, optional
         Drift of the noisy odometry.
-    bodies : bayestrack.sim.people.BodyVariation, optional
-        Body shapes.
+    bodies : BodyVariation or ArticulatedBodies, optional
+        Body shapes (default: articulated bodies, cylinders with ``ideal``).
+    ideal : bool, optional
+        The model's own family, as ``SimulationConfig(ideal=True)``: cylinder people
+        and the old ``0.002 z^2`` noise (teaching, and tests of the machinery).
     motion : bayestrack.sim.motion.MotionConfig, optional
         Walker parameters.
     min_visible_area, max_visible_depth : float, optional
@@ -172,9 +179,10 @@ class RobotConfig:
     """On the loop, the first camera's heading left of the direction of travel."""
     rgb: bool = True
     first_frame: int = 0
-    noise: DepthNoise = field(default_factory=DepthNoise)
+    noise: DepthNoise | None = None
     odometry_noise: OdometryNoise = field(default_factory=OdometryNoise)
-    bodies: BodyVariation = field(default_factory=BodyVariation)
+    bodies: BodyVariation | ArticulatedBodies | None = None
+    ideal: bool = False
     motion: MotionConfig = field(default_factory=MotionConfig)
     min_visible_area: float = MIN_VISIBLE_AREA
     """Square metres of a person's surface that must be visible for gt.csv to list
@@ -193,6 +201,18 @@ class RobotConfig:
         if self.frames < 1 or self.people < 0 or not self.fps > 0:
             raise UsageError("need frames >= 1, people >= 0 and a positive fps",
                              field="frames")
+
+    @property
+    def sensor_noise(self) -> DepthNoise:
+        """The sensor noise: :attr:`noise`, else the mode's default (the static
+        rooms' rule, :func:`~bayestrack.sim.simulator.mode_noise`)."""
+        return mode_noise(self.noise, self.ideal)
+
+    @property
+    def body_variation(self) -> BodyVariation | ArticulatedBodies:
+        """How body shapes are drawn: :attr:`bodies`, else the mode's default (the
+        static rooms' rule, :func:`~bayestrack.sim.simulator.mode_bodies`)."""
+        return mode_bodies(self.bodies, self.ideal)
 
     @property
     def focal_length(self) -> float:
@@ -298,11 +318,7 @@ class RobotScene:
 
     def render(self, t: int) -> FrameImages:
         """Frame index ``t`` rendered by the simulator with that frame's cameras."""
-        s = self.scene
-        frame_scene = SimulatedScene(self.rig_at(t), s.room, s.trajectories, s.colors,
-                                     noise=s.noise, first_frame=s.first_frame, rgb=s.rgb,
-                                     rng=s.rng)
-        return frame_scene.render(t)
+        return self.scene.seen_by(self.rig_at(t)).render(t)
 
     def visible(self, t: int, images: FrameImages) -> np.ndarray:
         """Ids of the people the cameras see in frame index ``t``: at least
@@ -329,7 +345,8 @@ def build_robot_scene(config: RobotConfig | None = None, rng=None) -> RobotScene
     """The robot, its path, the room and the walkers of ``config`` (no images yet).
 
     ``rng`` is split into independent streams: the robot's draws (speed, mounting,
-    odometry noise), the walkers, their looks and the sensor noise.
+    odometry noise), the walkers, their looks, the sensor noise and the walkers' gait
+    phases.
 
     Parameters
     ----------
@@ -344,7 +361,8 @@ def build_robot_scene(config: RobotConfig | None = None, rng=None) -> RobotScene
         The scene, ready to render.
     """
     cfg = config or RobotConfig()
-    robot_rng, walk_rng, looks_rng, sensor_rng = as_generator(rng).spawn(4)
+    # a fifth stream after the four of before, which keep their draws
+    robot_rng, walk_rng, looks_rng, sensor_rng, gait_rng = as_generator(rng).spawn(5)
     speed = cfg.speed if cfg.speed is not None else float(robot_rng.uniform(*cfg.speed_range))
     height = (cfg.camera_height if cfg.camera_height is not None
               else float(robot_rng.uniform(*cfg.height_range)))
@@ -363,10 +381,9 @@ def build_robot_scene(config: RobotConfig | None = None, rng=None) -> RobotScene
     rig = Rig(tuple(mounts), area, cfg.fps)
     noisy = cfg.odometry_noise.apply(poses, robot_rng)
     traj = simulate_trajectories(room, cfg.frames, cfg.people, cfg.fps, walk_rng, cfg.motion,
-                                 cfg.bodies, False)
-    colors = sample_appearance(looks_rng, traj.n_ids)
-    scene = SimulatedScene(rig, room, traj, colors, noise=cfg.noise,
-                           first_frame=cfg.first_frame, rgb=cfg.rgb, rng=sensor_rng)
+                                 cfg.body_variation, False)
+    scene = walkers_scene(rig, room, traj, (looks_rng, sensor_rng, gait_rng),
+                          cfg.sensor_noise, cfg.body_variation, cfg.first_frame, cfg.rgb)
     return RobotScene(rig, poses, noisy, room, scene, cfg)
 
 

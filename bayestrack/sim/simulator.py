@@ -47,7 +47,58 @@ CROWD_MOTION = MotionConfig(person_strength=0.4, person_range=0.08, gap=0.06,
                             goal_min_distance=0.8, goal_margin=0.05, anisotropy=0.6)
 
 __all__ = ["SimulationConfig", "SimulatedScene", "FrameImages", "build_scene", "simulate",
-           "prepare_output"]
+           "prepare_output", "walkers_scene", "mode_noise", "mode_bodies"]
+
+
+def mode_noise(noise: DepthNoise | None, ideal: bool) -> DepthNoise:
+    """The sensor noise of a simulation: ``noise`` when given, else the mode's default
+    (the realistic stereo noise; the old ``0.002 z^2`` one when ``ideal``).  The one
+    rule of the static rooms and the robots alike.
+
+    Parameters
+    ----------
+    noise : DepthNoise or None
+        The configured noise.
+    ideal : bool
+        The model's own family (teaching) instead of realistic data.
+
+    Returns
+    -------
+    DepthNoise
+        The sensor model.
+    """
+    if noise is not None:
+        return noise
+    return DepthNoise() if ideal else DepthNoise.realistic()
+
+
+def mode_bodies(bodies: BodyVariation | ArticulatedBodies | None, ideal: bool,
+                mismatch: bool = False, heights: tuple[float, float] | None = None
+                ) -> BodyVariation | ArticulatedBodies:
+    """How a simulation's bodies are drawn: ``bodies`` when given, else the mode's
+    default (articulated people, statures uniform over ``heights`` when given; the
+    model's cylinders when ``ideal`` or ``mismatch``), far from the default shape
+    with ``mismatch``.  The one rule of the static rooms and the robots alike.
+
+    Parameters
+    ----------
+    bodies : BodyVariation or ArticulatedBodies or None
+        The configured bodies.
+    ideal, mismatch : bool
+        The modes (:class:`SimulationConfig`).
+    heights : tuple of float, optional
+        A uniform stature range of articulated people, metres.
+
+    Returns
+    -------
+    BodyVariation or ArticulatedBodies
+        How bodies are drawn.
+    """
+    if bodies is None:
+        if not (ideal or mismatch):
+            return ArticulatedBodies(heights=heights)
+        bodies = BodyVariation()
+    return replace(bodies, mismatch=True) if mismatch else bodies
 
 
 @dataclass(frozen=True)
@@ -139,28 +190,18 @@ class SimulationConfig:
     @property
     def articulated(self) -> bool:
         """Whether people are articulated bodies (the default) or cylinders."""
-        if self.bodies is not None:
-            return isinstance(self.bodies, ArticulatedBodies)
-        return not (self.ideal or self.mismatch)
+        return isinstance(self.body_variation, ArticulatedBodies)
 
     @property
     def body_variation(self) -> BodyVariation | ArticulatedBodies:
         """How body shapes are drawn: :attr:`bodies`, or the default of the mode
         (mismatched cylinders when :attr:`mismatch` is set)."""
-        if self.bodies is not None:
-            bodies = self.bodies
-        elif self.ideal or self.mismatch:
-            bodies = BodyVariation()
-        else:
-            return ArticulatedBodies(heights=self.heights)
-        return replace(bodies, mismatch=True) if self.mismatch else bodies
+        return mode_bodies(self.bodies, self.ideal, self.mismatch, self.heights)
 
     @property
     def sensor_noise(self) -> DepthNoise:
         """:attr:`noise`, or the default of the mode."""
-        if self.noise is not None:
-            return self.noise
-        return DepthNoise() if self.ideal else DepthNoise.realistic()
+        return mode_noise(self.noise, self.ideal)
 
     @property
     def motion_config(self) -> MotionConfig:
@@ -257,6 +298,15 @@ class SimulatedScene:
     def frames(self) -> list[int]:
         """The frame numbers of the sequence."""
         return list(range(self.first_frame, self.first_frame + len(self.trajectories)))
+
+    def seen_by(self, rig: Rig) -> "SimulatedScene":
+        """The same people, looks, gait and noise generator seen by other cameras
+        ``rig`` (a moving rig's cameras of one frame): what is of the cameras (the
+        empty room's images, the camera pack) is redone, what is of the people (the
+        gait, computed once here) is shared."""
+        if self.articulated:
+            self.gait(0)
+        return replace(self, rig=rig, _background=None, _pack=None)
 
     def _backgrounds(self):
         if self._background is None:
@@ -407,14 +457,53 @@ def build_scene(config: SimulationConfig | None = None, rng=None) -> SimulatedSc
     traj = simulate_trajectories(room, config.frames, config.people, config.fps, walk_rng,
                                  config.motion_config, config.body_variation,
                                  config.enter_leave)
-    colors = sample_appearance(looks_rng, traj.n_ids)
+    return walkers_scene(rig, room, traj, (looks_rng, sensor_rng, gait_rng),
+                         config.sensor_noise, config.body_variation, config.first_frame,
+                         config.rgb)
+
+
+def walkers_scene(rig: Rig, room: Room, trajectories: Trajectories, streams,
+                  noise: DepthNoise, bodies: BodyVariation | ArticulatedBodies,
+                  first_frame: int = 0, rgb: bool = True) -> SimulatedScene:
+    """The scene of walkers ``trajectories`` in ``room`` seen by ``rig``: their looks,
+    their gait phases and the sensor noise drawn from ``streams`` (looks, sensor, gait
+    generators), as :func:`build_scene` and the robot's
+    :func:`~bayestrack.sim.robot.build_robot_scene` both build it.
+
+    Parameters
+    ----------
+    rig : bayestrack.geometry.Rig
+        The cameras.
+    room : bayestrack.sim.scene.Room
+        The room.
+    trajectories : bayestrack.sim.motion.Trajectories
+        The walkers.
+    streams : tuple of numpy.random.Generator
+        The looks', sensor noise's and gait phases' generators.
+    noise : DepthNoise
+        The sensor noise.
+    bodies : BodyVariation or ArticulatedBodies
+        How the walkers' bodies were drawn: articulated bodies are rendered as such,
+        the others as the model's cylinders.
+    first_frame : int, optional
+        Number of the first frame.
+    rgb : bool, optional
+        Render colour.
+
+    Returns
+    -------
+    SimulatedScene
+        The scene, ready to render.
+    """
+    looks_rng, sensor_rng, gait_rng = streams
+    colors = sample_appearance(looks_rng, trajectories.n_ids)
     # Everyone in step at phase 0 stood with legs together and arms down on the first
     # frame, the pose nearest the model's cylinder: single-frame tests and benchmarks
     # all measured that frame (the ensemble's 50 % ellipses covered 0.60 there, 0.40-0.50
     # on later frames of the same recordings).
-    phase = gait_rng.uniform(0.0, 2 * np.pi, traj.n_ids)
-    return SimulatedScene(rig, room, traj, colors, config.sensor_noise, config.first_frame,
-                          config.rgb, sensor_rng, articulated=config.articulated,
+    phase = gait_rng.uniform(0.0, 2 * np.pi, trajectories.n_ids)
+    return SimulatedScene(rig, room, trajectories, colors, noise, first_frame, rgb,
+                          sensor_rng, articulated=isinstance(bodies, ArticulatedBodies),
                           gait_phase=phase)
 
 
