@@ -22,8 +22,9 @@ CAM_FRAME = "camera_depth_optical_frame"
 @pytest.fixture(scope="module")
 def robot(tmp_path_factory):
     path = tmp_path_factory.mktemp("bag") / "robot"
+    # the import's machinery: the model's own people (ideal) are enough
     simulate_robot(path, RobotConfig(path="loop", frames=6, fps=30.0, size=(64, 48),
-                                     people=2), rng=2)
+                                     people=2, ideal=True), rng=2)
     return load_recording(path)
 
 

@@ -57,6 +57,33 @@ def test_same_seed_same_files(tmp_path, corridor):
         assert (again / name).read_bytes() == (corridor / name).read_bytes()
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_default_robot_is_realistic_and_ideal_the_cylinders(seed):
+    """Robots draw what the static rooms draw by default (articulated walkers of
+    varied statures with a gait phase of their own, the realistic stereo noise), and
+    the model's own cylinders with the old noise when ``ideal``; the robot's own
+    draws (speed, mounting, odometry) are the same in both."""
+    from bayestrack.sim import DepthNoise
+
+    cfg = dict(path="corridor", frames=4, fps=30.0, size=(96, 72), people=4, rgb=False)
+    real = build_robot_scene(RobotConfig(**cfg), rng=seed)
+    ideal = build_robot_scene(RobotConfig(**cfg, ideal=True), rng=seed)
+    assert real.scene.articulated and not ideal.scene.articulated
+    assert real.scene.noise == DepthNoise.realistic() and ideal.scene.noise == DepthNoise()
+    assert np.array_equal(real.poses, ideal.poses)
+    assert np.array_equal(real.noisy_poses, ideal.noisy_poses)
+    phases = real.scene.gait(0)[:, 1]
+    assert len(phases) >= 2 and np.ptp(phases) > 0.5  # not everyone in step
+    # statures from the adult/child mixture, not the cylinders' 1.75 m body
+    statures = real.scene.trajectories.shapes[:, 1] + 2 * real.scene.trajectories.shapes[:, 2]
+    assert np.ptp(statures) > 0.05
+    a, b = real.render(2), ideal.render(2)
+    assert not np.array_equal(a.clean[0], b.clean[0])
+    # each frame is the static renderer's image of that frame's cameras
+    again = real.scene.seen_by(real.rig_at(2)).render(2, rng=0)
+    assert np.array_equal(again.clean[0], a.clean[0]) and np.array_equal(again.ids[0], a.ids[0])
+
+
 def test_odometry_noise_drifts_like_a_wheel_odometer():
     # A straight 10 m drive: the end-point error grows with the distance driven, on
     # the order of the scale error (1 %), and is zero with the noise off.
@@ -77,6 +104,13 @@ def test_cli_simulate_robot(tmp_path, capsys):
                  "--size", "64x48", "--people", "2"]) == 0
     rec = load_recording(out)
     assert rec.moving and len(rec.rig.cameras) == 1
+    # --ideal: the same robot and walkers with the model's cylinders
+    assert main(["simulate", str(tmp_path / "ideal"), "--robot", "loop", "--frames", "3",
+                 "--fps", "30", "--size", "64x48", "--people", "2", "--ideal"]) == 0
+    assert (tmp_path / "ideal" / "odometry.csv").read_bytes() == \
+        (out / "odometry.csv").read_bytes()
+    assert (tmp_path / "ideal" / "cam0" / "depth" / "000001.png").read_bytes() != \
+        (out / "cam0" / "depth" / "000001.png").read_bytes()
     assert main(["info", str(out)]) == 0
     assert main(["simulate", str(tmp_path / "bad"), "--robot", "loop", "--cameras",
                  "3"]) == 2
