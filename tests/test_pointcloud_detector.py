@@ -123,8 +123,12 @@ def test_people_found_furniture_rejected(view, seed):
         _check_contract(d, cam, depth)
         assert abs(d.height - 1.74) < 0.06
         assert np.min(np.linalg.norm(things - d.xy, axis=1)) > 0.5
-    # The cabinets reach the scoring stage and are rejected for their shape.
-    reasons = {c.reason for c in det.stages[cam.name].clusters
+    # The cabinets are rejected for their shape, whatever their score (a person-sized
+    # cabinet may score under min_score, since the expected area is that of a person
+    # of its height: the shape tests are run on every cluster here).
+    shapes = PointCloudDetector(DetectorConfig(min_score=0.0), rng=seed)
+    shapes.detect_cloud(cam, depth)
+    reasons = {c.reason for c in shapes.stages[cam.name].clusters
                if np.min(np.linalg.norm(things[:1] - c.mode, axis=1)) < 0.4}
     assert reasons & SHAPE_REASONS
 

@@ -28,12 +28,30 @@ def test_in_view_follows_the_robot():
                                                                  False]
 
 
+#: The corridor of the tests below: 3 walkers, 45 frames at 30 fps, 160x120.
+CORRIDOR = dict(path="corridor", frames=45, fps=30.0, size=(160, 120), people=3, speed=0.8)
+#: Seeds of the realistic corridors the accuracy tests pool: 11 was the one seed of
+#: these tests on the model's own cylinders, 12-16 held out.
+SEEDS = (11, 12, 13, 14, 15, 16)
+
+
 @pytest.fixture(scope="module")
 def corridor(tmp_path_factory):
+    """The machinery's corridor: the model's own people (ideal)."""
     path = tmp_path_factory.mktemp("moving") / "corridor"
-    simulate_robot(path, RobotConfig(path="corridor", frames=45, fps=30.0, size=(160, 120),
-                                     people=3, speed=0.8), rng=11)
+    simulate_robot(path, RobotConfig(**CORRIDOR, ideal=True), rng=11)
     return path
+
+
+@pytest.fixture(scope="module")
+def realistic(tmp_path_factory):
+    """The realistic corridors (the simulator's default) of :data:`SEEDS`."""
+    folder = tmp_path_factory.mktemp("moving-realistic")
+    paths = {}
+    for seed in SEEDS:
+        paths[seed] = folder / f"corridor{seed}"
+        simulate_robot(paths[seed], RobotConfig(**CORRIDOR), rng=seed)
+    return paths
 
 
 def test_detections_are_in_the_world_frame(corridor):
@@ -52,12 +70,16 @@ def test_detections_are_in_the_world_frame(corridor):
     assert np.median(errors) < 0.2
 
 
-@pytest.mark.slow
-def test_tracks_report_only_people_in_view(corridor):
+def _tracked(path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        rec = load_recording(corridor, odometry="odometry_noisy.csv")
-    out = list(get_method("pointcloud").track(rec, rec.frames, rng=0))
+        rec = load_recording(path, odometry="odometry_noisy.csv")
+    return rec, list(get_method("pointcloud").track(rec, rec.frames, rng=0))
+
+
+@pytest.mark.slow
+def test_tracks_report_only_people_in_view(corridor):
+    rec, out = _tracked(corridor)
     cfg_min, cfg_max = 0.5, 8.0
     for frame, rows in out:
         if rows:
@@ -66,6 +88,32 @@ def test_tracks_report_only_people_in_view(corridor):
     m = evaluate_tracks(rec.ground_truth(), rows_to_tracks(out), threshold=0.5)
     print({k: m[k] for k in ("mota", "idf1")})
     assert m["mota"] >= 0.8
+
+
+@pytest.mark.slow
+def test_tracking_on_realistic_corridors(realistic):
+    """The point-cloud tracker on the realistic corridors (articulated walkers, 15 %
+    children, stereo noise), CLEAR MOT pooled over the seeds.  Measured MOTA 0.839,
+    0.925, 0.728, -0.875, 0.873, 0.793 on seeds 11-16 (seed 14 has 8 annotated
+    person-frames and 13 false alarms), pooled 0.80 over 382 annotations (0.68 before); before the
+    detector counted the pixels the sensor dropped inside a silhouette
+    (``DetectorConfig.hole_neighbours``) and expected a child's area of a child
+    (``area_by_height``) 0.70, 0.89, 0.53, -0.50, 0.73, 0.76 (children of 1.36-1.37 m
+    never detected)."""
+    totals = dict.fromkeys(("num_objects", "num_misses", "num_false_positives",
+                            "num_switches"), 0)
+    for seed, path in realistic.items():
+        rec, out = _tracked(path)
+        m = evaluate_tracks(rec.ground_truth(), rows_to_tracks(out), threshold=0.5,
+                            frames=rec.frames)
+        print(seed, {k: m[k] for k in ("mota", "idf1", *totals)})
+        for k in totals:
+            totals[k] += m[k]
+    errors = totals["num_misses"] + totals["num_false_positives"] + totals["num_switches"]
+    mota = 1 - errors / totals["num_objects"]
+    print("pooled MOTA", mota, totals)
+    assert totals["num_objects"] > 350
+    assert mota >= 0.75
 
 
 def test_in_view_needs_the_head_in_the_image():
@@ -78,37 +126,69 @@ def test_in_view_needs_the_head_in_the_image():
     assert in_view([cam], xy, 0.3, 8.0, head_height=None).tolist() == [True, True]
 
 
-def test_detection_area_is_the_surface_the_annotation_measures(corridor):
-    """A detection's surface in view is its pixels' z^2 / (f_x f_y) (the measure of
-    ``models.moving.surface_by_id``), and close to the true body's surface in view
-    (the detector misses the floor band, dropouts and stray voxels: median ratio 0.79
-    here at 160x120, 0.90 at 320x240 round the loop, seed 1), so one threshold,
-    MIN_VISIBLE_AREA, means nearly the same on both."""
-    from bayestrack.models.moving import pixel_surface, surface_by_id
+def _area_ratios(path, seed, ideal=False, **detector):
+    """Each detection's area over the true body's surface in view (the annotation's
+    ``surface_by_id`` on the noise-free image), with the detection, on the corridor
+    of ``seed`` written at ``path``."""
+    from bayestrack.models.moving import surface_by_id
     from bayestrack.pointcloud.method import build_detector
     from bayestrack.sim.robot import build_robot_scene
 
-    config = RobotConfig(path="corridor", frames=45, fps=30.0, size=(160, 120), people=3,
-                         speed=0.8)
-    robot = build_robot_scene(config, rng=11)
-    rec = load_recording(corridor)
-    detector = build_detector()
-    ratios = []
+    robot = build_robot_scene(RobotConfig(**CORRIDOR, ideal=ideal), rng=seed)
+    rec = load_recording(path)
+    det = build_detector(**detector)
+    out = []
     for t in range(0, 45, 6):
         images = robot.render(t)
         ids, pos, _ = robot.scene.trajectories.frame(t)
         cam = robot.rig_at(t).cameras[0]
         people, areas = surface_by_id(cam, images.clean[0], images.ids[0], 8.0)
         true_area = dict(zip(people.tolist(), areas))
-        for d in detector.detect_frame(rec, rec.frames[t]):
-            assert d.area == pytest.approx(float(pixel_surface(cam, np.sum(d.depths ** 2))),
-                                           rel=1e-9)
+        for d in det.detect_frame(rec, rec.frames[t]):
             near = np.hypot(*(pos - d.xy).T)
             k = int(np.argmin(near))
             if near[k] < 0.4 and true_area.get(int(ids[k]), 0) > 0:
-                ratios.append(d.area / true_area[int(ids[k])])
+                out.append((d.area / true_area[int(ids[k])], d, cam))
+    return out
+
+
+def test_detection_area_is_the_surface_the_annotation_measures(corridor):
+    """A detection's surface in view is its pixels' z^2 / (f_x f_y) (the measure of
+    ``models.moving.surface_by_id``) plus the pixels inside its silhouette the sensor
+    did not measure there, each at its neighbours' depth (``hole_neighbours``); on the
+    model's own people it is close to the true body's surface in view."""
+    from bayestrack.models.moving import pixel_surface
+
+    ratios = []
+    for ratio, d, cam in _area_ratios(corridor, 11, ideal=True):
+        measured = float(pixel_surface(cam, np.sum(d.depths ** 2)))
+        assert measured <= d.area <= 1.5 * measured
+        ratios.append(ratio)
     assert len(ratios) >= 8
-    assert 0.7 < np.median(ratios) < 1.02
+    assert 0.8 < np.median(ratios) < 1.02
+    # its own pixels alone (the negative control): less of the true surface
+    alone = []
+    for ratio, d, cam in _area_ratios(corridor, 11, ideal=True, hole_neighbours=0):
+        assert d.area == pytest.approx(float(pixel_surface(cam, np.sum(d.depths ** 2))),
+                                       rel=1e-9)
+        alone.append(ratio)
+    assert np.median(alone) < np.median(ratios) - 0.05
+
+
+@pytest.mark.slow
+def test_detection_area_on_realistic_corridors(realistic):
+    """On the realistic corridors a detection's area is close to the true body's
+    surface in view, so one threshold, MIN_VISIBLE_AREA, means nearly the same on
+    both.  Measured, median per seed 11-16: 0.85, 0.94, 0.91, 1.00, 0.95, 0.90 (pooled
+    0.94); its measured pixels alone (the negative control) 0.64-0.75 (the stereo sensor drops
+    or misplaces 30 % and 15 % of the edge pixels, and at 160x120 most of a person's
+    pixels are near an edge)."""
+    ratios = [r for seed, path in realistic.items() for r, *_ in _area_ratios(path, seed)]
+    assert len(ratios) >= 40
+    assert 0.85 < np.median(ratios) < 1.05
+    alone = [r for seed, path in list(realistic.items())[:3]
+             for r, *_ in _area_ratios(path, seed, hole_neighbours=0)]
+    assert np.median(alone) < 0.8
 
 
 def _reported(moving: bool, tracks, frame=5):

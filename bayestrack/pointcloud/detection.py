@@ -32,8 +32,8 @@ from bayestrack.geometry import Camera
 from bayestrack.models.moving import pixel_surface
 from bayestrack.pointcloud.cloud import cloud_to_depth, read_pcd
 from bayestrack.pointcloud.clustering import MeanShiftResult, mean_shift
-from bayestrack.pointcloud.filters import (VoxelGrid, depth_voxel_grid, pixels_of_voxel_groups,
-                                           statistical_outlier_removal)
+from bayestrack.pointcloud.filters import (VoxelGrid, depth_voxel_grid, hole_z2,
+                                           pixels_of_voxel_groups, statistical_outlier_removal)
 from bayestrack.pointcloud.fusion import fuse_detections
 from bayestrack.pointcloud.ground import Plane, height_tilt_pose, ransac_plane
 from bayestrack.pointcloud.planview import (ClusterFeatures, PlanViewMaps, cluster_features,
@@ -175,10 +175,27 @@ class DetectorConfig:
     """Standard deviation of the silhouette area in the score (m^2)."""
     mu_h: float = 1.70
     """Mean adult height (top of the head)."""
+    area_by_height: bool = True
+    """The expected area is that of a person of the cluster's height: ``mu_o`` and
+    ``mu_o_top`` times ``(height / mu_h)^2`` (a body's height and width both scale
+    with the stature).  Without it a child's smaller silhouette scored as a small
+    adult's: on the simulated robot (160x120, 15 % children) children of 1.36-1.37 m
+    scored 0.02-0.16 and were never detected (min_score 0.2)."""
     sigma_h: float = 0.25
     """Standard deviation of the height in the score."""
     min_score: float = 0.2
     """Clusters scoring less are not people."""
+    hole_neighbours: int = 2
+    """A cluster's surface (the score's area and a detection's ``area``) counts the
+    pixels inside its silhouette that the sensor did not measure there, each at its
+    neighbours' depth: pixels not the cluster's with at least this many of their
+    4-neighbours in it (dropouts and flying pixels at the body's depth edges; 0: its
+    measured pixels alone).  A stereo sensor drops or misplaces a share of the edge
+    pixels, and at low resolution most of a person's pixels are near an edge: on the
+    simulated robot at 160x120 the measured pixels alone held 0.64-0.75 of the body's
+    surface in view, with these 0.85-1.00 (median per seed, seeds 11-16), and the
+    point-cloud tracker's people were reported by the annotation's rule
+    (MIN_VISIBLE_AREA) on a surface a third too small."""
     plan_cell: float = 0.06
     """Plan-view map cell."""
     head_band: float = 0.20
@@ -227,6 +244,9 @@ class DetectorConfig:
         if self.outlier_k < 1 or self.ground_iterations < 1:
             raise UsageError("outlier_k and ground_iterations must be at least 1",
                              field="outlier_k" if self.outlier_k < 1 else "ground_iterations")
+        if self.hole_neighbours not in range(5):
+            raise UsageError(f"must be 0-4 (of a pixel's 4 neighbours), got "
+                             f"{self.hole_neighbours!r}", field="hole_neighbours")
         if self.source not in ("depth", "pcd"):
             raise UsageError(f"must be 'depth' or 'pcd', got {self.source!r}", field="source")
 
@@ -418,6 +438,7 @@ class PointCloudDetector:
         clock("mean_shift")
 
         areas = pixel_surface(cam, vg.z2_sum)
+        holes = self._holes(cam, vg, idx, ms, depth)
         accepted = []
         # Members of every cluster at once: a stable sort keeps each cluster's points
         # ascending, as np.nonzero(labels == k) lists them.
@@ -427,7 +448,8 @@ class PointCloudDetector:
             members = by_label[bounds[k]:bounds[k + 1]]
             cl = ClusterStage(mode, idx[members])
             st.clusters.append(cl)
-            self._judge(cl, cam, pts[cl.voxels], xy[members], h[cl.voxels], areas[cl.voxels])
+            self._judge(cl, cam, pts[cl.voxels], xy[members], h[cl.voxels], areas[cl.voxels],
+                        holes[k])
             if cl.accepted:
                 accepted.append(cl)
         clock("scoring")
@@ -502,7 +524,18 @@ class PointCloudDetector:
             return None
         return plane
 
-    def _judge(self, cl: ClusterStage, cam: Camera, pts, xy, h, areas) -> None:
+    def _holes(self, cam: Camera, vg, idx, ms, depth) -> np.ndarray:
+        """Each cluster's surface inside its silhouette that the sensor did not measure
+        there (:func:`~bayestrack.pointcloud.filters.hole_z2`), square metres."""
+        n = len(ms.modes)
+        if self.config.hole_neighbours == 0 or n == 0:
+            return np.zeros(n)
+        label = np.full(len(vg), -1, dtype=np.int64)
+        label[idx] = ms.labels
+        return pixel_surface(cam, hole_z2(vg, label, n, depth, self.config.hole_neighbours))
+
+    def _judge(self, cl: ClusterStage, cam: Camera, pts, xy, h, areas,
+               holes: float = 0.0) -> None:
         # Cheapest tests first: most clusters are walls and clutter.
         cfg = self.config
         n = len(cl.voxels)
@@ -521,7 +554,10 @@ class PointCloudDetector:
         dist = _length(sight)
         elevation = np.arctan2(cam.center[2] - 0.5 * top, dist)
         mu_o = expected_occupancy(elevation, cfg.mu_o, cfg.mu_o_top)
-        cl.area = float(areas.sum())
+        if cfg.area_by_height:
+            # a silhouette's height and width both scale with the stature
+            mu_o *= (top / cfg.mu_h) ** 2
+        cl.area = float(areas.sum()) + float(holes)
         cl.score = gaussian_score(cl.area, top, mu_o, cfg.sigma_o, cfg.mu_h, cfg.sigma_h)
         if cl.score < cfg.min_score:
             cl.reason = "score"

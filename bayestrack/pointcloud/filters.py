@@ -870,3 +870,87 @@ def pixels_of_voxel_groups(grid: VoxelGrid, voxel_label: np.ndarray, n_groups: i
                                     np.ascontiguousarray(depth))
     return [(rows[bounds[g]:bounds[g + 1]], z[bounds[g]:bounds[g + 1]])
             for g in range(n_groups)]
+
+
+@njit(cache=True)
+def _hole_z2(inverse, voxel_label, n_groups, depth, min_neighbours):
+    h, w = depth.shape
+    out = np.zeros(n_groups)
+    seen = np.zeros(n_groups, dtype=np.int64)
+    z2 = np.zeros(n_groups)
+    for v in range(h):
+        for u in range(w):
+            j = inverse[v * w + u]
+            if j >= 0 and voxel_label[j] >= 0:
+                continue
+            # the groups of the 4-neighbours and the sum of their z^2
+            touched = 0
+            for dv, du in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                vv, uu = v + dv, u + du
+                if vv < 0 or vv >= h or uu < 0 or uu >= w:
+                    continue
+                k = inverse[vv * w + uu]
+                if k < 0 or voxel_label[k] < 0:
+                    continue
+                g = voxel_label[k]
+                if seen[g] == 0:
+                    z2[g] = 0.0
+                    touched += 1
+                seen[g] += 1
+                z2[g] += depth[vv, uu] ** 2
+            if touched == 0:
+                continue
+            best, most = -1, 0
+            for dv, du in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                vv, uu = v + dv, u + du
+                if vv < 0 or vv >= h or uu < 0 or uu >= w:
+                    continue
+                k = inverse[vv * w + uu]
+                if k < 0 or voxel_label[k] < 0:
+                    continue
+                g = voxel_label[k]
+                if seen[g] > most:
+                    best, most = g, seen[g]
+            if most >= min_neighbours:
+                out[best] += z2[best] / most
+            for dv, du in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                vv, uu = v + dv, u + du
+                if vv < 0 or vv >= h or uu < 0 or uu >= w:
+                    continue
+                k = inverse[vv * w + uu]
+                if k >= 0 and voxel_label[k] >= 0:
+                    seen[voxel_label[k]] = 0
+    return out
+
+
+def hole_z2(grid: VoxelGrid, voxel_label: np.ndarray, n_groups: int, depth: np.ndarray,
+            min_neighbours: int = 2) -> np.ndarray:
+    """Per group of :func:`pixels_of_voxel_groups`, the summed squared z-depth of the
+    pixels that are not the group's but lie inside its silhouette: at least
+    ``min_neighbours`` of their 4-neighbours are the group's pixels (a dropout or a
+    flying pixel on the body, which the sensor did not measure there), each at the
+    mean squared depth of those neighbours.  ``pixel_surface`` of it is the surface
+    the group's own pixels leave out; a pixel beside a convex silhouette has one
+    neighbour in it and is not counted.
+
+    Parameters
+    ----------
+    grid : VoxelGrid
+        The voxel grid of ``depth`` (:func:`depth_voxel_grid`).
+    voxel_label : array_like of int, shape (M,)
+        Group of each voxel (-1: no group).
+    n_groups : int
+        Number of groups.
+    depth : numpy.ndarray, shape (H, W)
+        The depth image.
+    min_neighbours : int, optional
+        4-neighbours of a group that put a pixel inside its silhouette.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_groups,)
+        Squared z-depths summed per group, square metres.
+    """
+    label = np.ascontiguousarray(voxel_label, dtype=np.int64)
+    return _hole_z2(grid.inverse, label, int(n_groups),
+                    np.ascontiguousarray(depth, dtype=np.float64), int(min_neighbours))
