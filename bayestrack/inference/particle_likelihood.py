@@ -40,8 +40,15 @@ from bayestrack.tracking.motion import PositionMeasurementModel
 from bayestrack.inference.particle_kernels import candidate_scratch, price_candidates
 
 #: Which highest foreground point over a birth gives its height (see
-#: :func:`~bayestrack.models.occupancy.point_heights`).
+#: :func:`~bayestrack.models.occupancy.point_heights`) ...
 BIRTH_RANK = 12
+#: ... but at most this far below the measured crown (the top at point_heights'
+#: default rank), metres.  A rank is a pixel count, not a height: on the static
+#: rooms' realistic births the 12th highest point lay a median 0.16 m below the
+#: crown (quartiles 0.04-0.23, seeds 0-3), on a robot's people 6-8 m away at 160x120
+#: 0.48 m (0.23-0.86; corridor seeds 3-8), where short adults and children were born
+#: at the height range's floor and died within three frames.
+BIRTH_MAX_DROP = 0.16
 
 __all__ = ["FactoredLikelihood", "GaussianLikelihood", "RenderedLikelihood"]
 
@@ -344,9 +351,11 @@ class RenderedLikelihood(FactoredLikelihood):
         # a point a little below the crown, not the stature itself: the particles
         # carry the model shape's height, which sits below the stature on real bodies
         # (realistic enter/leave, seeds 0-15: pooled MOTA 0.955 born at the stature's
-        # rank 3, 0.972 at rank 12)
-        return float(self.model.data_heights(self.obs, np.asarray(xy, float)[None],
-                                             rank=BIRTH_RANK)[0])
+        # rank 3, 0.972 at rank 12), and no more than BIRTH_MAX_DROP below it
+        xy = np.asarray(xy, float)[None]
+        crown = float(self.model.data_heights(self.obs, xy)[0])
+        ranked = float(self.model.data_heights(self.obs, xy, rank=BIRTH_RANK)[0])
+        return max(ranked, crown - BIRTH_MAX_DROP)
 
     def statures(self, xy):
         if self.model.observation_model.stature_sd is None:
