@@ -3,12 +3,16 @@ MOTA and IDF1 in the world frame against gt.csv (the people the cameras see), pe
 seed and averaged, on the corridor and the loop at 30 fps with the noisy odometry.
 
 Run:  NUMBA_NUM_THREADS=1 python benchmarks/bench_pointcloud_robot.py \\
-          [--seeds 0 1 2] [--frames 300] [--dir /tmp/robots] [--plot docs/robot_trajectory.png]
+          [--seeds 0 1 2] [--frames 300] [--dir /tmp/robots] [--ideal]
+          [--plot docs/robot_trajectory.png]
 
 Recordings are simulated into ``--dir`` (kept, so a second run only tracks) at the
-simulator's default 320x240 with 5 people; every frame is scored (``frames=``, so a
-late first track counts its misses).  ``-o key=value`` passes a tracker option
-(``-o confirm_detections=9``) to compare settings in the same run.  ``--plot`` draws
+simulator's default 320x240 with 5 people, realistic (articulated walkers of varied
+statures, stereo noise; ``--ideal``: the model's own cylinders and the old noise, for
+comparison; the folder names say which, so a recording of the other kind is never
+reused); every frame is scored (``frames=``, so a late first track counts its
+misses).  ``-o key=value`` passes a tracker option (``-o confirm_detections=9``) to
+compare settings in the same run.  ``--plot`` draws
 the corridor run of the first seed (robot path, true and odometry, and the tracks
 against the truth) with :func:`bayestrack.plots.robot.plot_robot_trajectory`.
 """
@@ -32,11 +36,11 @@ from bayestrack.sim.robot import RobotConfig, simulate_robot  # noqa: E402
 PATHS = ("corridor", "loop")
 
 
-def recording(folder: Path, path: str, seed: int, frames: int) -> Path:
-    out = folder / f"{path}{seed}_{frames}"
+def recording(folder: Path, path: str, seed: int, frames: int, ideal: bool = False) -> Path:
+    out = folder / f"{path}{seed}_{frames}_{'ideal' if ideal else 'realistic'}"
     if not (out / "gt.csv").exists():
-        simulate_robot(out, RobotConfig(path=path, fps=30.0, frames=frames), rng=seed,
-                       overwrite=True)
+        simulate_robot(out, RobotConfig(path=path, fps=30.0, frames=frames, ideal=ideal),
+                       rng=seed, overwrite=True)
     return out
 
 
@@ -66,13 +70,16 @@ def main() -> int:
     ap.add_argument("-o", dest="options", action="append", default=[],
                     help="tracker option key=value")
     ap.add_argument("--plot", type=Path, default=None)
+    ap.add_argument("--ideal", action="store_true",
+                    help="the model's own cylinder people and the old noise")
     args = ap.parse_args()
     opts = dict((k, _value(v)) for k, v in (o.split("=", 1) for o in args.options))
     args.dir.mkdir(parents=True, exist_ok=True)
     for path in PATHS:
         scores = []
         for seed in args.seeds:
-            rec, tracks, m = run(recording(args.dir, path, seed, args.frames), opts)
+            rec, tracks, m = run(recording(args.dir, path, seed, args.frames, args.ideal),
+                                 opts)
             scores.append((m["mota"], m["idf1"]))
             print(f"{path} seed {seed} ({args.frames} frames): MOTA {m['mota']:.3f} "
                   f"IDF1 {m['idf1']:.3f} FP {m['num_false_positives']} FN "
