@@ -93,13 +93,15 @@ def test_tracks_report_only_people_in_view(corridor):
 @pytest.mark.slow
 def test_tracking_on_realistic_corridors(realistic):
     """The point-cloud tracker on the realistic corridors (articulated walkers, 15 %
-    children, stereo noise), CLEAR MOT pooled over the seeds.  Measured MOTA 0.839,
-    0.925, 0.728, -0.875, 0.873, 0.793 on seeds 11-16 (seed 14 has 8 annotated
-    person-frames and 13 false alarms), pooled 0.80 over 382 annotations (0.68 before); before the
-    detector counted the pixels the sensor dropped inside a silhouette
-    (``DetectorConfig.hole_neighbours``) and expected a child's area of a child
-    (``area_by_height``) 0.70, 0.89, 0.53, -0.50, 0.73, 0.76 (children of 1.36-1.37 m
-    never detected)."""
+    children, stereo noise), CLEAR MOT pooled over the seeds.  Measured MOTA 0.84,
+    0.92, 0.73, 0.75, 0.87, 0.79 on seeds 11-16, pooled 0.83 over 382 annotations, no
+    false alarm; before the detector counted the pixels the sensor dropped inside a
+    silhouette (``DetectorConfig.hole_neighbours``) and expected a child's area of a
+    child (``area_by_height``) 0.70, 0.89, 0.53, -0.50, 0.73, 0.76, pooled 0.68
+    (children of 1.36-1.37 m never detected), and before people running off the top
+    of the image went unreported (``PersonDetection.crown_cut``; the annotation needs
+    the crown in the image) seed 14 had 13 false alarms on its 8 annotations (-0.88),
+    pooled 0.80."""
     totals = dict.fromkeys(("num_objects", "num_misses", "num_false_positives",
                             "num_switches"), 0)
     for seed, path in realistic.items():
@@ -113,7 +115,7 @@ def test_tracking_on_realistic_corridors(realistic):
     mota = 1 - errors / totals["num_objects"]
     print("pooled MOTA", mota, totals)
     assert totals["num_objects"] > 350
-    assert mota >= 0.75
+    assert mota >= 0.8
 
 
 def test_in_view_needs_the_head_in_the_image():
@@ -207,14 +209,32 @@ def _reported(moving: bool, tracks, frame=5):
 def test_a_moving_rig_reports_the_people_it_sees_by_their_surface():
     from bayestrack.tracking.management import Track, TrackState
 
-    def track(id, area, last_frame=5):
+    def track(id, area, last_frame=5, crown_cut=False):
         return Track(id, None, 0, TrackState.CONFIRMED, id=id, last_frame=last_frame,
-                     height=1.7, area=area)
+                     height=1.7, area=area, crown_cut=crown_cut)
 
     tracks = [track(0, 0.40), track(1, 0.20), track(2, 0.40, last_frame=4),
-              track(3, None), track(4, 0.26)]
-    # Seen: enough surface in this frame's cluster; not: too little, or no cluster
-    # this frame (coasting); detections without a surface are not judged by it.
+              track(3, None), track(4, 0.26), track(5, 0.40, crown_cut=True)]
+    # Seen: enough surface in this frame's cluster; not: too little, no cluster this
+    # frame (coasting), or a cluster running off the top of the image (no crown in
+    # view); detections without a surface are not judged by it.
     assert _reported(True, tracks) == [0, 3, 4]
     # Negative control: a static rig reports every confirmed track.
-    assert _reported(False, tracks) == [0, 1, 2, 3, 4]
+    assert _reported(False, tracks) == [0, 1, 2, 3, 4, 5]
+
+
+def test_a_detection_running_off_the_top_of_the_image_is_cut():
+    """A person 1.2 m ahead of a level camera 1.2 m up fills the image's top row:
+    the detection says the crown is cut; 3 m ahead it is whole (the control)."""
+    from bayestrack.pointcloud.detection import PointCloudDetector
+    from bayestrack.pointcloud.synthetic import render_scene
+
+    mount = robot_mounting("cam0", (160, 120), 130.0, 1.2, 0.0)
+    cam = camera_at_pose(mount, (0.0, 0.0, 0.0))
+    cut = {}
+    for ahead in (1.2, 3.0):
+        depth = render_scene(cam, [], np.array([[ahead, 0.0]]), noise=0.0, rng=0)
+        found = PointCloudDetector(rng=0).detect_cloud(cam, depth)
+        assert len(found) == 1
+        cut[ahead] = found[0].crown_cut
+    assert cut == {1.2: True, 3.0: False}

@@ -77,6 +77,9 @@ class PersonDetection:
         Covariance of ``xy``.
     area : float, optional
         Surface in view, square metres (``None``: unknown).
+    crown_cut : bool, optional
+        Whether the body runs off the top of ``camera``'s image (its pixels fill at
+        least two of the image's top row), so the crown is not in view.
     """
 
     xy: np.ndarray
@@ -87,6 +90,7 @@ class PersonDetection:
     depths: np.ndarray
     cov: np.ndarray | None = None
     area: float | None = None
+    crown_cut: bool = False
 
 
 @dataclass
@@ -607,8 +611,12 @@ class PointCloudDetector:
             across = np.array([-along[1], along[0]])
             cov = (s_along ** 2 * np.outer(along, along)
                    + cfg.position_sigma ** 2 * np.outer(across, across))
+            # a body that fills the top row runs off the image: the crown is not seen
+            # (the annotation's rule, as models.moving.crown_cut's for the model's
+            # bodies; such a cluster's height is where the image ends)
+            cut = int(np.count_nonzero(pixels[:, 0] == 0)) >= 2
             out.append(PersonDetection(xy, float(cl.score), float(cl.features.height),
-                                       cam.name, pixels, z, cov, cl.area))
+                                       cam.name, pixels, z, cov, cl.area, cut))
         return out
 
 

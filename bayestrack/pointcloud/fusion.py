@@ -67,5 +67,7 @@ def fuse_detections(detections: list[PersonDetection], radius: float = 0.4
             info = sum(np.linalg.inv(m.cov) for m in members)
             cov = np.linalg.inv(info)
         areas = [m.area for m in members if m.area is not None]
-        out.append(replace(best, xy=pos, cov=cov, area=max(areas) if areas else None))
+        # the crown is seen when some camera sees it
+        out.append(replace(best, xy=pos, cov=cov, area=max(areas) if areas else None,
+                           crown_cut=all(m.crown_cut for m in members)))
     return out

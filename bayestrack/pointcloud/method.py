@@ -250,6 +250,9 @@ def _in_view_rows(rec, frame: int, rows: list[dict], tracker) -> list[dict]:
                    head_height=heads)
     areas = np.array([_surface_seen(by_id[r["id"]], frame) for r in rows])
     seen &= areas >= MIN_VISIBLE_AREA
+    # nor one whose crown is above the image (the annotation needs the head top in
+    # it; the track's height is then where the image ends, so the test above passes)
+    seen &= ~np.array([by_id[r["id"]].crown_cut for r in rows], dtype=bool)
     return [r for r, s in zip(rows, seen) if s]
 
 

@@ -94,6 +94,9 @@ class Track:
     area: float | None = None
     """Surface of the person in view at their last detection (square metres), when
     detections carry one: a moving rig reports the people it sees by it."""
+    crown_cut: bool = False
+    """Whether the person ran off the top of the image at their last detection (the
+    crown not in view): a moving rig does not report them, as the annotation."""
 
     @property
     def alive(self) -> bool:

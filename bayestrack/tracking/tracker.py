@@ -69,6 +69,7 @@ def _note_detection(track: Track, cand: Candidate) -> None:
     area = getattr(cand.detection, "area", None)
     if area is not None:
         track.area = float(area)
+    track.crown_cut = bool(getattr(cand.detection, "crown_cut", False))
 
 
 class DetectionTracker:
