@@ -214,3 +214,32 @@ def test_knn_distances_equal_kdtree_to_the_bit(seed, kind):
 def test_knn_distances_rejects_too_few_points():
     with pytest.raises(ValueError):
         knn_distances(np.zeros((3, 3)), 3)
+
+
+def test_hole_z2_counts_the_pixels_inside_a_silhouette():
+    """A 5x5 body (group 0, z = 2 m) with a dropped pixel inside and a notch in its
+    border: the hole (4 neighbours in the body) and the notch (3) count at their
+    neighbours' depth, a pixel beside the body (1 neighbour) and another group's
+    pixel do not; with 4 neighbours asked only the hole counts."""
+    from bayestrack.pointcloud.filters import VoxelGrid, hole_z2
+
+    h, w = 9, 9
+    depth = np.zeros((h, w))
+    depth[2:7, 2:7] = 2.0
+    depth[4, 4] = 0.0          # dropped inside
+    depth[2, 4] = 0.0          # a notch in the top border
+    depth[8, 8] = 3.0          # another group's pixel, beside nothing of the body
+    inverse = np.full(h * w, -1, dtype=np.int64)
+    body = (depth == 2.0).ravel()
+    inverse[body] = 0          # one voxel holds the body
+    inverse[8 * w + 8] = 1
+    grid = VoxelGrid(np.zeros((2, 3)), np.array([body.sum(), 1]), np.zeros(2, np.int64),
+                     inverse, np.zeros(2))
+    labels = np.array([0, 1])
+    out = hole_z2(grid, labels, 2, depth)
+    np.testing.assert_allclose(out, [2 * 4.0, 0.0])
+    np.testing.assert_allclose(hole_z2(grid, labels, 2, depth, min_neighbours=4), [4.0, 0.0])
+    # negative control: without the holes nothing is added
+    depth[4, 4] = depth[2, 4] = 2.0
+    inverse[[4 * w + 4, 2 * w + 4]] = 0
+    np.testing.assert_allclose(hole_z2(grid, labels, 2, depth), [0.0, 0.0])
