@@ -16,7 +16,6 @@ from bayestrack.geometry import Camera
 from bayestrack.models.noise_fit import nanquantile_columns
 from bayestrack.pointcloud.detection import DetectorConfig, PointCloudDetector
 from bayestrack.pointcloud.ground import ransac_plane
-from bayestrack.pointcloud.planview import expected_occupancy
 
 __all__ = ["estimate_background", "recording_backgrounds", "static_background", "static_rules",
            "StaticSceneConfig", "NON_HUMAN_REASONS", "MIN_BACKGROUND_FRAMES"]
@@ -434,10 +433,8 @@ def _non_human(det, cl, cam: Camera, pts: np.ndarray, ground_xy: np.ndarray,
     top = float(h.max())
     if top < dc.min_height:
         return True
-    # The detector's expected silhouette at this elevation (see PointCloudDetector).
-    dist = float(np.linalg.norm(cl.mode - cam.center[:2]))
-    elevation = np.arctan2(cam.center[2] - 0.5 * top, dist)
-    mu_o = expected_occupancy(elevation, dc.mu_o, dc.mu_o_top)
+    # The detector's expected silhouette of a person of this height there.
+    mu_o = det.expected_area(cam, cl.mode, top)
     if float(areas[v].sum()) > mu_o + cfg.large_sigmas * dc.sigma_o:
         return True
     # A low score stops the detector before its shape tests; a part of a person hidden

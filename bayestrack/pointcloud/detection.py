@@ -528,6 +528,21 @@ class PointCloudDetector:
             return None
         return plane
 
+    def expected_area(self, cam: Camera, mode: np.ndarray, top: float) -> float:
+        """The silhouette area (m^2) a person standing at ground point ``mode`` with
+        their top ``top`` metres up shows ``cam``: the side and top views mixed by the
+        elevation of the line of sight to the middle of the body
+        (:func:`~bayestrack.pointcloud.planview.expected_occupancy`), scaled to the
+        person's height with ``area_by_height``."""
+        cfg = self.config
+        dist = _length(mode - cam.center[:2])
+        elevation = np.arctan2(cam.center[2] - 0.5 * top, dist)
+        mu_o = expected_occupancy(elevation, cfg.mu_o, cfg.mu_o_top)
+        if cfg.area_by_height:
+            # a silhouette's height and width both scale with the stature
+            mu_o *= (top / cfg.mu_h) ** 2
+        return mu_o
+
     def _holes(self, cam: Camera, vg, idx, ms, depth) -> np.ndarray:
         """Each cluster's surface inside its silhouette that the sensor did not measure
         there (:func:`~bayestrack.pointcloud.filters.hole_z2`), square metres."""
@@ -553,14 +568,7 @@ class PointCloudDetector:
         if not cfg.min_height <= top <= cfg.max_height:
             cl.reason = "height"
             return
-        # Line of sight from the camera to the middle of the body.
-        sight = cl.mode - cam.center[:2]
-        dist = _length(sight)
-        elevation = np.arctan2(cam.center[2] - 0.5 * top, dist)
-        mu_o = expected_occupancy(elevation, cfg.mu_o, cfg.mu_o_top)
-        if cfg.area_by_height:
-            # a silhouette's height and width both scale with the stature
-            mu_o *= (top / cfg.mu_h) ** 2
+        mu_o = self.expected_area(cam, cl.mode, top)
         cl.area = float(areas.sum()) + float(holes)
         cl.score = gaussian_score(cl.area, top, mu_o, cfg.sigma_o, cfg.mu_h, cfg.sigma_h)
         if cl.score < cfg.min_score:
