@@ -484,3 +484,118 @@ def test_robust_row_change_is_summed_in_its_stated_order(seed):
     # negative control: the serial order gives another sum on such values
     x = (new[:390] - old[:390]).tolist()
     assert kernels._settle_sum(new, old, 0, 0, 390) != sum(x)
+
+
+def _blocked_prefix(costs):
+    """The prefix sums of one row in :func:`kernels.row_prefix`'s stated order:
+    blocks of ``ROW_SUM_BLOCK`` pixels, an entry its block's first entry plus the
+    block's pixels before it added in column order."""
+    B = kernels.ROW_SUM_BLOCK
+    out = [0.0]
+    base = 0.0
+    for b0 in range(0, len(costs), B):
+        part = 0.0
+        for x in costs[b0:b0 + B]:
+            part += x
+            out.append(base + part)
+        base = base + part
+    return out
+
+
+def _check_row_sums(r):
+    """Every current entry of ``r``'s row prefix sums is the stated order's sum of its
+    committed costs (bit for bit) and within the allowance of the exact sum; returns
+    how many rows are current to at least one pixel."""
+    import math
+    current = 0
+    for ci, (off, width, height, _) in enumerate(r.pack.dims):
+        for v in range(height):
+            flag, base = _row_sums_at(r.pack.dims, ci, v)
+            c = int(r._row_sums[flag])
+            if c == 0:
+                continue
+            current += 1
+            costs = r._pcost[off + v * width:off + v * width + c].tolist()
+            assert r._row_sums[base:base + c + 1].tolist() == _blocked_prefix(costs)
+            assert abs(r._row_sums[base + c] - math.fsum(costs)) <= \
+                kernels.ROW_SUM_ALLOWANCE * (c + 2.0) ** 2 * 10.0
+    return current
+
+
+def _row_sums_at(dims, ci, v):
+    """Where row ``v`` of camera ``ci`` keeps its count and its prefix sums
+    (kernels.row_sums_size's layout)."""
+    C, H, W = len(dims), int(dims[:, 2].max()), int(dims[:, 1].max())
+    return ci * H + v, C * H + (ci * H + v) * (W + 1)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_row_sums_stay_the_rows_prefix_sums(seed):
+    """kernels.propose's row bounds read each row's prefix sums of the committed
+    robust costs, brought up to date lazily and marked out of date by commits (from
+    a row's first changed cost) and full renders: through a stream of moves, births,
+    deaths and height changes, priced with and without limits and accepted at
+    random, every current entry is what one pass over the row gives, and each row's
+    bound is the pixel-by-pixel sum's (kernels._lowest_robust_change) within the
+    allowance, and never above the exact one.  Negative control: a commit whose
+    rows were not marked leaves entries that the check rejects."""
+    import math
+    rng = np.random.default_rng(700 + seed)
+    r, positions, observation = _observed_renderer(rng, kernels.LOSS_ROBUST)
+    r.set_people(positions + rng.normal(0, 0.05, positions.shape))
+    perfect = kernels.robust_cost(0.0, math.log(r.kappa))
+    lowest = perfect - 1e-9  # as kernels.propose
+    cap = max(abs(math.log(r.kappa)), abs(lowest)) + 1.0
+    accepted = 0
+    for step in range(60):
+        slots = np.flatnonzero(r.active)
+        kind = step % 4
+        heights = None
+        if kind == 0 and len(slots) < 8:
+            chosen, xy, act = [r.free_slot()], rng.uniform([0.5, 0.5], [5.5, 3.5], (1, 2)), [True]
+        elif kind == 1 and len(slots) > 3:
+            chosen, act = rng.choice(slots, size=1), [False]
+            xy = r.positions[chosen]
+        else:
+            chosen = rng.choice(slots, size=1 + step % 2, replace=False)
+            xy, act = r.positions[chosen] + rng.normal(0, 0.05, (len(chosen), 2)), None
+            if kind == 3:
+                heights = rng.uniform(1.5, 1.9, len(chosen))
+        full = r.propose(chosen, xy, act, new_heights=heights)
+        r.propose(chosen, xy, act, limit=full + rng.normal(0, 5), new_heights=heights)
+        assert _check_row_sums(r) > 0
+        if rng.random() < 0.5:
+            r.propose(chosen, xy, act, new_heights=heights)
+            r.accept()
+            accepted += 1
+            _check_row_sums(r)
+        if step == 30:
+            r.set_people(r.people)  # a full render: every row out of date
+            assert _check_row_sums(r) == 0
+    assert accepted > 10
+    # each row's bound against the pixel-by-pixel sum and the exact one
+    rows = 0
+    for ci, (off, width, height, _) in enumerate(r.pack.dims):
+        for v in range(0, height, 3):
+            lo, hi = sorted(rng.integers(0, width, 2))
+            row = off + v * width
+            flag, base = _row_sums_at(r.pack.dims, ci, v)
+            b = kernels.row_sums_bound(r._row_sums, r._pcost, flag, base, row, lo, hi, lowest,
+                                       cap)
+            loop = kernels._lowest_robust_change(hi - lo + 1, row + lo, r._pcost, lowest)
+            # the true bound: a perfect fit's cost (without the kernel's slack) less the
+            # committed costs, summed exactly
+            costs = r._pcost[row + lo:row + hi + 1].tolist()
+            exact = math.fsum([perfect] * len(costs) + [-x for x in costs])
+            assert b <= exact
+            assert b == pytest.approx(loop, rel=0, abs=1e-9)
+            rows += 1
+    assert rows > 50 and _check_row_sums(r) > 50
+    # negative control: costs changed under current sums (a commit that did not mark
+    # its rows) are caught
+    H = int(r.pack.dims[:, 2].max())
+    ci, v = divmod(int(np.flatnonzero(r._row_sums[:len(r.pack.dims) * H] > 8)[0]), H)
+    off, width = r.pack.dims[ci, :2]
+    r._pcost[off + v * width + 3] += 0.5
+    with pytest.raises(AssertionError):
+        _check_row_sums(r)

@@ -204,11 +204,12 @@ def tempered_prior_energy(X, factors, prior_params, height_params):
 def block_sweep(ray_xyz, basis, row_planes, centers, proj, dims, walkers, proposals,
                 new_shapes, log_factor, log_u, lo, hi, factors, prior_params, height_params,
                 obs, empty, weight, loss, kappa, states, positions, shapes, active, bboxes,
-                depth, ids, pcost, drawn_rows, new_bboxes, regions, row_ranges, scratch_depth,
-                scratch_ids, scratch_pcost, cost, prior_energy, accepted):
+                depth, ids, pcost, drawn_rows, row_sums, new_bboxes, regions, row_ranges,
+                scratch_depth, scratch_ids, scratch_pcost, cost, prior_energy, accepted):
     """One Metropolis-within-Gibbs pass over the people of each walker in ``walkers``
     (indices into the per-walker states ``states`` (W, n, d) and renderer buffers
-    ``positions`` (W, m, 2) ... ``drawn_rows`` (W, C, H, 2)).
+    ``positions`` (W, m, 2) ... ``drawn_rows`` (W, C, H, 2), and each walker's
+    ``row_sums`` of :func:`~bayestrack.render.kernels.propose`).
 
     Person ``k`` of walker ``walkers[i]`` proposes ``proposals[i, k]`` (shape row
     ``new_shapes[i, k]``), refused outside ``[lo[k], hi[k]]``; the change of its prior
@@ -249,13 +250,14 @@ def block_sweep(ray_xyz, basis, row_planes, centers, proj, dims, walkers, propos
             delta = kernels.propose(ray_xyz, basis, row_planes, centers, proj, dims,
                                     positions[w], shapes[w], active[w], bboxes[w], changed, xy,
                                     new_active, sh, obs, empty, weight, loss, kappa, depth[w],
-                                    ids[w], pcost[w], new_bboxes, regions, row_ranges,
-                                    scratch_depth, scratch_ids, scratch_pcost, limit)
+                                    ids[w], pcost[w], row_sums[w], new_bboxes, regions,
+                                    row_ranges, scratch_depth, scratch_ids, scratch_pcost,
+                                    limit)
             if delta < limit:
                 kernels.commit(dims, positions[w], shapes[w], active[w], bboxes[w], changed,
                                xy, new_active, sh, new_bboxes, regions, row_ranges, loss,
-                               depth[w], ids[w], pcost[w], scratch_depth, scratch_ids,
-                               scratch_pcost, drawn_rows[w])
+                               depth[w], ids[w], pcost[w], row_sums[w], scratch_depth,
+                               scratch_ids, scratch_pcost, drawn_rows[w])
                 for c in range(d):
                     states[w, k, c] = q[c]
                 cost[w] += delta
@@ -323,6 +325,10 @@ class WalkerScenes:
         self._regions = np.zeros((C, 4), dtype=np.int64)
         self._row_ranges = np.zeros((C, H, 2), dtype=np.int64)
         self._scratch = (np.zeros(P), np.full(P, -1, dtype=np.int32), np.zeros(P))
+        # Each walker's rows' prefix sums of its robust costs (kernels.propose), out of
+        # date until a proposal needs them; the Gaussian loss reads none.
+        size = kernels.row_sums_size(pack.dims) if self.loss != kernels.LOSS_GAUSSIAN else 1
+        self._row_sums = np.zeros((W, size))
         #: (W,) each walker's negative log-likelihood relative to the empty scene
         self.cost = np.empty(W)
         #: (W,) each walker's tempered prior energy (:func:`tempered_prior_energy`)
@@ -372,6 +378,6 @@ class WalkerScenes:
                     np.ascontiguousarray(log_u), np.ascontiguousarray(lo, dtype=np.float64),
                     np.ascontiguousarray(hi, dtype=np.float64), self.factors,
                     *self.prior_params, self.obs, self.empty, self.weight, self.loss,
-                    self.kappa, self.states, *self.buffers.arrays(), self._new_bboxes,
-                    self._regions, self._row_ranges, *self._scratch, self.cost,
-                    self.prior_energy, self.accepted)
+                    self.kappa, self.states, *self.buffers.arrays(), self._row_sums,
+                    self._new_bboxes, self._regions, self._row_ranges, *self._scratch,
+                    self.cost, self.prior_energy, self.accepted)

@@ -842,9 +842,9 @@ class _KernelLoop:
         sp = rjmcmc_kernels.shape_params(r.base if fast else PersonShape())
         self._head = (p.ray_xyz, p.basis, p.row_planes, p.centers, p.proj, p.dims,
                       r.positions, r.shapes, r.active, r.bboxes, r.obs, r.empty, r.weight,
-                      r.loss, r.kappa, r.depth, r.ids, r._pcost, r._new_bboxes, r._regions,
-                      r._row_ranges, r._scratch_depth, r._scratch_ids, r._scratch_pcost,
-                      r._drawn_rows)
+                      r.loss, r.kappa, r.depth, r.ids, r._pcost, r._row_sums, r._new_bboxes,
+                      r._regions, r._row_ranges, r._scratch_depth, r._scratch_ids,
+                      r._scratch_pcost, r._drawn_rows)
         self._tail = (np.array(sampler._cumulative), self.codes,
                       settings, sp, *prior, *(forms or _NO_BIRTH_FORMS), b.uniforms,
                       b.normals, b.cursor)

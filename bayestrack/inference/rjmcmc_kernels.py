@@ -199,10 +199,10 @@ def _shapes_of(shapes, slots, new_h, sp, out):
 
 @njit(cache=True, nogil=True)
 def _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, active,
-                bboxes, obs, empty, weight, loss, kappa, depth, ids, pcost, new_bboxes,
-                regions, row_ranges, scratch_depth, scratch_ids, scratch_pcost, drawn_rows,
-                slots, new_xy, new_active, new_h, log_ratio, sp, per_count, params,
-                height_params, u, after, row_buf, state_f):
+                bboxes, obs, empty, weight, loss, kappa, depth, ids, pcost, row_sums,
+                new_bboxes, regions, row_ranges, scratch_depth, scratch_ids, scratch_pcost,
+                drawn_rows, slots, new_xy, new_active, new_h, log_ratio, sp, per_count,
+                params, height_params, u, after, row_buf, state_f):
     """:meth:`Move.propose` after ``get_proposal``: the changed state's prior, the
     uniform ``u``'s early-rejection limit, the incremental price and, if accepted, the
     commit; ``state_f`` [cost, log prior] updated.  Returns whether it was accepted."""
@@ -217,12 +217,13 @@ def _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
     new_shapes = _shapes_of(shapes, slots, new_h, sp, row_buf)
     delta = kernels.propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes,
                             active, bboxes, slots, new_xy, new_active, new_shapes, obs, empty,
-                            weight, loss, kappa, depth, ids, pcost, new_bboxes, regions,
-                            row_ranges, scratch_depth, scratch_ids, scratch_pcost, limit)
+                            weight, loss, kappa, depth, ids, pcost, row_sums, new_bboxes,
+                            regions, row_ranges, scratch_depth, scratch_ids, scratch_pcost,
+                            limit)
     if log_u < lp - state_f[1] + -delta + log_ratio:
         kernels.commit(dims, positions, shapes, active, bboxes, slots, new_xy, new_active,
                        new_shapes, new_bboxes, regions, row_ranges, loss, depth, ids, pcost,
-                       scratch_depth, scratch_ids, scratch_pcost, drawn_rows)
+                       row_sums, scratch_depth, scratch_ids, scratch_pcost, drawn_rows)
         state_f[0] += delta
         state_f[1] = lp
         return True
@@ -599,11 +600,11 @@ def death_log_ratio(positions, shapes, active, people, n, k, log_odds, birth, he
 
 @njit(cache=True, nogil=True)
 def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, active,
-                bboxes, obs, empty, weight, loss, kappa, depth, ids, pcost, new_bboxes,
-                regions, row_ranges, scratch_depth, scratch_ids, scratch_pcost, drawn_rows,
-                p_slots, p_xy, p_active, p_h, p_log_ratio, cumulative, codes, settings, sp,
-                per_count, params, height_params, birth, height, uniforms, normals, cursor,
-                steps, tried, taken, state_f, state_i, best, after):
+                bboxes, obs, empty, weight, loss, kappa, depth, ids, pcost, row_sums,
+                new_bboxes, regions, row_ranges, scratch_depth, scratch_ids, scratch_pcost,
+                drawn_rows, p_slots, p_xy, p_active, p_h, p_log_ratio, cumulative, codes,
+                settings, sp, per_count, params, height_params, birth, height, uniforms,
+                normals, cursor, steps, tried, taken, state_f, state_i, best, after):
     """Up to ``steps`` steps of a chain on its renderer's arrays (see
     :class:`~bayestrack.render.pack.SceneRenderer`).
 
@@ -633,7 +634,7 @@ def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
         state_i[2] = 0
         if _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes,
                        active, bboxes, obs, empty, weight, loss, kappa, depth, ids, pcost,
-                       new_bboxes, regions, row_ranges, scratch_depth, scratch_ids,
+                       row_sums, new_bboxes, regions, row_ranges, scratch_depth, scratch_ids,
                        scratch_pcost, drawn_rows, p_slots, p_xy, p_active, p_h, p_log_ratio,
                        sp, per_count, params, height_params, uniforms[u_at], after, row_buf,
                        state_f):
@@ -760,7 +761,7 @@ def chain_steps(ray_xyz, basis, row_planes, centers, proj, dims, positions, shap
         if ratio > -np.inf:
             if _metropolis(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes,
                            active, bboxes, obs, empty, weight, loss, kappa, depth, ids, pcost,
-                           new_bboxes, regions, row_ranges, scratch_depth, scratch_ids,
+                           row_sums, new_bboxes, regions, row_ranges, scratch_depth, scratch_ids,
                            scratch_pcost, drawn_rows, moved, moved_xy, moved_on, moved_h, ratio,
                            sp, per_count, params, height_params, uniforms[u_at], after,
                            moved_rows, state_f):

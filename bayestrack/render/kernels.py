@@ -25,7 +25,10 @@ The renderer's buffers: ``depth`` (P,), ``ids`` (P,) int32 owner or -1, and for 
 robust loss ``pcost`` (P,) each pixel's cost as drawn (``ecost`` the empty scene's).
 A pixel with id -1 always holds the empty scene, and ``drawn_rows`` (C, max height, 2)
 bounds per row the columns that may not, so a full render resets only what it drew
-(see :func:`render`).  Every (person, pixel) depth comes from :func:`row_hits`, whichever
+(see :func:`render`).  ``row_sums`` (:func:`row_sums_size`,) caches each row's prefix
+sums of ``pcost`` for :func:`propose`'s bounds (:func:`row_prefix`); whoever writes
+``pcost`` other than through :func:`commit` marks them out of date
+(:func:`stale_rows`).  Every (person, pixel) depth comes from :func:`row_hits`, whichever
 kernel asks, so the incremental update equals a full re-render bit for bit.
 
 Speed (issue 2): per row and person, the hits are computed branch-free on a row buffer
@@ -1205,22 +1208,13 @@ def boxes_meeting(bboxes, ci, active, skip, region, out):
 
 
 @njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **NO_REFCOUNT)
-def _lowest_change(n, i0, obs, weight, depth, pcost, keep, lowest):
-    """A lower bound of the change of cost of pixels ``i0 .. i0 + n - 1`` whatever is
-    drawn there: no pixel can cost less than a perfect fit, ``lowest`` (robust loss,
-    ``pcost`` the committed costs) or 0 (Gaussian, recomputed from ``depth``).
-
-    The robust bound reads ``pcost`` alone: a pixel left out of the likelihood
-    (weight 0) never changes and holds cost 0, so its term ``lowest - 0 < 0`` is a
-    (by at most ``kappa``) looser bound of its change 0, and the weights need not be
-    read for every row of the region, most of which a rejected proposal never
-    prices (issue 17)."""
+def _lowest_change(n, i0, obs, weight, depth):
+    """A lower bound of the change of the Gaussian cost of pixels ``i0 .. i0 + n - 1``
+    whatever is drawn there: no pixel can cost less than a perfect fit, 0, so the
+    change is at least minus their committed cost (recomputed from ``depth``).  The
+    robust loss's bound is :func:`row_sums_bound`."""
     total = 0.0
     s = np.uint64(i0)
-    if keep:
-        for j in range(np.uint64(n)):
-            total += lowest - pcost[s + j]
-        return total
     for j in range(np.uint64(n)):
         i = s + j
         w = weight[i]
@@ -1230,11 +1224,156 @@ def _lowest_change(n, i0, obs, weight, depth, pcost, keep, lowest):
     return total
 
 
+@njit(cache=True, fastmath=_COST_MATH, error_model="numpy", **NO_REFCOUNT)
+def _lowest_robust_change(n, i0, pcost, lowest):
+    """A lower bound of the change of the robust cost of pixels ``i0 .. i0 + n - 1``
+    whatever is drawn there, summed pixel by pixel: no pixel can cost less than a
+    perfect fit, ``lowest``, than its committed cost ``pcost``.  A pixel left out of
+    the likelihood (weight 0) never changes and holds cost 0, so its term
+    ``lowest - 0 < 0`` is a (by at most ``kappa``) looser bound of its change 0, and
+    the weights need not be read.  :func:`row_sums_bound` reads the same sum from a
+    row's prefix sums where they are current."""
+    total = 0.0
+    s = np.uint64(i0)
+    for j in range(np.uint64(n)):
+        total += lowest - pcost[s + j]
+    return total
+
+
+#: A row's prefix sums are brought up to date for a span only when that sums at
+#: most this many times the span's pixels (see :func:`row_sums_bound`).
+ROW_SUM_REUSE = 2
+
+#: Rounding allowance of the difference of two prefix sums of a row (see
+#: :func:`row_sums_bound`), per squared pixel of the prefix and unit of the largest
+#: pixel cost: a sum of k terms added in order is off by at most (k - 1) u times the
+#: terms' absolute sum (u = 2**-53, Higham's bound), at most k u times the largest;
+#: a difference of two such sums by twice that plus a rounding.  3.4e-16 > 3u.
+ROW_SUM_ALLOWANCE = 3.4e-16
+
+
+#: Pixels per block of a row's prefix sums (see :func:`row_prefix`).
+ROW_SUM_BLOCK = 8
+
+
+@njit(cache=True, error_model="numpy", **NO_REFCOUNT)
+def row_prefix(pcost, row, upto, row_sums, flag, base):
+    """Bring the prefix sums of a row's committed robust costs (first pixel
+    ``pcost[row]``) up to date to ``upto`` pixels: ``row_sums[base + j]`` is the sum
+    of the row's first ``j`` pixels and ``row_sums[flag]`` says how many pixels are
+    summed by current entries (``j <= row_sums[flag]``; see :func:`row_sums_size`);
+    only the entries from the block of ``row_sums[flag]`` to ``upto`` are computed.
+    The pixels are added by blocks of
+    :data:`ROW_SUM_BLOCK`: an entry is its block's first entry plus the block's
+    pixels before it added in column order, and a block's first entry the previous
+    one's plus that block's sum, so the dependent chain of additions is one per
+    block, not one per pixel (a commit's rows are summed again from their first
+    changed cost, in burn-in every few proposals).  Each entry is then a fixed
+    function of the row's costs, the same to the bit whatever the history of
+    commits (the pixels before ``out[0]`` have not changed since their entries were
+    computed).  No fastmath flags: the order is the code's."""
+    c = np.int64(row_sums[flag])
+    if c >= upto:
+        return
+    row_sums[base] = 0.0
+    j = c // ROW_SUM_BLOCK * ROW_SUM_BLOCK
+    first = row_sums[base + j]
+    s = np.uint64(row)
+    b = np.uint64(base + 1)
+    while j < upto:
+        end = min(j + ROW_SUM_BLOCK, upto)
+        part = 0.0
+        for i in range(np.uint64(j), np.uint64(end)):
+            part += pcost[s + i]
+            row_sums[b + i] = first + part
+        first = first + part
+        j = end
+    row_sums[flag] = upto
+
+
+def row_sums_size(dims) -> int:
+    """The length of a renderer's ``row_sums`` (zeros: every row out of date) for the
+    cameras ``dims``: with H and W the largest height and width, first each row's
+    count of current entries (camera ``ci``, row ``v`` at ``ci H + v``: together,
+    so that :func:`stale_rows` writes a few cache lines and a proposal's rows read
+    neighbouring ones), then each row's ``W + 1`` prefix sums from ``C H + (ci H +
+    v) (W + 1)`` (see :func:`row_prefix`)."""
+    C, H, W = len(dims), int(np.max(dims[:, 2])), int(np.max(dims[:, 1]))
+    return C * H * (W + 2)
+
+
+@njit(cache=True, nogil=True)
+def stale_rows(dims, row_sums):
+    """Mark every row's prefix sums out of date (their counts 0, see
+    :func:`row_sums_size`): after anything but :func:`commit` wrote the costs (a
+    full render, :func:`clear`)."""
+    for i in range(dims.shape[0] * dims[:, 2].max()):
+        row_sums[i] = 0.0
+
+
+@njit(cache=True, inline="always")
+def row_sums_bound(row_sums, pcost, flag, base, row, lo, hi, lowest, cap):
+    """A lower bound of the change of the robust cost of a row's pixels ``lo .. hi``
+    (first pixel ``row``, its sums at ``flag`` and ``base``, see
+    :func:`row_sums_size`) whatever is drawn there: no pixel can
+    cost less than a perfect fit, ``lowest``, so the change is at least ``n lowest``
+    minus their committed cost, read as a difference of the row's prefix sums
+    (:func:`row_prefix`, brought up to date to ``hi + 1`` first) less its rounding
+    allowance (:data:`ROW_SUM_ALLOWANCE`; ``cap`` bounds every pixel's cost in
+    absolute value).  A rejected proposal near the mode prices a quarter of its
+    region's rows but bounds them all: the sum over each row's span, a quarter of
+    its time, is two reads (issue 17)."""
+    n = hi - lo + 1
+    c = np.int64(row_sums[flag])
+    if c <= hi:
+        # Out of date: brought up to date where a render left the row (c = 0, once a
+        # render) or where that is about as cheap as summing the span; otherwise
+        # (a commit changed the row far to the left of the span: in burn-in every
+        # few proposals) the span is summed pixel by pixel.
+        if c > 0 and hi + 1 - c > ROW_SUM_REUSE * n:
+            return _lowest_robust_change(n, row + lo, pcost, lowest)
+        row_prefix(pcost, row, hi + 1, row_sums, flag, base)
+    k = hi + 2.0
+    return (n * lowest - (row_sums[base + hi + 1] - row_sums[base + lo])
+            - ROW_SUM_ALLOWANCE * k * k * cap)
+
+
+#: How many rows ahead :func:`_row_bounds` prefetches the prefix sums it will read.
+ROW_SUM_PREFETCH = 4
+
+
+@njit(cache=True, error_model="numpy", **NO_REFCOUNT)
+def _row_bounds(row_sums, pcost, ci, off, width, v0, v1, row_ranges, lowest, cap, row_bound,
+                bound, C, H, W):
+    """:func:`row_sums_bound` of every row ``v0 <= v <= v1`` of camera ``ci`` over its
+    columns ``row_ranges[ci, v]`` (none where empty) into ``row_bound[ci, v]``,
+    added in row order to ``bound``, which is returned.  The three entries a row
+    reads lie a row of the sums apart from the next row's, so they are asked for
+    :data:`ROW_SUM_PREFETCH` rows ahead (a hint: no result changes).  ``C``, ``H``,
+    ``W``: the cameras, the largest height and width (:func:`row_sums_size`)."""
+    start = C * H + ci * H * (W + 1)
+    for v in range(v0, v1 + 1):
+        ahead = v + ROW_SUM_PREFETCH
+        if ahead <= v1:
+            a0 = start + ahead * (W + 1)
+            prefetch(row_sums, a0 + row_ranges[ci, ahead, 0])
+            prefetch(row_sums, a0 + 1 + row_ranges[ci, ahead, 1])
+        rlo = row_ranges[ci, v, 0]
+        rhi = row_ranges[ci, v, 1]
+        if rlo <= rhi:
+            b = row_sums_bound(row_sums, pcost, ci * H + v, start + v * (W + 1),
+                               off + v * width, rlo, rhi, lowest, cap)
+            row_bound[ci, v] = b
+            bound += b
+    return bound
+
+
 @njit(cache=True, error_model="numpy", nogil=True)
 def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, active, bboxes,
             changed,
             new_xy, new_active, new_shapes, obs, empty, weight, loss, kappa, depth, ids, pcost,
-            new_bboxes, regions, row_ranges, scratch_depth, scratch_ids, scratch_pcost, limit):
+            row_sums, new_bboxes, regions, row_ranges, scratch_depth, scratch_ids, scratch_pcost,
+            limit):
     """Change in the negative log-likelihood if the slots ``changed`` moved to
     ``new_xy`` with activity ``new_active`` and shape rows ``new_shapes`` (len(changed),
     3) (a move, a height change, a birth, a death, a split...); ``inf`` as soon as the
@@ -1254,7 +1393,10 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
     Early rejection (exact, as in Solonen et al. 2012): a sampler accepts a proposal
     only if the change is below a threshold it knows before pricing (its uniform
     draw is made first).  A first pass bounds the change of every row of the region
-    from below (:func:`_lowest_change`, a fraction of the cost of drawing it); rows
+    from below (:func:`row_sums_bound` with the robust loss, from the rows' prefix
+    sums ``row_sums`` (:func:`row_sums_size`,) of the committed costs, which it
+    brings up to date where they are not (see :func:`row_prefix`, :func:`stale_rows`);
+    :func:`_lowest_change` with the Gaussian; a fraction of the cost of drawing it); rows
     are then drawn in turn, and once the change so far plus the bound of the rows
     left exceeds ``limit`` no outcome of the rest can bring it back, so the
     proposal stops there.  Most proposals of a sampler near the mode are rejected,
@@ -1266,6 +1408,8 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
     # slack for the rounding of the sums: the bound must never cut a proposal the
     # exact sum would accept
     lowest = robust_cost(0.0, log_kappa) - 1e-9 if keep else 0.0
+    # every robust pixel cost lies in [-log(1 + kappa), -log kappa] (0 unweighted)
+    cap = max(abs(log_kappa), abs(lowest)) + 1.0
     nc = changed.shape[0]
     m = positions.shape[0]
     C = dims.shape[0]
@@ -1346,11 +1490,13 @@ def propose(ray_xyz, basis, row_planes, centers, proj, dims, positions, shapes, 
                     rhi = max(rhi, hi)
             row_ranges[ci, v, 0] = rlo
             row_ranges[ci, v, 1] = rhi
-            if cutting and rlo <= rhi:
-                b = _lowest_change(rhi - rlo + 1, off + v * width + rlo, obs, weight, depth,
-                                   pcost, keep, lowest)
+            if cutting and not keep and rlo <= rhi:
+                b = _lowest_change(rhi - rlo + 1, off + v * width + rlo, obs, weight, depth)
                 row_bound[ci, v] = b
                 bound += b
+        if cutting and keep:
+            bound = _row_bounds(row_sums, pcost, ci, off, width, reg[2], reg[3], row_ranges,
+                                lowest, cap, row_bound, bound, C, maxh, maxw)
     # Pass 2: draw and price row by row.
     total = 0.0
     stored = 0
@@ -1431,13 +1577,33 @@ def _copy_run(src0, dst0, n, src, dst):
         dst[d + j] = src[s + j]
 
 
+@njit(cache=True, **NO_REFCOUNT)
+def _copy_run_first_change(src0, dst0, n, src, dst):
+    """:func:`_copy_run`, returning the first ``j < n`` where the value copied
+    differs from the one it replaces (``n`` if none; branch-free, so it vectorises)."""
+    s = np.uint64(src0)
+    d = np.uint64(dst0)
+    first = n
+    for j in range(np.uint64(n)):
+        x = src[s + j]
+        jj = np.int64(j)
+        first = min(first, jj if x != dst[d + j] else n)
+        dst[d + j] = x
+    return first
+
+
 @njit(cache=True, nogil=True)
 def commit(dims, positions, shapes, active, bboxes, changed, new_xy, new_active, new_shapes,
-           new_bboxes, regions, row_ranges, loss, depth, ids, pcost, scratch_depth,
+           new_bboxes, regions, row_ranges, loss, depth, ids, pcost, row_sums, scratch_depth,
            scratch_ids, scratch_pcost, drawn_rows):
     """Make an accepted :func:`propose` the current state; each row's range of
-    ``drawn_rows`` (see :func:`render`) grows to cover the columns written."""
+    ``drawn_rows`` (see :func:`render`) grows to cover the columns written, and with
+    the robust loss each row's prefix sums ``row_sums`` are marked out of date from
+    its first changed cost on (see :func:`row_prefix`; the next :func:`propose` that
+    bounds the row brings them up to date; a height change rewrites a person's rows
+    but changes the costs of a few)."""
     keep = loss != LOSS_GAUSSIAN
+    H = dims[:, 2].max()
     for j in range(changed.shape[0]):
         k = changed[j]
         positions[k, 0] = new_xy[j, 0]
@@ -1468,5 +1634,8 @@ def commit(dims, positions, shapes, active, bboxes, changed, new_xy, new_active,
             _copy_run(stored, row + lo, hi - lo + 1, scratch_depth, depth)
             _copy_run(stored, row + lo, hi - lo + 1, scratch_ids, ids)
             if keep:
-                _copy_run(stored, row + lo, hi - lo + 1, scratch_pcost, pcost)
+                # the row's prefix sums stay current up to its first changed cost
+                first = lo + _copy_run_first_change(stored, row + lo, hi - lo + 1,
+                                                    scratch_pcost, pcost)
+                row_sums[ci * H + v] = min(row_sums[ci * H + v], first)
             stored += hi - lo + 1

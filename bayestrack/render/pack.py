@@ -128,6 +128,10 @@ class SceneRenderer:
         # full render resets only what was drawn (see kernels.render).
         self._drawn_rows = np.zeros((C, H, 2), dtype=np.int64)
         self._drawn_rows[..., 0] = 1
+        # Per row, the prefix sums of the committed robust costs, from which a
+        # proposal bounds its rows' change (see kernels.propose); every row out of
+        # date (kernels.stale_rows) until a proposal needs it.
+        self._row_sums = np.zeros(kernels.row_sums_size(pack.dims))
         self._regions = np.zeros((C, 4), dtype=np.int64)
         self._row_ranges = np.zeros((C, H, 2), dtype=np.int64)
         self._new_bboxes = np.zeros((C, capacity, 4), dtype=np.int64)
@@ -233,6 +237,7 @@ class SceneRenderer:
                            self.positions, self.shapes, self.active, self.bboxes,
                            self.obs, self.empty, self.weight, self.loss, self.kappa,
                            self._ecost, self.depth, self.ids, self._pcost, self._drawn_rows)
+        kernels.stale_rows(p.dims, self._row_sums)
         self._pending = None
         return self.cost
 
@@ -270,7 +275,7 @@ class SceneRenderer:
                                 self.positions, self.shapes, self.active, self.bboxes, slots,
                                 new_xy, new_active, new_shapes, self.obs, self.empty,
                                 self.weight, self.loss, self.kappa, self.depth, self.ids,
-                                self._pcost, self._new_bboxes, self._regions,
+                                self._pcost, self._row_sums, self._new_bboxes, self._regions,
                                 self._row_ranges, self._scratch_depth, self._scratch_ids,
                                 self._scratch_pcost, float(limit))
         self._pending = (slots, new_xy, new_active, new_shapes, delta) if delta < np.inf \
@@ -286,7 +291,7 @@ class SceneRenderer:
         kernels.commit(self.pack.dims, self.positions, self.shapes, self.active, self.bboxes,
                        slots, new_xy, new_active, new_shapes, self._new_bboxes, self._regions,
                        self._row_ranges, self.loss, self.depth, self.ids, self._pcost,
-                       self._scratch_depth, self._scratch_ids, self._scratch_pcost,
+                       self._row_sums, self._scratch_depth, self._scratch_ids, self._scratch_pcost,
                        self._drawn_rows)
         self.cost += delta
         self._pending = None
