@@ -190,7 +190,7 @@ def test_noise_at_a_persons_depth_costs_map_no_accuracy(fitted_noise_errors):
                    "recording (the default) map's median error is 1.7 times what it is "
                    "without (the likelihood takes the noise at the empty scene's depth); "
                    "noise_depth='person' fixes it but costs pf identities and lets "
-                   "flying pixels at furniture edges hold a ghost (ObservationModel)")
+                   "a body's foreground outside its cylinder hold a ghost (ObservationModel)")
 def test_the_default_fitted_noise_costs_map_no_accuracy(fitted_noise_errors):
     """Every engine uses the fitted noise by default (issue 13): it should cost map no
     accuracy against the noise not fitted."""

@@ -148,11 +148,14 @@ class ObservationModel:
     edge weigh alike: 1.43, 1.30, 0.99 and 1.62 cm (at the depth where the ray
     leaves that space 2.23, 2.09, 1.40; at its middle 1.67, 1.56, 1.29, 1.55).  Not
     the default: through the command line (seeds 0-7, the same recordings) it
-    lowers map's MOTP from 2.0-4.5 cm to 1.3-3.7, but the foreground a sensor's
-    flying pixels leave at a cabinet's edge then weighs as much as a person's, and
-    on seed 1 map kept a 0.9 m ghost there for 9 frames (MOTA 0.90 against 0.97),
-    and pf's IDF1 fell on four seeds of eight (0.92-1.00 to 0.83-1.00): a pixel's
-    sensor noise is not what decides those, the foreground's model is.
+    lowers map's MOTP from 2.0-4.5 cm to 1.3-3.7, but the foreground a body leaves
+    outside its model's cylinder, seen against a far background (reading 1-2.4 m
+    nearer than the empty scene), then weighs up to ten times more, and on seed 1
+    map kept a 0.9 m ghost beside the cabinet for 9 frames to explain it (removing
+    it costs 6,338 nats against 743 at the empty scene's depth; MOTA 0.90 against
+    0.97), and pf's IDF1 fell on four seeds of eight (0.92-1.00 to 0.83-1.00).  A
+    foreground test against the nearest empty-scene depth of each pixel's 3 x 3
+    neighbours (against flying pixels at furniture edges) left the ghost as it was.
 
     ``noise_at_reading``: the sensor noise of a foreground pixel (in the likelihood's
     weight) at the depth it reads, the surface in front of the camera, instead of at
