@@ -115,3 +115,8 @@ def test_cli_simulate_robot(tmp_path, capsys):
     assert main(["simulate", str(tmp_path / "bad"), "--robot", "loop", "--cameras",
                  "3"]) == 2
     assert "--cameras" in capsys.readouterr().err
+    # options the robot's walkers do not take are refused by name, nothing written
+    for extra in (["--heights", "1.0,1.5"], ["--crowd"], ["--mismatch"], ["--enter-leave"]):
+        assert main(["simulate", str(tmp_path / "refused"), "--robot", "loop", *extra]) == 2
+        assert extra[0] in capsys.readouterr().err
+        assert not (tmp_path / "refused").exists()

@@ -123,8 +123,13 @@ def _run_robot(args) -> int:
     from bayestrack.sim import DepthNoise
     from bayestrack.sim.robot import RobotConfig, simulate_robot
 
-    if args.enter_leave or args.mismatch:
-        raise UsageError("not available with --robot", field="--enter-leave/--mismatch")
+    # the robot's walkers are drawn from the realistic (or --ideal) bodies alone
+    refused = [flag for flag, given in (("--enter-leave", args.enter_leave),
+                                        ("--mismatch", args.mismatch),
+                                        ("--heights", args.heights is not None),
+                                        ("--crowd", args.crowd)) if given]
+    if refused:
+        raise UsageError("not available with --robot", field="/".join(refused))
     config = RobotConfig(path=args.robot, people=args.people, frames=args.frames,
                          fps=args.fps, cameras=1 if args.cameras is None else args.cameras,
                          size=tuple(args.size), rgb=not args.no_rgb,
