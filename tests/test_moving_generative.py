@@ -334,3 +334,39 @@ def test_cli_refuses_with_one_line(corridor, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "moving rig" in err[0] and "--method" in err[0]
     assert not out.exists()
+
+
+def test_person_depth_follows_the_posed_rig(corridor, monkeypatch):
+    """With ``noise_depth="person"`` the depth the likelihood's noise is taken at is the
+    posed cameras' :func:`person_entry_depth`: computed again each time the rig is
+    posed (``place``), once per pose however many frames are observed there, and not
+    at all with the default.  (A robot's cameras stand inside the space people fill,
+    so on this rig the entry depth is 0 and the noise that of the sensor at 0 m.)"""
+    import bayestrack.models.scene as scene_module
+    from bayestrack.models import ObservationModel, SceneModel
+    from bayestrack.models.noise_fit import SensorNoise
+    from bayestrack.models.observation import person_entry_depth
+
+    calls = []
+
+    def counted(pack, area):
+        calls.append(pack.centers.copy())
+        return person_entry_depth(pack, area)
+
+    monkeypatch.setattr(scene_module, "person_entry_depth", counted)
+    rec = load_recording(corridor)
+    sensor = tuple(SensorNoise(0.002, 0.0025, None) for _ in rec.rig.cameras)
+    model = SceneModel.from_recording(rec, observation=ObservationModel(
+        sensor=sensor, noise_depth="person"))
+    poses = (rec.frames[0], rec.frames[-1], rec.frames[0])
+    for frame in poses:
+        model.pose(frame)
+        for _ in range(2):
+            np.testing.assert_array_equal(model._person_depth(),
+                                          person_entry_depth(model.pack, model.area))
+    assert len(calls) == len(poses)
+    assert not np.array_equal(calls[0], calls[1])  # the rig moved between them
+    assert np.all(model._person_depth() == 0)
+    plain = SceneModel.from_recording(rec, observation=ObservationModel(sensor=sensor))
+    plain.pose(rec.frames[0])
+    assert plain._person_depth() is None and len(calls) == len(poses)

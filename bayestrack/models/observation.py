@@ -156,6 +156,8 @@ class ObservationModel:
     0.97), and pf's IDF1 fell on four seeds of eight (0.92-1.00 to 0.83-1.00).  A
     foreground test against the nearest empty-scene depth of each pixel's 3 x 3
     neighbours (against flying pixels at furniture edges) left the ghost as it was.
+    A camera inside that space (a robot's, 1.2 m up in the corridor it watches) has
+    entry depth 0: its pixels then take the sensor's noise at 0 m, not measured.
 
     ``noise_at_reading``: the sensor noise of a foreground pixel (in the likelihood's
     weight) at the depth it reads, the surface in front of the camera, instead of at

@@ -161,6 +161,7 @@ class SceneModel:
             empty_scene_depth(self._mounts, [None] * len(self.rig),
                               self.observation_model.depth_range)
         self._posed = None
+        self._person_depth_cache = None  # the rays moved
 
     def pose(self, frame: int, empty: np.ndarray | None = None) -> None:
         """Pose a moving rig at ``frame``: its odometry's pose and, unless ``empty``
@@ -278,10 +279,9 @@ class SceneModel:
         om = self.observation_model
         if om.noise_depth != "person" or not np.any(om.pixel_noise(self.pack)[1] > 0):
             return None
-        key = self.pack.centers.tobytes() + self.pack.rays[:1].tobytes()
-        if self._person_depth_cache is None or self._person_depth_cache[0] != key:
-            self._person_depth_cache = (key, person_entry_depth(self.pack, self.area))
-        return self._person_depth_cache[1]
+        if self._person_depth_cache is None:  # reset by place(), which moves the rays
+            self._person_depth_cache = person_entry_depth(self.pack, self.area)
+        return self._person_depth_cache
 
     def frame(self, frame: int | Observation) -> Observation:
         """The prepared observation of a frame index (cached), or ``frame`` itself."""
