@@ -876,15 +876,14 @@ def pixels_of_voxel_groups(grid: VoxelGrid, voxel_label: np.ndarray, n_groups: i
 def _hole_z2(inverse, voxel_label, n_groups, depth, min_neighbours):
     h, w = depth.shape
     out = np.zeros(n_groups)
-    seen = np.zeros(n_groups, dtype=np.int64)
-    z2 = np.zeros(n_groups)
+    groups = np.empty(4, dtype=np.int64)  # the grouped 4-neighbours' groups
+    z2 = np.empty(4)                       # and their z^2, in the neighbours' order
     for v in range(h):
         for u in range(w):
             j = inverse[v * w + u]
             if j >= 0 and voxel_label[j] >= 0:
                 continue
-            # the groups of the 4-neighbours and the sum of their z^2
-            touched = 0
+            m = 0
             for dv, du in ((-1, 0), (1, 0), (0, -1), (0, 1)):
                 vv, uu = v + dv, u + du
                 if vv < 0 or vv >= h or uu < 0 or uu >= w:
@@ -892,34 +891,23 @@ def _hole_z2(inverse, voxel_label, n_groups, depth, min_neighbours):
                 k = inverse[vv * w + uu]
                 if k < 0 or voxel_label[k] < 0:
                     continue
-                g = voxel_label[k]
-                if seen[g] == 0:
-                    z2[g] = 0.0
-                    touched += 1
-                seen[g] += 1
-                z2[g] += depth[vv, uu] ** 2
-            if touched == 0:
+                groups[m] = voxel_label[k]
+                z2[m] = depth[vv, uu] ** 2
+                m += 1
+            if m == 0 or m < min_neighbours:
                 continue
-            best, most = -1, 0
-            for dv, du in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-                vv, uu = v + dv, u + du
-                if vv < 0 or vv >= h or uu < 0 or uu >= w:
-                    continue
-                k = inverse[vv * w + uu]
-                if k < 0 or voxel_label[k] < 0:
-                    continue
-                g = voxel_label[k]
-                if seen[g] > most:
-                    best, most = g, seen[g]
+            # the group most of them are in (the first such, in the neighbours' order)
+            best, most, best_z2 = -1, 0, 0.0
+            for i in range(m):
+                count, total = 0, 0.0
+                for other in range(m):
+                    if groups[other] == groups[i]:
+                        count += 1
+                        total += z2[other]
+                if count > most:
+                    best, most, best_z2 = groups[i], count, total
             if most >= min_neighbours:
-                out[best] += z2[best] / most
-            for dv, du in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-                vv, uu = v + dv, u + du
-                if vv < 0 or vv >= h or uu < 0 or uu >= w:
-                    continue
-                k = inverse[vv * w + uu]
-                if k >= 0 and voxel_label[k] >= 0:
-                    seen[voxel_label[k]] = 0
+                out[best] += best_z2 / most
     return out
 
 
