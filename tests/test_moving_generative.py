@@ -176,25 +176,36 @@ def _range_error(spec, radius, distance=4.0):
 
 
 def test_map_ranges_people_by_their_depth_on_a_moving_rig():
-    """map's model on a moving rig (the robust loss) places a broad and a narrow person
-    where their pixels' depth says; the static default (Gaussian) trades range for
-    width (a broad body drawn ~0.9 m too near at 4 m, the loop's misranged people),
-    which is why the moving rig's default differs."""
+    """map's model (the robust loss) places a broad and a narrow person on a moving
+    rig where their pixels' depth says; the paper's Gaussian loss (the negative
+    control) trades range for width (a broad body drawn ~0.9 m too near at 4 m, the
+    loop's misranged people), one of the reasons for ``map_engine.MAP_MODEL``."""
+    import dataclasses
+
     method = get_method("map")
     moving = method.default_settings(moving=True).model
     assert moving.observation.loss == "robust"
     for radius in (0.17, 0.24):
         assert abs(_range_error(moving, radius)) < 0.1, radius
-    assert _range_error(method.default_settings().model, 0.24) < -0.5
+    gaussian = dataclasses.replace(moving, observation=dataclasses.replace(
+        moving.observation, loss="gaussian"))
+    assert _range_error(gaussian, 0.24) < -0.5
 
 
 def test_moving_model_defaults_are_resolved_for_the_recording(corridor):
-    """The recording decides map's default loss, the command line still overrides it."""
+    """The recording decides a method's moving-rig model defaults, the command line
+    still overrides them.  No registered method differs on a moving rig any more
+    (map takes the robust loss everywhere, ``map_engine.MAP_MODEL``), so the
+    mechanism is checked on map with a moving-rig default of its own."""
     import argparse
+    import dataclasses
 
     from bayestrack.cli.options import resolve_settings
 
-    method = get_method("map")
+    assert get_method("map").default_settings().model.observation.loss == "robust"
+    method = dataclasses.replace(get_method("map"),
+                                 model_defaults={"observation.loss": "gaussian"},
+                                 moving_model_defaults={"observation.loss": "robust"})
     assert method.default_settings().model.observation.loss == "gaussian"
     assert method.settings([("model.observation.loss", "gaussian")], moving=True
                            ).model.observation.loss == "gaussian"
@@ -297,7 +308,7 @@ def test_map_mota_on_realistic_robots(tmp_path):
     ahead and two walkers 7.5-8 m away were lost); on the model's own cylinders
     (ideal, before) 0.93, 0.98, 0.95, 0.98, 0.62, 0.95 and 1.00, 1.00, 0.96.  The
     loop's was 0.5 with the Gaussian loss (a broad person drawn 0.5 m too near, see
-    ``map_engine.MOVING_MODEL``)."""
+    ``map_engine.MAP_MODEL``)."""
     mota, totals = _pooled_mota(tmp_path, "map")
     print("pooled MOTA", mota, totals)
     assert totals["num_objects"] > 400

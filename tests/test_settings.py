@@ -27,7 +27,8 @@ def test_dotted_keys_reach_the_dataclasses():
                                     ("model.shape.body_radius", 0.25),
                                     ("engine.dogleg.initial_radius", 0.2),
                                     ("engine.solver", "dogleg")])
-    assert s.model == ModelSpec(PersonShape(body_radius=0.25), ObservationModel(sigma=0.03),
+    assert s.model == ModelSpec(PersonShape(body_radius=0.25),
+                                ObservationModel(sigma=0.03, loss="robust"),  # map's
                                 ScenePrior(beta=0.5))
     assert s.engine.dogleg.initial_radius == 0.2 and s.engine.solver == "dogleg"
     assert get_method("rjmcmc").settings([("engine.n_chains", 3)]).engine.n_chains == 3
@@ -150,16 +151,20 @@ def test_config_output_round_trips_through_config(name, tmp_path, capsys):
 
 
 def test_model_defaults_are_declared_and_shown(capsys):
-    """One posterior per run: map, batch and ensemble share the common model; rjmcmc
-    declares the counting one with its own shape, hard core and noise at the reading
+    """One posterior per run: map and batch share the common model with the robust
+    loss (``MAP_MODEL``), the ensemble keeps the common one; rjmcmc declares the
+    counting one with its own shape, hard core and noise at the reading
     (``RJMCMC_MODEL``), pf its own (``PF_MODEL``); the table's ``model`` column shows
     each method's differences."""
+    from bayestrack.inference.map_engine import MAP_MODEL
     from bayestrack.inference.particle import PF_MODEL
     from bayestrack.inference.rjmcmc import RJMCMC_MODEL
 
     common = ModelSpec()
-    assert get_method("map").default_settings().model == common
-    assert get_method("batch").default_settings().model == common
+    assert get_method("map").default_settings().model == apply_settings(common,
+                                                                        MAP_MODEL.items())
+    assert get_method("batch").default_settings().model == \
+        get_method("map").default_settings().model
     assert get_method("ensemble").default_settings().model == common
     counting = get_method("rjmcmc").default_settings()
     assert counting.model == apply_settings(apply_settings(common, COUNTING_MODEL.items()),
@@ -169,7 +174,10 @@ def test_model_defaults_are_declared_and_shown(capsys):
     rj = settings_columns(get_method("rjmcmc"), counting)["model"]
     assert "observation.loss=robust observation.noise_at_reading=True prior.beta=1.0" in rj
     assert "prior.hard_core=0.4" in rj and "shape.girth_shorter_only=True" in rj
-    assert settings_columns(get_method("map"), get_method("map").default_settings())["model"] == ""
+    assert settings_columns(get_method("map"), get_method("map").default_settings()
+                            )["model"] == "observation.loss=robust"
+    assert settings_columns(get_method("ensemble"), get_method("ensemble").default_settings()
+                            )["model"] == ""
     text = (main(["config", "--method", "rjmcmc"]), capsys.readouterr().out)[1]
     assert "model.observation.loss=robust" in text.splitlines()[1]
 

@@ -85,39 +85,43 @@ def _matched_errors(scene, estimates, covariances):
 @pytest.mark.slow  # eleven short realistic sequences: ~20 s
 def test_map_ellipses_cover_realistic_errors():
     """Issue 13: on realistic simulations (articulated bodies, furniture) the
-    default covariances' 90 % ellipses hold 0.85-0.95 of the matched people, pooled
-    over seeds the calibration did not use (it used 0-5), and the 50 % ones about
-    half.  Batch reports map's covariances at its own estimates
+    covariances of map's model (the robust loss, ``map_engine.MAP_MODEL``) hold
+    0.85-0.95 of the matched people in their 90 % ellipses and about half in their
+    50 % ones, pooled over seeds the robust calibration
+    (:data:`~bayestrack.models.tempering.ROBUST_PIXEL_WORTH`) did not use (it used
+    10-19 at 188 x 120).  Batch reports map's covariances at its own estimates
     (``test_batch_covariance_is_maps_at_its_estimates``).  Negative controls on the
     same estimates: the plain Laplace covariance (``effective_pixels=None``) covers
-    almost nobody, and the single factor per person (``view_pixels=None``, the model
-    before) over-covers the 50 % ellipse (the errors are heavier-tailed than it says,
-    see :mod:`bayestrack.models.tempering`).  Measured (seeds 10-20, 120 matches):
-    50 % ellipses 0.60, 90 % 0.92, mean NEES 1.7; single factor 0.80, 0.93 and 1.3;
-    Laplace 0.00, 0.00 and 35000.  Held out over more seeds
-    (``benchmarks/bench_coverage.py``): 0.52-0.59 and 0.86-0.89, pooled over seeds
-    30-59 (600 matches) 0.56 and 0.87: the issue's 0.42-0.58 at 50 % is met pooled,
-    not on every set of a few dozen people, hence the bound of 0.62 here."""
+    almost nobody, and the robust loss's views counted at the Gaussian loss's
+    ``n_eff`` (what the covariances were before
+    :func:`~bayestrack.models.tempering.loss_pixels`) cover everyone.  Measured
+    (seeds 40-51, 140 matches): 50 % ellipses 0.56, 90 % 0.92, mean NEES 1.4; at the
+    Gaussian's ``n_eff`` 1.00, 1.00 and 0.04; Laplace 0.00, 0.01 and 530."""
     from bayestrack.eval import ellipse_coverage
     from bayestrack.inference.map_engine import MapConfig, MapEngine
+    from bayestrack.methods import get_method
     from bayestrack.models import SceneModel
+    from bayestrack.models.tempering import ROBUST_PIXEL_WORTH, VIEW_PIXELS
     from bayestrack.sim import SimulationConfig, build_scene
 
-    errors, default, single, laplace = [], [], [], []
-    # Errors persist over a person's frames: many short sequences (11 seeds of 2-4
-    # frames, 55 people) pin the coverage down better than a few long ones.
-    for seed in range(10, 21):
-        frames = 4 if seed == 20 else 2
+    spec = get_method("map").default_settings().model
+    assert spec.observation.loss == "robust"
+    errors, default, gaussian_worth, laplace = [], [], [], []
+    # Errors persist over a person's frames: many short sequences (12 seeds of 2-4
+    # frames, 60 people) pin the coverage down better than a few long ones.
+    for seed in range(40, 52):
+        frames = 4 if seed % 10 == 0 else 2
         scene = build_scene(SimulationConfig(people=5, frames=frames, size=(188, 120),
                                              rgb=False), rng=seed)
-        model = SceneModel(scene.rig, backgrounds=[scene.background_measurement(i)
-                                                   for i in range(len(scene.rig))])
+        model = SceneModel(scene.rig, spec.shape, spec.observation, spec.prior,
+                           [scene.background_measurement(i) for i in range(len(scene.rig))])
         obs = [model.observe([d.astype(float) for d in scene.render(t).depth])
                for t in range(frames)]
         mapper = MapEngine(model)
         ests = list(mapper.track(obs))
         others = []
-        for config in (MapConfig(view_pixels=None), MapConfig(effective_pixels=None)):
+        for config in (MapConfig(view_pixels=VIEW_PIXELS / ROBUST_PIXEL_WORTH),
+                       MapConfig(effective_pixels=None)):
             other = MapEngine(model, config)
             other.set_girth(mapper.girth)
             others.append([other.covariances(o, est.state)[:, :2, :2] if est.n else
@@ -126,17 +130,32 @@ def test_map_ellipses_cover_realistic_errors():
                                          [[est.covariances for est in ests], *others])
         errors.append(e)
         default.append(C)
-        single.append(C1)
+        gaussian_worth.append(C1)
         laplace.append(C0)
     errors = np.concatenate(errors)
     cov = ellipse_coverage(errors, np.concatenate(default))
-    old = ellipse_coverage(errors, np.concatenate(single))
+    old = ellipse_coverage(errors, np.concatenate(gaussian_worth))
     neg = ellipse_coverage(errors, np.concatenate(laplace))
     assert cov["num_calibration_pairs"] >= 100
     assert 0.85 <= cov["ellipse_coverage_90"] <= 0.95, cov
     assert 0.42 <= cov["ellipse_coverage_50"] <= 0.62, cov
-    assert old["ellipse_coverage_50"] > 0.7, old
-    assert neg["ellipse_coverage_90"] < 0.2 and neg["mean_nees"] > 1e3, neg
+    assert old["ellipse_coverage_50"] > 0.9, old
+    assert neg["ellipse_coverage_90"] < 0.2 and neg["mean_nees"] > 100, neg
+
+
+def test_loss_pixels_scales_the_gaussian_calibration():
+    """The robust loss's ``n_eff`` is the Gaussian one's times the calibrated worth;
+    the Gaussian loss and None pass through, scalars stay scalars and arrays
+    arrays."""
+    from bayestrack.models.tempering import ROBUST_PIXEL_WORTH, loss_pixels
+
+    assert loss_pixels(0.037, "gaussian") == 0.037
+    assert loss_pixels(None, "robust") is None
+    assert loss_pixels(0.037, "robust") == pytest.approx(0.037 * ROBUST_PIXEL_WORTH)
+    assert np.ndim(loss_pixels(0.037, "robust")) == 0
+    both = loss_pixels(np.array([0.01, 0.02]), "robust")
+    assert both.shape == (2,) and np.allclose(both, [0.01 * ROBUST_PIXEL_WORTH,
+                                                     0.02 * ROBUST_PIXEL_WORTH])
 
 
 def test_shape_bias_factor_is_the_covariance_widening():

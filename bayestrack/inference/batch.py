@@ -102,11 +102,11 @@ from scipy import sparse
 
 from bayestrack.inference.base import FrameEstimate, Linker, SequenceResult
 from bayestrack.inference.dogleg import DoglegConfig, dogleg
-from bayestrack.inference.map_engine import FrameProblem, MapConfig, MapEngine
+from bayestrack.inference.map_engine import MAP_MODEL, FrameProblem, MapConfig, MapEngine
 from bayestrack.methods import Method, register
 from bayestrack.models.jacobian import pixel_normal_equations, prior_normal_equations
 from bayestrack.models.priors import temporal_gamma
-from bayestrack.models.tempering import shape_bias_factor
+from bayestrack.models.tempering import loss_pixels, shape_bias_factor
 from bayestrack.render.pack import SceneRenderer
 
 __all__ = ["BatchConfig", "BatchEngine", "BatchAdapter", "METHOD"]
@@ -251,14 +251,15 @@ class BatchEngine:
             (T,) weights in (0, 1].
         """
         out = np.ones(len(estimates))
-        cfg = self.config
+        cfg, om = self.config, self.model.observation_model
         if not cfg.shape_bias or cfg.map.effective_pixels is None:
             return out
+        effective_pixels = loss_pixels(cfg.map.effective_pixels, om.loss)
         for t, (obs, est) in enumerate(zip(observations, estimates)):
             if est.n:
                 pixels = self.map_engine.person_pixels(obs, est.state)
-                out[t] = 1.0 / shape_bias_factor([pixels.mean()], cfg.map.effective_pixels,
-                                                 self.model.observation_model.tempering)[0]
+                out[t] = 1.0 / shape_bias_factor([pixels.mean()], effective_pixels,
+                                                 om.tempering)[0]
         return out
 
     def initialise(self, observations, people: int | None = None) -> list[FrameEstimate]:
@@ -518,4 +519,4 @@ class BatchAdapter:
 
 METHOD = register(Method("batch", "MAP over the whole sequence with the temporal prior "
                                   "(per-track block coordinate descent)", engine=BatchAdapter,
-                         config=BatchConfig))
+                         config=BatchConfig, model_defaults=MAP_MODEL))

@@ -43,8 +43,8 @@ from bayestrack.models.observation import Observation
 from bayestrack.models.priors import scene_prior_energies
 from bayestrack.models.scene import auto_level
 from bayestrack.models.tempering import (POSITION_DOF, SAMPLED_SHAPE_BIAS_PIXELS,
-                                         credible_radius2, shape_bias_factor,
-                                         view_reshaping)
+                                         credible_radius2, loss_pixels,
+                                         shape_bias_factor, view_reshaping)
 from bayestrack.random import as_generator
 from bayestrack.tracking.motion import ConstantVelocityModel
 
@@ -1058,7 +1058,9 @@ class EnsembleAdapter:
         tau = self.model.observation_model.tempering
         obs = self.model.frame(frame)
         pixels = mapper.person_pixels(obs, X)
-        factors = shape_bias_factor(pixels, self.config.effective_pixels, tau)
+        factors = shape_bias_factor(
+            pixels, loss_pixels(self.config.effective_pixels, self.model.observation_model.loss),
+            tau)
         C = laplace_covariance(self.model.with_shape(mapper.shape), obs, X
                                ).reshape(n, d, n, d)
         cov = C[np.arange(n), :, np.arange(n), :]
@@ -1073,8 +1075,9 @@ class EnsembleAdapter:
                 or not len(X) or self.config.effective_pixels is None:
             return None
         views, prior, pixels, seen = mapper.view_information(self.model.frame(frame), X)
-        return view_reshaping(views, prior, pixels, seen, mc.view_pixels,
-                              mc.effective_pixels, self.model.observation_model.tempering,
+        om = self.model.observation_model
+        return view_reshaping(views, prior, pixels, seen, loss_pixels(mc.view_pixels, om.loss),
+                              loss_pixels(mc.effective_pixels, om.loss), om.tempering,
                               mc.seen_exponent, mc.dogleg.damping, coordinates=2)
 
     def _warm_start(self, previous, X: np.ndarray, dt: float, rng) -> np.ndarray | None:

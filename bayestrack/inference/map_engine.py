@@ -39,11 +39,12 @@ from bayestrack.models.occupancy import evidence_bound, occupancy_map
 from bayestrack.models.priors import person_prior_energy
 from bayestrack.models.tempering import (SEEN_EXPONENT, SHAPE_BIAS_PIXELS, VIEW_FOCAL,
                                          VIEW_PIXELS, border_outline_fractions,
-                                         shape_bias_covariance, view_covariance)
+                                         loss_pixels, shape_bias_covariance,
+                                         view_covariance)
 from bayestrack.render.pack import SceneRenderer
 
 __all__ = ["MapConfig", "MapEngine", "MapAdapter", "ScenePyramid", "FrameProblem",
-           "DescentResult", "MOVING_MODEL", "METHOD"]
+           "DescentResult", "MAP_MODEL", "METHOD"]
 
 
 @dataclass(frozen=True)
@@ -1208,7 +1209,7 @@ class MapEngine:
         numpy.ndarray
             (n, d, d) covariances; the renderer is left at ``X``.
         """
-        cfg, tau = self.config, self.model.observation_model.tempering
+        cfg, om = self.config, self.model.observation_model
         X = np.asarray(X, float)
         X = X if _dims(X) == 3 else X.reshape(-1, 2)
         d = _dims(X)
@@ -1216,12 +1217,14 @@ class MapEngine:
             cov = covariance_blocks(self._final_hessian(X, obs), cfg.dogleg.damping, d)
             # the Hessian may have rendered elsewhere
             return shape_bias_covariance(cov, self.person_pixels(obs, X),
-                                         cfg.effective_pixels, tau)
+                                         loss_pixels(cfg.effective_pixels, om.loss),
+                                         om.tempering)
         views, prior, pixels, seen = self.view_information(obs, X)
         # a silhouette edge's information per pixel grows with the focal length
         focal = np.array([cam.K[0, 0] for cam in self.model.rig.cameras])
-        return view_covariance(views, prior, pixels, seen, cfg.view_pixels * VIEW_FOCAL / focal,
-                               tau, cfg.seen_exponent, cfg.dogleg.damping)
+        return view_covariance(views, prior, pixels, seen,
+                               loss_pixels(cfg.view_pixels, om.loss) * VIEW_FOCAL / focal,
+                               om.tempering, cfg.seen_exponent, cfg.dogleg.damping)
 
     def view_information(self, obs: Observation, X: np.ndarray):
         """What :func:`~bayestrack.models.tempering.view_covariance` needs at ``X``.
@@ -1360,15 +1363,14 @@ class MapAdapter:
     """The ``map`` method's :class:`~bayestrack.inference.base.Engine`: ``run`` is
     :meth:`MapEngine.track` (warm-started frames linked into tracks), ``detect`` a
     cold-start :meth:`MapEngine.fit` per frame.  ``rng`` is accepted for the protocol;
-    the MAP is deterministic.  The model is the common one (:class:`~bayestrack.models.
-    ModelSpec`'s defaults, the paper's Gaussian loss).  On simulated scenes (4 people,
-    12 frames, 3 cameras at 188x120, seeds 0 and 2, MOTA 1 throughout) the robust loss
-    gives MOTP 0.050 and 0.036 m against the Gaussian's 0.099 and 0.055 m (realistic
-    people), 0.010 and 0.007 m against 0.012 and 0.006 m (``--ideal``); before the
-    robust residual's silhouette rows used its secant
-    (:mod:`bayestrack.render.gradient`) it stalled at 0.113 and 0.120 m (0.057 and
-    0.037 m ideal), which is why the Gaussian loss was kept.  On a moving rig the
-    default is the robust loss (:data:`MOVING_MODEL` says why).
+    the MAP is deterministic.  The method's model is the common one with the robust
+    loss (:data:`MAP_MODEL` says why; the engine itself takes whatever model it is
+    given).  On simulated scenes (4 people, 12 frames, 3 cameras at 188x120, seeds 0
+    and 2, MOTA 1 throughout) the robust loss gives MOTP 0.050 and 0.036 m against the
+    Gaussian's 0.099 and 0.055 m (realistic people), 0.010 and 0.007 m against 0.012
+    and 0.006 m (``--ideal``); before the robust residual's silhouette rows used its
+    secant (:mod:`bayestrack.render.gradient`) it stalled at 0.113 and 0.120 m (0.057
+    and 0.037 m ideal), which is why the Gaussian loss was kept until then.
 
     Parameters
     ----------
@@ -1403,23 +1405,29 @@ class MapAdapter:
         return Linker(config.link_gate)
 
 
-#: Where ``map``'s model on a moving rig differs from its static one: the robust loss.
-#: With the Gaussian loss a pixel the model's silhouette gets wrong costs
-#: ``(B - d)^2 / sigma^2`` against the empty scene ``B``, so at a few metres the fit
-#: trades range for width: a person broader than the one girth
-#: (:meth:`MapEngine.fit_girth`) fits everyone is drawn nearer, a narrower one
-#: farther, by range x radius ratio, whatever the depth of their pixels says (round
-#: the loop, a 0.237 m body at 4.1 m was placed 0.58 m too near, 1.59 m tall for
-#: 1.80, from the cold start on, with the true odometry as with the noisy one, and
-#: the posterior at the truth 2.4e6 log units below the estimate).  A moving camera
-#: makes it worse: a single frame has no empty scene behind a person (the hole its
-#: static structure leaves is the 10 m depth cap), so every such pixel costs about
-#: ``(10 - d)^2`` (0.36 m too near with the true empty room).  The robust loss caps
-#: those pixels and the body's depth sets the range: 0.05 m at 3.5-6 m, heights within
-#: 2 cm (320x240, loop seed 1; MOTA in the README).
-MOVING_MODEL = {"observation.loss": "robust"}
+#: Where ``map``'s model differs from :class:`~bayestrack.models.ModelSpec`'s defaults
+#: (the first paper's Gaussian loss): the robust loss, on a static rig as on a moving
+#: one.  With the Gaussian loss a pixel the model's silhouette gets wrong costs
+#: ``(B - d)^2 / sigma^2`` against the empty scene ``B``, so a body's foreground
+#: outside its cylinder (arms, a broad torso, seen against a far background) is
+#: explained by moving the person, or by a ghost beside it.  Through the command line
+#: (``simulate --people 5 --frames 20``, 188 x 120, the sensor noise fitted from the
+#: recording; seeds 0-15) the Gaussian loss gave MOTA 0.97-1.00 save 0.80 on seed 10
+#: and MOTP 1.7-4.5 cm (over 4 cm on seeds 1 and 9); the robust one MOTA 1.00 save
+#: 0.98 on seed 11 and MOTP 1.0-2.3 cm.  On a moving rig it matters more: at a few
+#: metres the fit traded range for width, so a person broader than the one girth
+#: (:meth:`MapEngine.fit_girth`) was drawn nearer, a narrower one farther, by range x
+#: radius ratio, whatever the depth of their pixels said (round the loop, a 0.237 m
+#: body at 4.1 m was placed 0.58 m too near, 1.59 m tall for 1.80, from the cold start
+#: on, with the true odometry as with the noisy one), and a single frame has no empty
+#: scene behind a person (the hole its static structure leaves is the 10 m depth cap),
+#: so every such pixel cost about ``(10 - d)^2``.  The robust loss caps those pixels
+#: and the body's depth sets the range: 0.05 m at 3.5-6 m, heights within 2 cm
+#: (320x240, loop seed 1; MOTA in the README).  Its reported covariances take the
+#: robust loss's ``n_eff`` (:func:`~bayestrack.models.tempering.loss_pixels`).
+MAP_MODEL = {"observation.loss": "robust"}
 
 METHOD = register(Method("map", "per-frame MAP by dogleg over an image pyramid "
                                 "(generative depth model)", engine=MapAdapter,
                          config=MapConfig, roles=("detect", "track"), moving=True,
-                         moving_model_defaults=MOVING_MODEL))
+                         model_defaults=MAP_MODEL))

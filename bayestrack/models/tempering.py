@@ -131,6 +131,27 @@ better than the single factor on the 50 % ellipse but not within both bands at t
 size: the interior pixels' share of the information does not grow with ``f``, so
 one power of it is a coarse correction.
 
+Loss.  The constants above were calibrated with the Gaussian loss.  Under the robust
+one (map's and batch's, :data:`~bayestrack.inference.map_engine.MAP_MODEL`) a view's
+``J^T J`` at the same people is far smaller: an edge row's slope is the residual's
+secant over the jump between the person's depth and what lies behind
+(:mod:`bayestrack.render.gradient`), and the robust cost of that jump is capped by the
+outlier floor, where the Gaussian's grows as its square.  What the image says about
+a person's place is still the shape bias's, not the cap's, so at the Gaussian's
+``n_eff`` the robust loss's ellipses covered everyone (1.00 / 1.00 on seeds 10-29:
+188 x 120, 2-4 frames, the noise not fitted).  A pixel is therefore worth
+:data:`ROBUST_PIXEL_WORTH` times more under the robust loss
+(:func:`loss_pixels`, in every ``n_eff`` a model with that loss uses: map's
+covariances, batch's data weights, the ensemble's factors): 42, one over the
+covariance scales that put the 50 % and the 90 % ellipses at their levels on seeds
+10-19 (0.022 and 0.027, 110 matched people; seeds 20-29 gave 0.027 and 0.021).  Held
+out, the same recipe on seeds 40-51 (140 people): 0.56 / 0.92
+(``test_map_ellipses_cover_realistic_errors``); at 376 x 240 (seeds 30-41, 139
+people, the ``VIEW_FOCAL`` scaling above) 0.64 / 0.94.  Through the command line
+(20 frames, the sensor noise fitted, seeds 0-15, 1,600 matches) 0.66 / 0.95: a
+fitted noise larger than ``sigma`` widens the covariances (the Gaussian loss's
+covered 0.73 / 0.94 there).
+
 Sampled, not approximated.  A sampler that draws from the posterior tempered by the
 same factor (the ensemble engine) does not see the Laplace approximation's width.
 The likelihood of a rendered body is rough on the scale of a pixel's footprint: the
@@ -265,7 +286,8 @@ __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
            "border_outline_fractions", "view_weights", "view_covariance",
            "view_reshaping",
            "SHAPE_BIAS_PIXELS", "SAMPLED_SHAPE_BIAS_PIXELS", "VIEW_PIXELS",
-           "SEEN_EXPONENT", "VIEW_FOCAL", "credible_radius2", "POSITION_DOF"]
+           "SEEN_EXPONENT", "VIEW_FOCAL", "credible_radius2", "POSITION_DOF",
+           "ROBUST_PIXEL_WORTH", "loss_pixels"]
 
 #: ``n_eff`` of :func:`shape_bias_covariance` calibrated on realistic simulation
 #: (module notes).
@@ -289,9 +311,38 @@ SEEN_EXPONENT = 6.0
 VIEW_FOCAL = 125.0
 
 
+#: How many times more pixels a view (or a person's image) is worth under the robust
+#: loss than the ``n_eff`` constants above, which were calibrated with the Gaussian
+#: loss (module notes: "Loss"; :func:`loss_pixels`).
+ROBUST_PIXEL_WORTH = 42.0
+
+
 #: Degrees of freedom of the Student t a reported position covariance stands for
 #: (module notes: "Shape"); ``inf`` reads covariances as Gaussians'.
 POSITION_DOF = 5.0
+
+
+def loss_pixels(effective_pixels, loss: str):
+    """``n_eff`` (one of the constants above, or a user's, calibrated with the Gaussian
+    loss) for a likelihood with ``loss``: times :data:`ROBUST_PIXEL_WORTH` for the
+    robust one (module notes: "Loss"), as it is for the Gaussian; None stays None.
+
+    Parameters
+    ----------
+    effective_pixels : float or array_like or None
+        ``n_eff`` at the Gaussian loss.
+    loss : {"gaussian", "robust"}
+        The likelihood's loss (:attr:`ObservationModel.loss
+        <bayestrack.models.ObservationModel.loss>`).
+
+    Returns
+    -------
+    float or numpy.ndarray or None
+        ``n_eff`` at ``loss``.
+    """
+    if effective_pixels is None or loss != "robust":
+        return effective_pixels
+    return np.multiply(effective_pixels, ROBUST_PIXEL_WORTH)
 
 
 def credible_radius2(level: float, dof: float = POSITION_DOF) -> float:
