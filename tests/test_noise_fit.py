@@ -1,4 +1,6 @@
 """Sensor noise estimated from the recording (issue 13, part 2)."""
+import dataclasses
+
 import numpy as np
 import pytest
 import yaml
@@ -146,16 +148,23 @@ def test_nanquantile_columns_is_numpys_to_the_last_bit(seed, dtype):
 @pytest.fixture(scope="module")
 def fitted_noise_errors(tmp_path_factory):
     """map's median error (m) on realistic recordings long enough for the noise to be
-    fitted (5 people, 20 frames, 188 x 120, seeds 1-3), with the likelihood's noise
-    taken at the empty scene's depth (the default), where a person on the ray would
-    be, and with the noise not fitted."""
+    fitted (5 people, 20 frames, 188 x 120, seeds 1-3): with map's model (the robust
+    loss) and with the paper's Gaussian loss, the likelihood's noise taken at the
+    empty scene's depth (the default) or, for the Gaussian, where a person on the ray
+    would be, and each with the noise not fitted."""
     from scipy.optimize import linear_sum_assignment
 
     from bayestrack.inference.map_engine import MapEngine
+    from bayestrack.methods import get_method
 
     folder = tmp_path_factory.mktemp("fitted")
-    variants = {"empty": ObservationModel(), "person": ObservationModel(noise_depth="person"),
-                "not fitted": ObservationModel(estimate_noise=False)}
+    robust = get_method("map").default_settings().model.observation
+    assert robust.loss == "robust"
+    variants = {"default": robust,
+                "default not fitted": dataclasses.replace(robust, estimate_noise=False),
+                "gaussian": ObservationModel(),
+                "gaussian person": ObservationModel(noise_depth="person"),
+                "gaussian not fitted": ObservationModel(estimate_noise=False)}
     errors = {name: [] for name in variants}
     for seed in (1, 2, 3):
         rec = load_recording(simulate(folder / f"rec{seed}",
@@ -164,7 +173,7 @@ def fitted_noise_errors(tmp_path_factory):
         gt = rec.ground_truth()
         for name, om in variants.items():
             model = SceneModel.from_recording(rec, observation=om)
-            assert (model.observation_model.sensor is None) == (name == "not fitted")
+            assert (model.observation_model.sensor is None) == name.endswith("not fitted")
             obs = [model.observe(rec.depth_frame(f)) for f in rec.frames]
             for f, est in zip(rec.frames, MapEngine(model).track(obs)):
                 truth = gt[gt.frame == f][["x", "y"]].to_numpy()
@@ -174,25 +183,36 @@ def fitted_noise_errors(tmp_path_factory):
     return {name: float(np.median(e)) for name, e in errors.items()}
 
 
-@pytest.mark.slow  # three realistic recordings of 20 frames, tracked three ways: ~60 s
-def test_noise_at_a_persons_depth_costs_map_no_accuracy(fitted_noise_errors):
-    """With the noise fitted, ``noise_depth="person"`` keeps map's median error at
-    what it is with the noise not fitted; the negative control, the empty scene's
-    depth, lets the far side of a person's edge weigh less and the errors grow
-    (median 2.2 against 1.3 cm; :class:`ObservationModel`)."""
+@pytest.mark.slow  # three realistic recordings of 20 frames, tracked five ways: ~100 s
+def test_noise_at_a_persons_depth_costs_the_gaussian_loss_no_accuracy(fitted_noise_errors):
+    """With the noise fitted and the paper's Gaussian loss, ``noise_depth="person"``
+    keeps map's median error at what it is with the noise not fitted; the negative
+    control, the empty scene's depth, lets the far side of a person's edge weigh less
+    and the errors grow (median 2.2 against 1.3 cm; :class:`ObservationModel`)."""
     median = fitted_noise_errors
-    assert median["person"] <= 1.15 * median["not fitted"], median
-    assert median["empty"] >= 1.4 * median["person"], median
+    assert median["gaussian person"] <= 1.15 * median["gaussian not fitted"], median
+    assert median["gaussian"] >= 1.4 * median["gaussian person"], median
+
+
+@pytest.mark.slow
+def test_map_models_robust_loss_keeps_most_accuracy_with_the_fitted_noise(fitted_noise_errors):
+    """The robust loss caps the far side of a person's edge whatever its noise, so
+    with the noise fitted (the default) map's model keeps most of its accuracy; the
+    paper's Gaussian loss, map's model before, is the negative control.  Measured
+    median errors: 1.49 cm fitted against 1.27 not fitted (Gaussian: 2.29 against
+    1.3)."""
+    median = fitted_noise_errors
+    assert median["default"] <= 1.3 * median["default not fitted"], median
+    assert median["gaussian"] >= 1.4 * median["default"], median
 
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="issue 13, item 2: with the noise fitted from the "
-                   "recording (the default) map's median error is 1.7 times what it is "
-                   "without (the likelihood takes the noise at the empty scene's depth); "
-                   "noise_depth='person' fixes it but costs pf identities and lets "
-                   "a body's foreground outside its cylinder hold a ghost (ObservationModel)")
+                   "recording (the default) map's median error is 1.17 times what it is "
+                   "without (1.7 with the Gaussian loss: the likelihood takes the noise at "
+                   "the empty scene's depth)")
 def test_the_default_fitted_noise_costs_map_no_accuracy(fitted_noise_errors):
     """Every engine uses the fitted noise by default (issue 13): it should cost map no
     accuracy against the noise not fitted."""
     median = fitted_noise_errors
-    assert median["empty"] <= 1.15 * median["not fitted"], median
+    assert median["default"] <= 1.15 * median["default not fitted"], median

@@ -95,7 +95,7 @@ def test_map_ellipses_cover_realistic_errors():
     almost nobody, and the robust loss's views counted at the Gaussian loss's
     ``n_eff`` (what the covariances were before
     :func:`~bayestrack.models.tempering.loss_pixels`) cover everyone.  Measured
-    (seeds 40-51, 140 matches): 50 % ellipses 0.56, 90 % 0.92, mean NEES 1.4; at the
+    (seeds 40-51, 140 matches): 50 % ellipses 0.51, 90 % 0.89, mean NEES 1.7; at the
     Gaussian's ``n_eff`` 1.00, 1.00 and 0.04; Laplace 0.00, 0.01 and 530."""
     from bayestrack.eval import ellipse_coverage
     from bayestrack.inference.map_engine import MapConfig, MapEngine

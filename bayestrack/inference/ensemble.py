@@ -996,8 +996,12 @@ class EnsembleAdapter:
     Each person's estimate is the posterior mean with its covariance, linked into
     tracks by :class:`~bayestrack.inference.base.Linker`.
 
-    The model is :class:`~bayestrack.models.spec.ModelSpec`'s defaults, map's (the
-    Gaussian loss): one posterior, of which map reports the mode and its calibrated
+    The model is :class:`~bayestrack.models.spec.ModelSpec`'s defaults (the paper's
+    Gaussian loss; the ``map`` method's takes the robust one,
+    :data:`~bayestrack.inference.map_engine.MAP_MODEL`, where this sampler's blocked
+    scheme mixed 15 times slower: min ESS 16 against 217, seed 0 at 376 x 240, even
+    with the robust loss's ``n_eff``): one posterior, of which the map fit inside the
+    engine reports the mode and its calibrated
     covariance and the ensemble the samples (the blocked scheme, tempered by a
     shape-bias factor, its means within a fraction of a posterior sd of map's
     estimate: the user guide's ensemble page).  The one declared difference is that

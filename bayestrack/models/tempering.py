@@ -142,15 +142,25 @@ a person's place is still the shape bias's, not the cap's, so at the Gaussian's
 188 x 120, 2-4 frames, the noise not fitted).  A pixel is therefore worth
 :data:`ROBUST_PIXEL_WORTH` times more under the robust loss
 (:func:`loss_pixels`, in every ``n_eff`` a model with that loss uses: map's
-covariances, batch's data weights, the ensemble's factors): 42, one over the
-covariance scales that put the 50 % and the 90 % ellipses at their levels on seeds
-10-19 (0.022 and 0.027, 110 matched people; seeds 20-29 gave 0.027 and 0.021).  Held
-out, the same recipe on seeds 40-51 (140 people): 0.56 / 0.92
-(``test_map_ellipses_cover_realistic_errors``); at 376 x 240 (seeds 30-41, 139
-people, the ``VIEW_FOCAL`` scaling above) 0.64 / 0.94.  Through the command line
-(20 frames, the sensor noise fitted, seeds 0-15, 1,600 matches) 0.66 / 0.95: a
-fitted noise larger than ``sigma`` widens the covariances (the Gaussian loss's
-covered 0.73 / 0.94 there).
+covariances, batch's data weights, the ensemble's factors).  Map's covariance scales
+that put the 50 % and the 90 % ellipses at their levels were 0.022 and 0.027 on seeds
+10-19 (110 matched people), 0.027 and 0.021 on seeds 20-29; through the command line
+(20 frames, the sensor noise fitted, seeds 0-7, 800 matches) 0.015 and 0.016: a
+sensor noise fitted larger than ``sigma`` widens the covariances (with the fit off,
+0.017), and 20 frames of walking people are fitted better than the first 2-4.  The
+worth, 50, is between them; 50 % / 90 % coverage at 42 and 50:
+
+    set                                          people   42           50
+    2-4 frames, seeds 10-19                      110      0.51 / 0.87  0.48 / 0.85
+    2-4 frames, seeds 20-29                      110      0.48 / 0.93  0.42 / 0.88
+    held out: 2-4 frames, seeds 40-51            140      0.56 / 0.92  0.51 / 0.89
+    held out: 376 x 240, 2-4 frames, 30-41       139      0.63 / 0.94  0.54 / 0.93
+    command line, seeds 0-7                      800      0.63 / 0.94  0.58 / 0.93
+    held out: command line, seeds 8-15           800      0.68 / 0.96  0.64 / 0.94
+    command line, seeds 0-7, noise not fitted    800      0.61 / 0.96  0.56 / 0.95
+
+(``test_map_ellipses_cover_realistic_errors`` is the held-out 2-4 frame set; the
+Gaussian loss's ellipses covered 0.73 / 0.94 on the command line's seeds 0-7.)
 
 Sampled, not approximated.  A sampler that draws from the posterior tempered by the
 same factor (the ensemble engine) does not see the Laplace approximation's width.
@@ -314,7 +324,7 @@ VIEW_FOCAL = 125.0
 #: How many times more pixels a view (or a person's image) is worth under the robust
 #: loss than the ``n_eff`` constants above, which were calibrated with the Gaussian
 #: loss (module notes: "Loss"; :func:`loss_pixels`).
-ROBUST_PIXEL_WORTH = 42.0
+ROBUST_PIXEL_WORTH = 50.0
 
 
 #: Degrees of freedom of the Student t a reported position covariance stands for
