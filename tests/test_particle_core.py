@@ -246,3 +246,57 @@ def test_commit_with_a_girth_draws_what_a_full_render_draws(seed):
     r.shapes[1] = L.shapes([1.6])[0]  # the girth left out: another image
     r.set_people(positions)
     assert not np.array_equal(depth, r.depth)
+
+
+class _Informing(GaussianLikelihood):
+    """Position measurements whose likelihood also hands the filter view information:
+    one camera of identity Hessian blocks ``R^-1`` per person (no prior, fully seen,
+    ``pixels`` chosen so that ``view_covariance`` gives back ``R`` at ``n_eff`` 1)."""
+
+    def view_information(self, positions, heights=None, girths=None, slots=None):
+        n = len(positions)
+        views = np.broadcast_to(np.linalg.inv(self.R), (1, n, 2, 2)).copy()
+        return (views, np.zeros((n, 2, 2)), np.full((n, 1), 1.0), np.ones((n, 1)),
+                np.array([125.0]), 1.0)
+
+
+def test_reported_covariance_is_the_kalman_filter_of_the_view_information():
+    """The reported covariance (module docstring, "Reported covariance") is filterpy's
+    Kalman filter with the views' covariance as the measurement noise, predicted with
+    the filter's motion model; the particles' own covariance is not it (the negative
+    control: with ``view_pixels=None`` it is reported)."""
+    zs = simulate_measurements(3)
+    config = ParticleFilterConfig(n_particles=200, motion=MOTION, survival_rate=None,
+                                  view_pixels=1.0, seen_exponent=0.0)
+    pf = FactoredParticleFilter(_Informing(R), config, rng=5)
+    plain = FactoredParticleFilter(GaussianLikelihood(R),
+                                   ParticleFilterConfig(n_particles=200, motion=MOTION,
+                                                        survival_rate=None), rng=5)
+    for f in (pf, plain):
+        for m in M0:
+            f.add_target(m, P0)
+    kf = []
+    for k in range(2):
+        k_ = KalmanFilter(dim_x=4, dim_z=2)
+        k_.P = np.diag([config.birth_std ** 2] * 2 + [config.velocity_std ** 2] * 2)
+        k_.H = PositionMeasurementModel.H.copy()
+        kf.append(k_)
+    for t, z in enumerate(zs):
+        pf.step(z, t, DT if t else None)
+        plain.step(z, t, DT if t else None)
+        for k, tr in enumerate(pf.tracks):
+            if t:
+                kf[k].predict(F=MOTION.transition_matrix(DT), Q=MOTION.noise_covariance(DT))
+            kf[k].update(z[k].reshape(2, 1), R=R)
+            np.testing.assert_allclose(tr.filter.position_cov, kf[k].P[:2, :2], rtol=1e-5)
+            np.testing.assert_allclose(tr.filter.reported, kf[k].P, rtol=1e-5, atol=1e-12)
+    for tr in plain.tracks:  # without view information: the particles'
+        assert tr.filter.reported is None
+        np.testing.assert_array_equal(tr.filter.position_cov, tr.filter.cov[:2, :2])
+
+
+def test_view_pixels_are_checked():
+    with pytest.raises(UsageError):
+        ParticleFilterConfig(view_pixels=0.0)
+    with pytest.raises(UsageError):
+        ParticleFilterConfig(seen_exponent=-1.0)

@@ -281,3 +281,70 @@ def test_a_track_inside_furniture_is_not_kept():
     # negative control: surviving there as anywhere else in the area keeps the ghost
     scores, ghost = _ghost_in_cabinet(p_survival_outside=ParticleFilterConfig().p_survival)
     assert ghost.state.name != "DELETED" and scores[4] > 0.8, scores
+
+
+# -- reported covariance -----------------------------------------------------------
+def _covariance_runs(seeds):
+    """Per matched person and frame of pf on realistic scenes (5 people, 20 frames):
+    the error (truth minus mean) and three covariances of it: the reported one, the
+    particles' own, and the Laplace covariance of the untempered likelihood at the
+    mean (every view's information kept)."""
+    from scipy.optimize import linear_sum_assignment
+
+    from bayestrack.models.tempering import view_covariance
+
+    out = {k: [] for k in ("e", "reported", "particles", "untempered")}
+
+    def observe(frame, pf):
+        alive = [t for t in pf.tracks if t.alive]
+        shown = [k for k, t in enumerate(alive) if t.reported]
+        if not shown:
+            return
+        fs = [t.filter for t in alive]
+        views, prior, pixels, seen, _, tau = pf.likelihood.view_information(
+            np.array([f.position for f in fs]), np.array([f.height for f in fs]),
+            np.array([f.girth for f in fs]))
+        plain = view_covariance(views, prior, pixels, seen, np.inf, tau, 0.0)[:, :2, :2]
+        truth = gt[gt.frame == frame][["x", "y"]].to_numpy()
+        xy = np.array([fs[k].position for k in shown])
+        d = np.linalg.norm(truth[:, None] - xy[None], axis=2)
+        r, c = linear_sum_assignment(d)
+        for i, j in zip(r, c):
+            if d[i, j] < 0.5:
+                k = shown[j]
+                out["e"].append(truth[i] - xy[j])
+                out["reported"].append(fs[k].position_cov)
+                out["particles"].append(fs[k].cov[:2, :2])
+                out["untempered"].append(plain[k])
+
+    for seed in seeds:
+        scene = build_scene(base_config(people=5, frames=20), rng=seed)
+        gt = scene.ground_truth()
+        bgs = [scene.background_measurement(i) for i in range(len(scene.rig))]
+        tracker = ParticleTracker(scene.rig, bgs, rng=seed, observers=[observe])
+        for t in range(len(scene.trajectories)):
+            tracker.step(scene.first_frame + t, list(scene.render(t).depth))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+@pytest.mark.slow  # four realistic sequences of 20 frames: ~40 s
+def test_reported_ellipses_cover_realistic_errors():
+    """Issue 13: pf's reported covariance (the Kalman covariance of its views'
+    information, :mod:`bayestrack.inference.particle`, "Reported covariance")
+    covers the truth as the issue asks, read as a t (:func:`~bayestrack.models.
+    tempering.credible_radius2`), on seeds its ``n_eff`` was not calibrated on (0-7).
+    Negative controls on the same means: the particles' own covariance (widened by
+    the tempering exponent ``beta``, a sampling device) over-covers, and the
+    untempered likelihood's Laplace covariance covers almost nobody.  Measured
+    (seeds 8-11): see the assertions' messages."""
+    from bayestrack.eval import ellipse_coverage
+
+    runs = _covariance_runs(range(8, 12))
+    cov, wide, neg = (ellipse_coverage(runs["e"], runs[k])
+                      for k in ("reported", "particles", "untempered"))
+    print(cov, wide, neg)
+    assert cov["num_calibration_pairs"] >= 300
+    assert 0.85 <= cov["ellipse_coverage_90"] <= 0.95, cov
+    assert 0.42 <= cov["ellipse_coverage_50"] <= 0.62, cov
+    assert wide["ellipse_coverage_50"] > 0.68 and wide["ellipse_coverage_90"] > 0.96, wide
+    assert neg["ellipse_coverage_90"] < 0.2 and neg["mean_nees"] > 100, neg

@@ -85,6 +85,25 @@ the data near the prediction (:meth:`FactoredLikelihood.reinitialise`, the groun
 occupancy for the renderer) and the event is recorded in :attr:`FactoredParticleFilter.
 reinitialisations`.
 
+Reported covariance
+-------------------
+The particles' spread is that of the likelihood raised to ``beta``: it says how flat
+``beta`` made the likelihood, not how well the data place the person (read as a
+covariance it covered 0.75-0.79 of the truth with its 50 % ellipses, 0.98-0.99 with
+its 90 % ones, on the realistic simulator).  What each person reports (``sxx, sxy,
+syy``) is instead calibrated the way every engine's covariance is, by the one model
+of correlated pixels in :mod:`bayestrack.models.tempering` (its notes: "Per view"
+and "Filtered"): a Kalman covariance carried beside the particles, predicted with
+the motion model's ``F`` and ``Q`` and updated every frame with the person's
+position information from its views at the particles' mean
+(:func:`~bayestrack.models.tempering.view_covariance`, each view worth
+``view_pixels`` pixels, less the less of the person it shows), started at a birth
+from ``birth_std`` and ``velocity_std``.  The mean stays the particles'.  A person
+whose views show nothing gets no information and its covariance grows with the
+motion model's.  ``view_pixels=None``, or a likelihood that is not an image's
+(:class:`GaussianLikelihood`, where the filter is the exact Bayes filter), reports
+the particles' covariance.
+
 Randomness: the filter owns one Generator (``rng``); every person's particle set gets
 a spawned child; kernels are deterministic.
 """
@@ -108,6 +127,8 @@ from bayestrack.models.observation import ObservationModel
 from bayestrack.models.priors import HeightPrior, ScenePrior
 from bayestrack.models.scene import SceneModel, auto_level, subsample
 from bayestrack.models.shape import GIRTH_SCALING, PersonShape
+from bayestrack.models.tempering import (FILTERED_VIEW_PIXELS, SEEN_EXPONENT, VIEW_FOCAL,
+                                         view_covariance)
 from bayestrack.random import as_generator, spawn
 from bayestrack.tracking.filter import RESAMPLERS, ParticleFilter, logsumexp, resample
 from bayestrack.tracking.management import Track, TrackState
@@ -218,6 +239,12 @@ class ParticleFilterConfig:
         Births' girth range (body radius factors); ``None``: the model's radius.
     girth_walk : float, optional
         Girth random walk per prediction.
+    view_pixels : float or None, optional
+        ``n_eff`` of one view of a person in the reported covariance (module
+        docstring, "Reported covariance"); ``None`` reports the particles' own
+        covariance (what a likelihood without images always does).
+    seen_exponent : float, optional
+        The power of a view's seen share in that covariance, map's.
     """
 
     n_particles: int = 64
@@ -242,6 +269,8 @@ class ParticleFilterConfig:
     height_birth_std: float = 0.05
     girth_range: tuple[float, float] | None = (0.5, 1.2)
     girth_walk: float = 0.0
+    view_pixels: float | None = FILTERED_VIEW_PIXELS
+    seen_exponent: float = SEEN_EXPONENT
 
     def __post_init__(self):
         if self.n_particles < 2:
@@ -266,6 +295,12 @@ class ParticleFilterConfig:
         if self.max_targets is not None and self.max_targets < 0:
             raise UsageError(f"max_targets must not be negative, got {self.max_targets}",
                              field="max_targets")
+        if self.view_pixels is not None and not self.view_pixels > 0:
+            raise UsageError(f"view_pixels must be positive or None, got {self.view_pixels}",
+                             field="view_pixels")
+        if not self.seen_exponent >= 0:
+            raise UsageError(f"seen_exponent must not be negative, got {self.seen_exponent}",
+                             field="seen_exponent")
 
 
 def _logit(p: float) -> float:
@@ -300,12 +335,20 @@ class TargetParticles(ParticleFilter):
     #: whether some camera could see the person at the last weighing, with nobody
     #: else in the scene (most of the weight on such particles)
     seeable: bool = True
+    #: (4, 4) the reported covariance of the state, carried beside the particles (the
+    #: module docstring's "Reported covariance"); ``None``: the particles' is reported
+    reported: np.ndarray | None = None
+    #: the likelihood's slot the person was last committed to
+    slot: int | None = None
 
     def predict(self, dt: float) -> None:
         # Weights are kept until the next prediction so that the reported mean and
         # covariance are those of the weighted posterior, then resampled here.
         self.resample_if_needed()
         super().predict(dt)
+        if self.reported is not None:
+            F = self.motion.transition_matrix(dt)
+            self.reported = F @ self.reported @ F.T + self.motion.noise_covariance(dt)
         if self.heights is not None:
             self.heights = np.clip(self.heights + self.height_walk
                                    * self.rng.standard_normal(len(self.heights)),
@@ -329,6 +372,25 @@ class TargetParticles(ParticleFilter):
         self.log_weights = np.full(self.n_particles, -np.log(self.n_particles))
         self.n_resamples += 1
         return True
+
+    def inform(self, cov: np.ndarray, prior: np.ndarray) -> None:
+        """Update the reported covariance with position information of covariance
+        ``cov`` (2, 2), the Kalman update ``P - P H^T (H P H^T + cov)^-1 H P`` (the
+        covariance form: a view that shows nothing has an ``cov`` of 10^12 and
+        changes nothing); ``prior`` (4, 4) starts it where there is none yet."""
+        P = np.asarray(prior, float) if self.reported is None else self.reported
+        PH = P[:, :2]
+        S = P[:2, :2] + np.asarray(cov, float)
+        P = P - PH @ np.linalg.solve(S, PH.T)
+        self.reported = 0.5 * (P + P.T)
+
+    @property
+    def position_cov(self) -> np.ndarray:
+        """The reported position covariance (2, 2): the carried one where there is
+        one, else the weighted particles'."""
+        if self.reported is not None:
+            return self.reported[:2, :2]
+        return self.cov[:2, :2]
 
     @property
     def height(self) -> float:
@@ -483,6 +545,7 @@ class FactoredParticleFilter:
             # Every weight underflowed: start the person again from the data.
             self.reinitialisations.append((frame, track.key))
             stats["reinitialised"].append(track.key)
+            pf.reported = None  # the person starts again, and so does its covariance
             near = pf.position.copy() if np.all(np.isfinite(pf.position)) else \
                 np.nanmean(pf.particles[:, :2], axis=0)
             n = pf.n_particles
@@ -538,6 +601,7 @@ class FactoredParticleFilter:
                 L.remove(slot)
                 stats["deaths"] += 1
         self._births(frame, stats)
+        self._inform([t for t in self.tracks if t.alive])
         for t in self.tracks:
             if not t.alive:
                 continue
@@ -572,6 +636,32 @@ class FactoredParticleFilter:
             for row, h, sd in zip(with_h, *measured):
                 row["height"], row["sh"] = float(h), float(sd)
         return rows
+
+    def _inform(self, alive: list[Track]) -> None:
+        """Update each living person's reported covariance with its views' position
+        information at the particles' means (module docstring, "Reported
+        covariance"); nothing without ``view_pixels`` or a likelihood of images."""
+        c = self.config
+        if c.view_pixels is None or not alive:
+            return
+        pfs = [t.filter for t in alive]
+        positions = np.array([pf.position for pf in pfs]).reshape(-1, 2)
+        heights = np.array([pf.height for pf in pfs]) \
+            if all(pf.heights is not None for pf in pfs) else None
+        girths = np.array([pf.girth for pf in pfs]) \
+            if heights is not None and all(pf.girths is not None for pf in pfs) else None
+        # every living person was committed this frame, in its slot: no new render
+        info = self.likelihood.view_information(positions, heights, girths,
+                                                [pf.slot for pf in pfs])
+        if info is None:
+            return
+        views, prior, pixels, seen, focal, tau = info
+        # the position's covariance, marginal over the height where the state has one
+        cov = view_covariance(views, prior, pixels, seen, c.view_pixels * VIEW_FOCAL / focal,
+                              tau, c.seen_exponent)[:, :2, :2]
+        start = np.diag([c.birth_std ** 2] * 2 + [c.velocity_std ** 2] * 2)
+        for pf, C in zip(pfs, cov):
+            pf.inform(C, start)
 
     def _births(self, frame: int, stats: dict) -> None:
         c = self.config
@@ -609,6 +699,7 @@ def _weigh_with(L, slot: int, pf: TargetParticles):
 
 def _commit(L, slot: int, track: Track) -> None:
     pf = track.filter
+    pf.slot = slot
     if pf.heights is None:
         L.commit(slot, pf.position)
     elif pf.girths is None:

@@ -36,6 +36,7 @@ from bayestrack.geometry import Area
 from bayestrack.models.occupancy import OccupancyMap, occupancy_map
 from bayestrack.models.priors import candidate_prior_energies
 from bayestrack.models.scene import SceneModel
+from bayestrack.models.tempering import renderer_view_information
 from bayestrack.tracking.motion import PositionMeasurementModel
 from bayestrack.inference.particle_kernels import candidate_scratch, price_candidates
 
@@ -115,6 +116,17 @@ class FactoredLikelihood(ABC):
         """``n`` positions (n, 2) drawn from the data around ``near`` (2,), used when
         every particle of a person has zero weight."""
         return np.asarray(near, dtype=float) + 0.5 * rng.standard_normal((n, 2))
+
+    def view_information(self, positions: np.ndarray, heights: np.ndarray | None = None,
+                         girths: np.ndarray | None = None, slots=None):
+        """What :func:`~bayestrack.models.tempering.view_covariance` needs for people
+        at ``positions`` (n, 2) (with ``heights`` and ``girths`` (n,), where the
+        particles carry them) on this frame's data (``slots``: the people are
+        committed in these slots, and nobody else is; else they are set anew), the focal lengths (cameras,) of
+        the images the likelihood is priced on and its tempering tau: ``(views,
+        prior, pixels, seen, focal, tau)``.  ``None`` (the default): the likelihood is not an image's, and the
+        particles' own covariance is reported."""
+        return None
 
 
 class GaussianLikelihood(FactoredLikelihood):
@@ -370,6 +382,17 @@ class RenderedLikelihood(FactoredLikelihood):
 
     def free_slot(self):
         return self.renderer.free_slot()
+
+    def view_information(self, positions, heights=None, girths=None, slots=None):
+        positions = np.asarray(positions, dtype=float).reshape(-1, 2)
+        if slots is None:
+            # the frame's renderer is set again by the next begin, so it may be left
+            # holding these people
+            self.begin(self.obs, positions, heights, girths)
+        X = positions if heights is None else np.column_stack([positions, heights])
+        focal = np.array([cam.K[0, 0] for cam in self.model.rig.cameras])
+        return (*renderer_view_information(self.model, self.renderer, X, slots), focal,
+                self.model.observation_model.tempering)
 
     def unexplained(self) -> np.ndarray:
         """Flat mask of the foreground pixels no tracked person covers."""

@@ -243,6 +243,38 @@ set, the 50 % ones at its edge or above (0.58-0.64), as map's own on these frame
 An ``n_eff`` of 0.125 moved both down together (376 x 240 seeds 18-41: 0.51 / 0.82;
 188 x 120 seeds 0-17: 0.60 / 0.89), not into both bands.
 
+Filtered.  The particle filter (``pf``) weighs its particles with the likelihood
+raised to a private exponent ``beta`` (a sampling device, see
+:mod:`bayestrack.inference.particle`), so the particles' spread says how flat ``beta``
+made the likelihood, not how well the data place the person: read as a covariance it
+covered 0.75-0.79 and 0.98-0.99 (50 % / 90 %, t reading; realistic simulation, 5
+people, 20 frames, 188 x 120, seeds 0-19).  The filter reports instead the covariance
+of a Kalman filter run beside the particles: the motion model's prediction (the
+filter's own ``F`` and ``Q``) updated each frame with the person's position
+information from its views at the particles' mean, :func:`view_covariance`'s inverse
+with each view worth :data:`FILTERED_VIEW_PIXELS` (``* VIEW_FOCAL / f``), started
+from the births' spread.  It is map's model of the data (per view, the same
+``SEEN_EXPONENT`` and focal-length factor) and the filter's model of the motion;
+only ``n_eff`` is the filter's own, because its Hessian blocks are not map's: pf
+prices images at a pyramid level (94 x 60 at 188 x 120, the edges a pixel's
+footprint wider) with the robust loss, where map's are of the full-resolution
+Gaussian likelihood; there :data:`VIEW_PIXELS` gives a median sd of 8.5 cm against
+the filter's median error of 4.0 cm.  Calibrated on seeds 0-7 (798 matched people
+and frames, the worst of the two coverages' distances to 0.5 and 0.9 over the
+band's half-width minimised), ``n_eff`` is 0.1; held out (50 % / 90 %, t reading;
+``track --method pf`` and ``evaluate`` for the first column):
+
+    seeds    n     Kalman, views     views alone     views + particles' prediction
+    0-7      798   0.54 / 0.86       0.57 / 0.89     0.55 / 0.89
+    8-19     1198  0.56 / 0.89       0.61 / 0.90     0.56 / 0.89
+
+(the last two measured on the same tracks, each at its own best ``n_eff``, 0.13 and
+0.11: the view covariance of the frame alone, without the motion prior, and
+combined with the particles' predicted covariance, which carries ``beta``'s width
+into the report; about as good, but the first is one filter's covariance, not a
+mixture of a model's and a sampling device's).  Sets of four seeds (about 400
+people and frames, 20 people) spread 0.46-0.65 at 50 % and 0.88-0.90 at 90 %.
+
 Shape: a covariance stands for a Student t.  Every coverage above read a reported
 covariance ``C`` as a Gaussian's, and every engine's 50 % ellipses over-covered by
 about 0.05-0.14 when its 90 % ones were right: the errors' squared Mahalanobis
@@ -294,10 +326,10 @@ from numba import njit
 __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
            "nees_tempering", "shape_bias_factor", "shape_bias_covariance",
            "border_outline_fractions", "view_weights", "view_covariance",
-           "view_reshaping",
+           "view_reshaping", "renderer_view_information",
            "SHAPE_BIAS_PIXELS", "SAMPLED_SHAPE_BIAS_PIXELS", "VIEW_PIXELS",
            "SEEN_EXPONENT", "VIEW_FOCAL", "credible_radius2", "POSITION_DOF",
-           "ROBUST_PIXEL_WORTH", "loss_pixels"]
+           "ROBUST_PIXEL_WORTH", "loss_pixels", "FILTERED_VIEW_PIXELS"]
 
 #: ``n_eff`` of :func:`shape_bias_covariance` calibrated on realistic simulation
 #: (module notes).
@@ -311,6 +343,10 @@ SAMPLED_SHAPE_BIAS_PIXELS = 0.1
 #: ``n_eff`` of one camera's view of a person in :func:`view_covariance`, calibrated
 #: on realistic simulation (module notes: "Per view").
 VIEW_PIXELS = 0.037
+
+#: ``n_eff`` of one camera's view of a person in the particle filter's reported
+#: covariance (module notes: "Filtered"), at the focal length :data:`VIEW_FOCAL`.
+FILTERED_VIEW_PIXELS = 0.1
 
 #: The power of the seen share of a person in :func:`view_weights` (module notes).
 SEEN_EXPONENT = 6.0
@@ -735,3 +771,66 @@ def view_reshaping(view_hessians, prior_hessians, pixels, seen,
                                pixels.sum(axis=1), single_pixels, tempering)
     k = Cv.shape[-1] if coordinates is None else coordinates
     return _sqrt_psd(Cv[:, :k, :k]) @ np.linalg.inv(_sqrt_psd(C1[:, :k, :k]))
+
+
+def renderer_view_information(model, renderer, X: np.ndarray, slots=None):
+    """What :func:`view_covariance` needs for the people ``X`` the renderer holds:
+    each camera's Hessian blocks, the prior's, the pixels and the seen shares (module
+    notes, "Per view"), gathered as :meth:`MapEngine.view_information
+    <bayestrack.inference.map_engine.MapEngine.view_information>` gathers them for map
+    (without map's reuse of its search's Hessians).
+
+    Parameters
+    ----------
+    model : bayestrack.models.SceneModel
+        The scene model the renderer is of (its pack and prior).
+    renderer : bayestrack.render.SceneRenderer
+        A renderer whose committed configuration is ``X`` in ``slots`` and nobody
+        else, with the frame's observation.
+    X : np.ndarray
+        (n, 2) positions, or (n, 3) with heights (then the Hessians have a height
+        column, and a covariance of them is marginal over the height).
+    slots : array_like of int, optional
+        (n,) the renderer's slot of each person (default ``0..n-1``); the active
+        slots must be these.
+
+    Returns
+    -------
+    views : np.ndarray
+        (cameras, n, d, d) each person's block of each camera's ``J^T J``.
+    prior : np.ndarray
+        (n, d, d) each person's block of the prior's.
+    pixels : np.ndarray
+        (n, cameras) measured pixels each person's model covers per camera.
+    seen : np.ndarray
+        (n, cameras) the share of its pixels no other person hides (over all
+        cameras) times the share of its outline off that image's border.
+    """
+    from bayestrack.models.jacobian import camera_normal_equations, prior_normal_equations
+
+    X = np.asarray(X, float)
+    n = len(X)
+    d = X.shape[1] if X.ndim == 2 and X.shape[1] == 3 else 2
+    cams = len(model.pack.cameras)
+    if not n:
+        return (np.zeros((cams, 0, d, d)), np.zeros((0, d, d)), np.zeros((0, cams)),
+                np.zeros((0, cams)))
+    slots = np.arange(n) if slots is None else np.asarray(slots, dtype=np.int64)
+    active = np.flatnonzero(renderer.active)
+    if len(active) != n or not np.array_equal(np.sort(slots), active):
+        raise ValueError("the renderer's active slots must be the people's")
+    # camera_normal_equations orders the active slots by number
+    rank = np.searchsorted(active, slots)
+    blocks = np.arange(d)[None, :] + d * rank[:, None]
+    # the pixels each person would cover were it on its own, without rendering it alone
+    alone = renderer.drawn_alone_pixels()[:, slots].sum(axis=0)
+    H, _ = camera_normal_equations(renderer, heights=d == 3)  # one pass, split by camera
+    views = np.ascontiguousarray(H[:, blocks[:, :, None], blocks[:, None, :]])
+    pixels = np.ascontiguousarray(renderer.owned_pixels()[:, slots].T, dtype=np.float64)
+    own = np.arange(d)[None, :] + d * np.arange(n)[:, None]  # X's order
+    P = prior_normal_equations(model, X if d == 3 else X.reshape(-1, 2))[0]
+    prior = P[own[:, :, None], own[:, None, :]]
+    unhidden = np.minimum(1.0, pixels.sum(axis=1) / np.maximum(alone, 1.0))
+    border = border_outline_fractions(model.pack.split(renderer.ids), int(slots.max()) + 1)
+    seen = unhidden[:, None] * (1.0 - border[slots])
+    return views, prior, pixels, seen
