@@ -284,67 +284,53 @@ def test_a_track_inside_furniture_is_not_kept():
 
 
 # -- reported covariance -----------------------------------------------------------
-def _covariance_runs(seeds):
-    """Per matched person and frame of pf on realistic scenes (5 people, 20 frames):
-    the error (truth minus mean) and three covariances of it: the reported one, the
-    particles' own, and the Laplace covariance of the untempered likelihood at the
-    mean (every view's information kept)."""
-    from scipy.optimize import linear_sum_assignment
-
-    from bayestrack.models.tempering import view_covariance
-
-    out = {k: [] for k in ("e", "reported", "particles", "untempered")}
-
-    def observe(frame, pf):
-        alive = [t for t in pf.tracks if t.alive]
-        shown = [k for k, t in enumerate(alive) if t.reported]
-        if not shown:
-            return
-        fs = [t.filter for t in alive]
-        views, prior, pixels, seen, _, tau = pf.likelihood.view_information(
-            np.array([f.position for f in fs]), np.array([f.height for f in fs]),
-            np.array([f.girth for f in fs]))
-        plain = view_covariance(views, prior, pixels, seen, np.inf, tau, 0.0)[:, :2, :2]
-        truth = gt[gt.frame == frame][["x", "y"]].to_numpy()
-        xy = np.array([fs[k].position for k in shown])
-        d = np.linalg.norm(truth[:, None] - xy[None], axis=2)
-        r, c = linear_sum_assignment(d)
-        for i, j in zip(r, c):
-            if d[i, j] < 0.5:
-                k = shown[j]
-                out["e"].append(truth[i] - xy[j])
-                out["reported"].append(fs[k].position_cov)
-                out["particles"].append(fs[k].cov[:2, :2])
-                out["untempered"].append(plain[k])
-
-    for seed in seeds:
-        scene = build_scene(base_config(people=5, frames=20), rng=seed)
-        gt = scene.ground_truth()
-        bgs = [scene.background_measurement(i) for i in range(len(scene.rig))]
-        tracker = ParticleTracker(scene.rig, bgs, rng=seed, observers=[observe])
-        for t in range(len(scene.trajectories)):
-            tracker.step(scene.first_frame + t, list(scene.render(t).depth))
-    return {k: np.array(v) for k, v in out.items()}
+def _pooled_coverage(runs):
+    """``evaluate``'s ellipse coverage and mean NEES pooled over the runs' matches."""
+    n = np.array([m["num_calibration_pairs"] for m in runs], float)
+    return {"num_calibration_pairs": int(n.sum()),
+            **{k: float(np.average([m[k] for m in runs], weights=n))
+               for k in ("ellipse_coverage_50", "ellipse_coverage_90", "mean_nees")}}
 
 
-@pytest.mark.slow  # four realistic sequences of 20 frames: ~40 s
-def test_reported_ellipses_cover_realistic_errors():
+@pytest.mark.slow  # 12 realistic recordings of 20 frames, each tracked 2-3 ways: 30-90 s
+def test_reported_ellipses_cover_realistic_errors(tmp_path):
     """Issue 13: pf's reported covariance (the Kalman covariance of its views'
     information, :mod:`bayestrack.inference.particle`, "Reported covariance")
     covers the truth as the issue asks, read as a t (:func:`~bayestrack.models.
-    tempering.credible_radius2`), on seeds its ``n_eff`` was not calibrated on (0-7).
-    Negative controls on the same means: the particles' own covariance (widened by
-    the tempering exponent ``beta``, a sampling device) over-covers, and the
-    untempered likelihood's Laplace covariance covers almost nobody.  Measured
-    (seeds 8-11): see the assertions' messages."""
-    from bayestrack.eval import ellipse_coverage
+    tempering.credible_radius2`), on recordings its ``n_eff`` was not calibrated on
+    (seeds 8-19; it was on 0-7), as ``track --method pf`` and ``evaluate`` measure it.
+    Pooled over twelve seeds: sets of four spread 0.46-0.65 at 50 % (a person's
+    error persists over its frames, so 20 people are few).  Negative controls on the
+    same means (the settings change the report only): the particles' own covariance
+    (``view_pixels=None``, widened by the tempering exponent ``beta``, a sampling
+    device) over-covers, and the filter of the untempered likelihood (every view's
+    information kept; seeds 8-11) covers almost nobody.  Measured (50 % / 90 %, mean
+    NEES): 0.56 / 0.89, 5.4; the particles' 0.75 / 0.98, 0.94; untempered 0.01 /
+    0.02, 790."""
+    from bayestrack.io import load_recording
+    from bayestrack.sim import simulate
 
-    runs = _covariance_runs(range(8, 12))
-    cov, wide, neg = (ellipse_coverage(runs["e"], runs[k])
-                      for k in ("reported", "particles", "untempered"))
+    ways = {"reported": {}, "particles": {"filter.view_pixels": None},
+            "untempered": {"filter.view_pixels": 1e12, "filter.seen_exponent": 0.0}}
+    out = {k: [] for k in ways}
+    for seed in range(8, 20):
+        simulate(tmp_path / f"r{seed}", base_config(people=5, frames=20), rng=seed)
+        rec = load_recording(tmp_path / f"r{seed}")
+        gt = rec.ground_truth()
+        means = []
+        for name, options in ways.items():
+            if name == "untempered" and seed >= 12:
+                continue
+            rows = [{"frame": f, **r} for f, rs in
+                    get_method("pf").track(rec, rec.frames, rng=seed, **options) for r in rs]
+            tracks = pd.DataFrame(rows)
+            out[name].append(evaluate_tracks(gt, tracks, frames=rec.frames))
+            means.append(tracks[["frame", "id", "x", "y"]].to_numpy())
+        assert all(np.array_equal(m, means[0]) for m in means)
+    cov, wide, neg = (_pooled_coverage(out[k]) for k in ways)
     print(cov, wide, neg)
-    assert cov["num_calibration_pairs"] >= 300
+    assert cov["num_calibration_pairs"] >= 1000
     assert 0.85 <= cov["ellipse_coverage_90"] <= 0.95, cov
-    assert 0.42 <= cov["ellipse_coverage_50"] <= 0.62, cov
+    assert 0.42 <= cov["ellipse_coverage_50"] <= 0.58, cov
     assert wide["ellipse_coverage_50"] > 0.68 and wide["ellipse_coverage_90"] > 0.96, wide
     assert neg["ellipse_coverage_90"] < 0.2 and neg["mean_nees"] > 100, neg
