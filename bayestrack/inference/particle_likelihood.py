@@ -122,10 +122,11 @@ class FactoredLikelihood(ABC):
         """What :func:`~bayestrack.models.tempering.view_covariance` needs for people
         at ``positions`` (n, 2) (with ``heights`` and ``girths`` (n,), where the
         particles carry them) on this frame's data (``slots``: the people are
-        committed in these slots, and nobody else is; else they are set anew), the focal lengths (cameras,) of
-        the images the likelihood is priced on and its tempering tau: ``(views,
-        prior, pixels, seen, focal, tau)``.  ``None`` (the default): the likelihood is not an image's, and the
-        particles' own covariance is reported."""
+        committed in these slots, and nobody else is; else they are set anew), the
+        focal lengths (cameras,) of the images the likelihood is priced on and its
+        tempering tau: ``(views, prior, pixels, seen, focal, tau)``.  ``None`` (the
+        default): the likelihood is not an image's, and the particles' own
+        covariance is reported."""
         return None
 
 
