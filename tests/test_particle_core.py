@@ -12,7 +12,7 @@ from bayestrack.inference.particle import (FactoredParticleFilter, GaussianLikel
                                            ParticleFilterConfig)
 from bayestrack.inference.particle_kernels import tempering_exponent
 from bayestrack.inference.particle_likelihood import FactoredLikelihood, RenderedLikelihood
-from bayestrack.models import SceneModel
+from bayestrack.models import ObservationModel, SceneModel
 from bayestrack.render import render_depth
 from bayestrack.tracking.filter import RESAMPLERS
 from bayestrack.tracking.motion import ConstantVelocityModel, PositionMeasurementModel
@@ -257,7 +257,7 @@ class _Informing(GaussianLikelihood):
         n = len(positions)
         views = np.broadcast_to(np.linalg.inv(self.R), (1, n, 2, 2)).copy()
         return (views, np.zeros((n, 2, 2)), np.full((n, 1), 1.0), np.ones((n, 1)),
-                np.array([125.0]), 1.0)
+                np.array([125.0]), ObservationModel())
 
 
 def test_reported_covariance_is_the_kalman_filter_of_the_view_information():

@@ -97,8 +97,9 @@ and "Filtered"): a Kalman covariance carried beside the particles, predicted wit
 the motion model's ``F`` and ``Q`` and updated every frame with the person's
 position information from its views at the particles' mean
 (:func:`~bayestrack.models.tempering.view_covariance`, each view worth
-``view_pixels`` pixels, less the less of the person it shows), started at a birth
-from ``birth_std`` and ``velocity_std``.  The mean stays the particles'.  A person
+``view_pixels`` pixels at the likelihood's loss, :func:`~bayestrack.models.tempering.
+loss_pixels`, less the less of the person it shows), started at a birth from
+``birth_std`` and ``velocity_std``.  The mean stays the particles'.  A person
 whose views show nothing gets no information and its covariance grows with the
 motion model's.  ``view_pixels=None``, or a likelihood that is not an image's
 (:class:`GaussianLikelihood`, where the filter is the exact Bayes filter), reports
@@ -128,7 +129,7 @@ from bayestrack.models.priors import HeightPrior, ScenePrior
 from bayestrack.models.scene import SceneModel, auto_level, subsample
 from bayestrack.models.shape import GIRTH_SCALING, PersonShape
 from bayestrack.models.tempering import (FILTERED_VIEW_PIXELS, SEEN_EXPONENT, VIEW_FOCAL,
-                                         view_covariance)
+                                         loss_pixels, view_covariance)
 from bayestrack.random import as_generator, spawn
 from bayestrack.tracking.filter import RESAMPLERS, ParticleFilter, logsumexp, resample
 from bayestrack.tracking.management import Track, TrackState
@@ -241,8 +242,10 @@ class ParticleFilterConfig:
         Girth random walk per prediction.
     view_pixels : float or None, optional
         ``n_eff`` of one view of a person in the reported covariance (module
-        docstring, "Reported covariance"); ``None`` reports the particles' own
-        covariance (what a likelihood without images always does).
+        docstring, "Reported covariance"), at the Gaussian loss (times
+        :func:`~bayestrack.models.tempering.loss_pixels`' worth under the robust one,
+        as every engine's); ``None`` reports the particles' own covariance (what a
+        likelihood without images always does).
     seen_exponent : float, optional
         The power of a view's seen share in that covariance, map's.
     """
@@ -655,10 +658,12 @@ class FactoredParticleFilter:
                                                 [pf.slot for pf in pfs])
         if info is None:
             return
-        views, prior, pixels, seen, focal, tau = info
-        # the position's covariance, marginal over the height where the state has one
-        cov = view_covariance(views, prior, pixels, seen, c.view_pixels * VIEW_FOCAL / focal,
-                              tau, c.seen_exponent)[:, :2, :2]
+        views, prior, pixels, seen, focal, om = info
+        # as map's: n_eff at the likelihood's loss and the images' focal length; the
+        # position's covariance, marginal over the height where the state has one
+        neff = loss_pixels(c.view_pixels, om.loss) * VIEW_FOCAL / focal
+        cov = view_covariance(views, prior, pixels, seen, neff, om.tempering,
+                              c.seen_exponent)[:, :2, :2]
         start = np.diag([c.birth_std ** 2] * 2 + [c.velocity_std ** 2] * 2)
         for pf, C in zip(pfs, cov):
             pf.inform(C, start)

@@ -124,7 +124,8 @@ class FactoredLikelihood(ABC):
         particles carry them) on this frame's data (``slots``: the people are
         committed in these slots, and nobody else is; else they are set anew), the
         focal lengths (cameras,) of the images the likelihood is priced on and its
-        tempering tau: ``(views, prior, pixels, seen, focal, tau)``.  ``None`` (the
+        observation model (its tempering tau and loss): ``(views, prior, pixels, seen,
+        focal, observation)``.  ``None`` (the
         default): the likelihood is not an image's, and the particles' own
         covariance is reported."""
         return None
@@ -393,7 +394,7 @@ class RenderedLikelihood(FactoredLikelihood):
         X = positions if heights is None else np.column_stack([positions, heights])
         focal = np.array([cam.K[0, 0] for cam in self.model.rig.cameras])
         return (*renderer_view_information(self.model, self.renderer, X, slots), focal,
-                self.model.observation_model.tempering)
+                self.model.observation_model)
 
     def unexplained(self) -> np.ndarray:
         """Flat mask of the foreground pixels no tracked person covers."""

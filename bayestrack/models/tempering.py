@@ -254,22 +254,25 @@ filter's own ``F`` and ``Q``) updated each frame with the person's position
 information from its views at the particles' mean, :func:`view_covariance`'s inverse
 with each view worth :data:`FILTERED_VIEW_PIXELS` (``* VIEW_FOCAL / f``), started
 from the births' spread.  It is map's model of the data (per view, the same
-``SEEN_EXPONENT`` and focal-length factor) and the filter's model of the motion;
-only ``n_eff`` is the filter's own, because its Hessian blocks are not map's: pf
-prices images at a pyramid level (94 x 60 at 188 x 120, the edges a pixel's
-footprint wider) with the robust loss, where map's are of the full-resolution
-Gaussian likelihood; there :data:`VIEW_PIXELS` gives a median sd of 8.5 cm against
-the filter's median error of 4.0 cm.  Calibrated on seeds 0-7 (798 matched people
-and frames, the worst of the two coverages' distances to 0.5 and 0.9 over the
-band's half-width minimised), ``n_eff`` is 0.1; held out (50 % / 90 %, t reading;
-``track --method pf`` and ``evaluate`` for the first column):
+``SEEN_EXPONENT``, focal-length factor and, for pf's robust loss,
+:data:`ROBUST_PIXEL_WORTH`, :func:`loss_pixels`) and the filter's model of the
+motion; only ``n_eff`` is the filter's own, 0.002 at the Gaussian loss against map's
+0.037, because the filter's mean is not map's: a frame's ``beta``-tempered weights
+move the particles only part of the way to the data, so pf's tracks lag walking
+people (median error 3 cm at a birth, 7-8 cm two and three frames later; MOTP
+3.5-8.4 cm where map's is 1.0-2.3 cm on the same recordings), and the covariance it
+reports must be of those errors.  At map's ``n_eff`` its ellipses held 0.10 / 0.32
+(seeds 0-7, mean NEES 30).  Calibrated on seeds 0-7 (798 matched people and frames,
+the worst of the two coverages' distances to 0.5 and 0.9 over the band's
+half-width minimised), ``n_eff`` is 0.002 (0.1 at the robust loss); held out (50 %
+/ 90 %, t reading; ``track --method pf`` and ``evaluate`` for the first column):
 
     seeds    n     Kalman, views     views alone     views + particles' prediction
     0-7      798   0.54 / 0.86       0.57 / 0.89     0.55 / 0.89
     8-19     1198  0.56 / 0.89       0.61 / 0.90     0.56 / 0.89
 
-(the last two measured on the same tracks, each at its own best ``n_eff``, 0.13 and
-0.11: the view covariance of the frame alone, without the motion prior, and
+(the last two measured on the same tracks, each at its own best ``n_eff``, 0.0026
+and 0.0022: the view covariance of the frame alone, without the motion prior, and
 combined with the particles' predicted covariance, which carries ``beta``'s width
 into the report; about as good, but the first is one filter's covariance, not a
 mixture of a model's and a sampling device's).  Sets of four seeds (about 400
@@ -345,8 +348,9 @@ SAMPLED_SHAPE_BIAS_PIXELS = 0.1
 VIEW_PIXELS = 0.037
 
 #: ``n_eff`` of one camera's view of a person in the particle filter's reported
-#: covariance (module notes: "Filtered"), at the focal length :data:`VIEW_FOCAL`.
-FILTERED_VIEW_PIXELS = 0.1
+#: covariance (module notes: "Filtered"), at the focal length :data:`VIEW_FOCAL` and
+#: the Gaussian loss (pf's robust one makes it :data:`ROBUST_PIXEL_WORTH` times this).
+FILTERED_VIEW_PIXELS = 0.002
 
 #: The power of the seen share of a person in :func:`view_weights` (module notes).
 SEEN_EXPONENT = 6.0
