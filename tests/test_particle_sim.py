@@ -281,3 +281,56 @@ def test_a_track_inside_furniture_is_not_kept():
     # negative control: surviving there as anywhere else in the area keeps the ghost
     scores, ghost = _ghost_in_cabinet(p_survival_outside=ParticleFilterConfig().p_survival)
     assert ghost.state.name != "DELETED" and scores[4] > 0.8, scores
+
+
+# -- reported covariance -----------------------------------------------------------
+def _pooled_coverage(runs):
+    """``evaluate``'s ellipse coverage and mean NEES pooled over the runs' matches."""
+    n = np.array([m["num_calibration_pairs"] for m in runs], float)
+    return {"num_calibration_pairs": int(n.sum()),
+            **{k: float(np.average([m[k] for m in runs], weights=n))
+               for k in ("ellipse_coverage_50", "ellipse_coverage_90", "mean_nees")}}
+
+
+@pytest.mark.slow  # 12 realistic recordings of 20 frames, each tracked 2-3 ways: 30-90 s
+def test_reported_ellipses_cover_realistic_errors(tmp_path):
+    """Issue 13: pf's reported covariance (the Kalman covariance of its views'
+    information, :mod:`bayestrack.inference.particle`, "Reported covariance")
+    covers the truth as the issue asks, read as a t (:func:`~bayestrack.models.
+    tempering.credible_radius2`), on recordings its ``n_eff`` was not calibrated on
+    (seeds 8-19; it was on 0-7), as ``track --method pf`` and ``evaluate`` measure it.
+    Pooled over twelve seeds: sets of four spread 0.46-0.65 at 50 % (a person's
+    error persists over its frames, so 20 people are few).  Negative controls on the
+    same means (the settings change the report only): the particles' own covariance
+    (``view_pixels=None``, widened by the tempering exponent ``beta``, a sampling
+    device) over-covers, and the filter of the untempered likelihood (every view's
+    information kept; seeds 8-11) covers almost nobody.  Measured (50 % / 90 %, mean
+    NEES): 0.56 / 0.89, 5.4; the particles' 0.75 / 0.98, 0.94; untempered 0.01 /
+    0.02, 790."""
+    from bayestrack.io import load_recording
+    from bayestrack.sim import simulate
+
+    ways = {"reported": {}, "particles": {"filter.view_pixels": None},
+            "untempered": {"filter.view_pixels": 1e12, "filter.seen_exponent": 0.0}}
+    out = {k: [] for k in ways}
+    for seed in range(8, 20):
+        simulate(tmp_path / f"r{seed}", base_config(people=5, frames=20), rng=seed)
+        rec = load_recording(tmp_path / f"r{seed}")
+        gt = rec.ground_truth()
+        means = []
+        for name, options in ways.items():
+            if name == "untempered" and seed >= 12:
+                continue
+            rows = [{"frame": f, **r} for f, rs in
+                    get_method("pf").track(rec, rec.frames, rng=seed, **options) for r in rs]
+            tracks = pd.DataFrame(rows)
+            out[name].append(evaluate_tracks(gt, tracks, frames=rec.frames))
+            means.append(tracks[["frame", "id", "x", "y"]].to_numpy())
+        assert all(np.array_equal(m, means[0]) for m in means)
+    cov, wide, neg = (_pooled_coverage(out[k]) for k in ways)
+    print(cov, wide, neg)
+    assert cov["num_calibration_pairs"] >= 1000
+    assert 0.85 <= cov["ellipse_coverage_90"] <= 0.95, cov
+    assert 0.42 <= cov["ellipse_coverage_50"] <= 0.58, cov
+    assert wide["ellipse_coverage_50"] > 0.68 and wide["ellipse_coverage_90"] > 0.96, wide
+    assert neg["ellipse_coverage_90"] < 0.2 and neg["mean_nees"] > 100, neg
