@@ -32,15 +32,14 @@ from bayestrack.inference.base import (FrameEstimate, Linker, SequenceResult,
                                        report_statures)
 from bayestrack.inference.dogleg import DoglegConfig, dogleg, solve_normal
 from bayestrack.methods import Method, register
-from bayestrack.models.jacobian import (camera_normal_equations, pixel_normal_equations,
-                                        prior_normal_equations, slot_normal_equations)
+from bayestrack.models.jacobian import (pixel_normal_equations, prior_normal_equations,
+                                        slot_normal_equations)
 from bayestrack.models.observation import Observation
 from bayestrack.models.occupancy import evidence_bound, occupancy_map
 from bayestrack.models.priors import person_prior_energy
 from bayestrack.models.tempering import (SEEN_EXPONENT, SHAPE_BIAS_PIXELS, VIEW_FOCAL,
-                                         VIEW_PIXELS, border_outline_fractions,
-                                         loss_pixels, shape_bias_covariance,
-                                         view_covariance)
+                                         VIEW_PIXELS, loss_pixels, renderer_view_information,
+                                         shape_bias_covariance, view_covariance)
 from bayestrack.render.pack import SceneRenderer
 
 __all__ = ["MapConfig", "MapEngine", "MapAdapter", "ScenePyramid", "FrameProblem",
@@ -1227,7 +1226,9 @@ class MapEngine:
                                om.tempering, cfg.seen_exponent, cfg.dogleg.damping)
 
     def view_information(self, obs: Observation, X: np.ndarray):
-        """What :func:`~bayestrack.models.tempering.view_covariance` needs at ``X``.
+        """What :func:`~bayestrack.models.tempering.view_covariance` needs at ``X``
+        (:func:`~bayestrack.models.tempering.renderer_view_information`, with the
+        search's own camera blocks where it ended at ``X``).
 
         Parameters
         ----------
@@ -1255,29 +1256,14 @@ class MapEngine:
             (:func:`~bayestrack.models.tempering.border_outline_fractions`).
             The renderer is left at ``X``.
         """
-        m = self.model
         X = np.asarray(X, float)
         X = X if _dims(X) == 3 else X.reshape(-1, 2)
-        n, d = len(X), _dims(X)
         r = self._renderer(0, obs)
-        show(r, X)
-        # the pixels each person would cover were it on its own, counted without
-        # rendering it alone (slots 0..n-1 are X's people)
-        alone = r.drawn_alone_pixels()[:, :n].sum(axis=0)
-        blocks = np.arange(d)[None, :] + d * np.arange(n)[:, None]
-        if self._views is not None and self._views[0] is obs and \
-                np.array_equal(self._views[1], X):  # the search's, for X
-            views = np.ascontiguousarray(self._views[2])
-        else:
-            H, _ = camera_normal_equations(r, heights=d == 3)  # one pass, split by camera
-            # C order, as view_covariance's einsum sums in the order the layout gives
-            views = np.ascontiguousarray(H[:, blocks[:, :, None], blocks[:, None, :]])
-        pixels = np.ascontiguousarray(r.owned_pixels()[:, :n].T, dtype=np.float64)
-        P = prior_normal_equations(m, X)[0]
-        prior = P[blocks[:, :, None], blocks[:, None, :]]
-        unhidden = np.minimum(1.0, pixels.sum(axis=1) / np.maximum(alone, 1.0))
-        seen = unhidden[:, None] * (1.0 - border_outline_fractions(m.pack.split(r.ids), n))
-        return views, prior, pixels, seen
+        show(r, X)  # slots 0..n-1 are X's people
+        searched = self._views is not None and self._views[0] is obs and \
+            np.array_equal(self._views[1], X)
+        return renderer_view_information(self.model, r, X,
+                                         views=self._views[2] if searched else None)
 
     def estimate(self, index: int, obs: Observation, X: np.ndarray, iterations: int = 0,
                  converged: bool = True) -> FrameEstimate:

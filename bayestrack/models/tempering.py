@@ -777,7 +777,7 @@ def view_reshaping(view_hessians, prior_hessians, pixels, seen,
     return _sqrt_psd(Cv[:, :k, :k]) @ np.linalg.inv(_sqrt_psd(C1[:, :k, :k]))
 
 
-def renderer_view_information(model, renderer, X: np.ndarray, slots=None):
+def renderer_view_information(model, renderer, X: np.ndarray, slots=None, views=None):
     """What :func:`view_covariance` needs for the people ``X`` the renderer holds:
     each camera's Hessian blocks, the prior's, the pixels and the seen shares (module
     notes, "Per view"), gathered as :meth:`MapEngine.view_information
@@ -797,6 +797,9 @@ def renderer_view_information(model, renderer, X: np.ndarray, slots=None):
     slots : array_like of int, optional
         (n,) the renderer's slot of each person (default ``0..n-1``); the active
         slots must be these.
+    views : array_like, optional
+        (cameras, n, d, d) the camera blocks when the caller has them at ``X``
+        already (map's search keeps its own); computed from the renderer otherwise.
 
     Returns
     -------
@@ -828,8 +831,11 @@ def renderer_view_information(model, renderer, X: np.ndarray, slots=None):
     blocks = np.arange(d)[None, :] + d * rank[:, None]
     # the pixels each person would cover were it on its own, without rendering it alone
     alone = renderer.drawn_alone_pixels()[:, slots].sum(axis=0)
-    H, _ = camera_normal_equations(renderer, heights=d == 3)  # one pass, split by camera
-    views = np.ascontiguousarray(H[:, blocks[:, :, None], blocks[:, None, :]])
+    if views is None:
+        H, _ = camera_normal_equations(renderer, heights=d == 3)  # one pass, split by camera
+        views = H[:, blocks[:, :, None], blocks[:, None, :]]
+    # C order, as view_covariance's einsum sums in the order the layout gives
+    views = np.ascontiguousarray(views)
     pixels = np.ascontiguousarray(renderer.owned_pixels()[:, slots].T, dtype=np.float64)
     own = np.arange(d)[None, :] + d * np.arange(n)[:, None]  # X's order
     P = prior_normal_equations(model, X if d == 3 else X.reshape(-1, 2))[0]
