@@ -8,6 +8,7 @@ import yaml
 from bayestrack.errors import BayestrackError
 from bayestrack.io import load_recording, load_rig
 from bayestrack.models import ObservationModel, SceneModel
+from bayestrack.models import noise_fit
 from bayestrack.models.noise_fit import SensorNoise, fit_sensor_noise, nanquantile_columns
 from bayestrack.render.pack import CameraPack
 from bayestrack.sim import DepthNoise, SimulationConfig, make_rig, simulate
@@ -44,6 +45,51 @@ def test_fit_margin_grows_with_heavy_tails():
     frames = np.where(blunder, z - rng.uniform(0.2, 0.5, frames.shape), frames)
     fit = fit_sensor_noise(frames, z)
     assert 0.1 < fit.fg_threshold < 0.5
+
+
+def _passing_people(rng, frames, z, people=3, size=12):
+    """``frames`` with ``people`` square bodies of ``size`` pixels a frame at random
+    places, each a surface 0.5-1.5 m nearer than the scene, and a fifth of their rim
+    pixels thrown halfway (the flying pixels of a depth edge)."""
+    out = frames.copy()
+    H, W = z.shape
+    for t in range(len(frames)):
+        for _ in range(people):
+            r, c = rng.integers(0, H - size), rng.integers(0, W - size)
+            lift = rng.uniform(0.5, 1.5)
+            body = np.zeros((H, W), bool)
+            body[r:r + size, c:c + size] = True
+            rim = np.zeros((H, W), bool)
+            rim[max(r - 1, 0):r + size + 1, max(c - 1, 0):c + size + 1] = True
+            rim &= ~body & (rng.random((H, W)) < 0.2)
+            out[t] = np.where(body, z - lift, np.where(rim, z - lift / 2, out[t]))
+    return out
+
+
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_fit_margin_ignores_people_passing(seed, monkeypatch):
+    # 30 frames, three people a frame: nine pixels in ten see someone at least once
+    # (all of them in under half of the frames, so they stay static), so a pixel's
+    # 99 % quantile of its 30 readings is mostly a person's body
+    rng = np.random.default_rng(seed)
+    frames, z = _stack(rng, 0.002, 0.0025, T=30, people=0.0)
+    frames = _passing_people(rng, frames, z)
+    assert fit_sensor_noise(frames, z).fg_threshold < 0.02  # the sensor's: Gaussian
+    # negative control: the same statistic over every reading takes the bodies
+    monkeypatch.setattr(noise_fit, "blob_readings", np.zeros_like)
+    assert fit_sensor_noise(frames, z).fg_threshold > 0.3
+
+
+def test_fit_margin_keeps_a_speckled_sensors_errors_among_people():
+    rng = np.random.default_rng(4)
+    frames, z = _stack(rng, 0.002, 0.0025, people=0.0)
+    blunder = rng.random(frames.shape) < 0.03
+    frames = np.where(blunder, z - rng.uniform(0.2, 0.5, frames.shape), frames)
+    alone = fit_sensor_noise(frames, z).fg_threshold
+    crowded = fit_sensor_noise(_passing_people(rng, frames, z), z).fg_threshold
+    # the people hide a fifth of the readings, so each pixel's quantile is of fewer
+    # (0.08 against 0.11 here), far from a Gaussian sensor's < 0.02
+    assert alone > 0.1 and crowded > 0.05 and abs(crowded - alone) < 0.05, (alone, crowded)
 
 
 def test_too_little_data_gives_none():

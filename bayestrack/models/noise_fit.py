@@ -17,10 +17,28 @@ ignores.
 3. bin them by depth (equal-count bins), take the median ``s`` per bin and fit
    ``a + b z^2`` by non-negative least squares, weighted by the bins' sizes;
 4. the foreground margin: the deficit ``empty - reading`` beyond ``3 sd(z)`` that
-   the typical static pixel exceeds in at most ``fg_rate`` of its frames (the median
-   over pixels is unaffected by the minority of pixels people walk through; it
-   assumes the typical pixel sees a person in fewer than ``fg_rate`` of the frames,
-   so what it measures are the sensor's gross errors: stereo mismatches, shadows).
+   the typical static pixel (the median over pixels) exceeds in at most ``fg_rate``
+   of its frames, over the readings that are not part of a person
+   (:func:`blob_readings`), so that what it measures are the sensor's own gross
+   errors: stereo mismatches, flying pixels.
+
+   A person is not rare at a static pixel: a pixel is static when its *median*
+   reading is the empty scene, so people may cover it in up to half of the frames,
+   and the ``1 - fg_rate`` quantile of a pixel's ``T`` readings is its largest one
+   when ``T < 1 / fg_rate`` (60 frames or fewer).  One person passing over more than
+   half of a camera's static pixels in the fitted frames then sets the margin to
+   the height of a person's body: on a simulated recording (6 people entering and
+   leaving, 30 frames) a camera got 0.78 m, where the sensor's own gives 0, and a
+   1.05 m child standing within it was read as floor and never counted.  A person
+   differs from a sensor error in being a surface: a patch of neighbouring pixels
+   all well nearer than the empty scene, where a gross error of a stereo matcher
+   or a flying pixel is a speck or a thin rim.  So the readings of every 3 x 3
+   patch of a frame entirely more than ``static_tolerance`` beyond ``3 sd`` nearer
+   than the empty scene, and those within one pixel of such a patch (the person's
+   rim, where a depth edge throws flying pixels), are left out of the margin.  The
+   margin then measures the sensor at a static pixel's other readings; independent
+   errors fill a 3 x 3 patch with probability ``rate^9`` (1e-14 at 3 %), so a
+   speckled sensor keeps its margin.
 
 A ``noise: {a:, b:}`` entry of a camera in rig.yaml (:attr:`Camera.noise`) fixes a
 and b instead.
@@ -31,10 +49,11 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 from scipy.optimize import nnls
 
-__all__ = ["SensorNoise", "fit_noise_curve", "fit_sensor_noise", "recording_noise",
-           "nanquantile_columns"]
+__all__ = ["SensorNoise", "blob_readings", "fit_noise_curve", "fit_sensor_noise",
+           "recording_noise", "nanquantile_columns"]
 
 #: Sub-pixel noise is invisible below the depth PNG's step: a uniform rounding error
 #: of one step has sd step / sqrt(12), the least a reading can be trusted to.
@@ -142,6 +161,25 @@ def nanquantile_columns(x: np.ndarray, q: float) -> np.ndarray:
     return out
 
 
+def blob_readings(near: np.ndarray) -> np.ndarray:
+    """The readings of a stack of frames that are part of a surface nearer than the
+    empty scene (a person), not a sensor's isolated error (see the module notes).
+
+    Parameters
+    ----------
+    near : np.ndarray
+        (T, H, W) bool, readings well nearer than the empty scene.
+
+    Returns
+    -------
+    np.ndarray
+        (T, H, W) bool: the readings of ``near``'s 3 x 3 patches that are all near,
+        grown by one pixel (the 8 neighbours) within each frame.
+    """
+    patch = np.ones((1, 3, 3), bool)  # within a frame, never across frames
+    return ndimage.binary_dilation(ndimage.binary_opening(near, patch), patch)
+
+
 def fit_sensor_noise(frames: np.ndarray, empty: np.ndarray, quantum: float = 0.001,
                      fg_rate: float = 0.01, min_valid: int = 5,
                      static_tolerance: float = 0.05,
@@ -157,7 +195,9 @@ def fit_sensor_noise(frames: np.ndarray, empty: np.ndarray, quantum: float = 0.0
     quantum : float
         The depth images' step (the camera's ``depth_scale``).
     fg_rate : float
-        Foreground rate allowed on the typical static pixel (see the module notes).
+        Rate of the sensor's gross errors the margin leaves to the foreground test on
+        the typical static pixel, over its readings not part of a person (see the
+        module notes).
     min_valid : int
         Least number of valid readings of a pixel to estimate its spread.
     static_tolerance : float
@@ -194,8 +234,10 @@ def fit_sensor_noise(frames: np.ndarray, empty: np.ndarray, quantum: float = 0.0
         except ValueError:
             return None
     sd = a + b * bg ** 2
-    deficit = bg[None] - S  # NaN where invalid
-    excess = deficit[:, static] - 3 * sd[static][None]
+    excess = (bg[None] - S) - 3 * sd[None]  # NaN where invalid or the scene unknown
+    with np.errstate(invalid="ignore"):
+        person = blob_readings(excess > static_tolerance)
+    excess = np.where(person, np.nan, excess)[:, static]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         # per pixel: the margin its readings exceed in a fraction fg_rate of frames
