@@ -219,12 +219,12 @@ def test_temporal_tether_pulls_as_its_weight_says(seed):
     assert np.linalg.norm(moved(np.zeros(1))) < 1e-3  # negative control: no tether
 
 
-def test_batch_covariance_is_maps_at_its_estimates():
-    """Batch reports map's covariance at its own estimates, whatever the temporal
-    prior: a person's error is mostly shape bias that persists over the track's
-    frames, so the frames do not add up to a narrower ellipse (see the module notes:
-    the temporal prior's Laplace covariance covered 0.78-0.88 at 90 %).  The positions
-    do depend on the prior (negative control: a stiff prior moves them)."""
+def test_batch_covariance_is_a_share_of_maps_at_its_estimates():
+    """Batch reports map's covariance at its own estimates times
+    ``BatchConfig.variance_share``, whatever the temporal prior: a person's error is
+    mostly shape bias that persists over the track's frames, so the frames do not add
+    up to a narrower ellipse as independent ones would (see the module notes).  The
+    positions do depend on the prior (negative control: a stiff prior moves them)."""
     from bayestrack.inference.batch import BatchConfig
     from bayestrack.inference.map_engine import MapEngine
 
@@ -236,14 +236,58 @@ def test_batch_covariance_is_maps_at_its_estimates():
     def map_covariances(result):  # map's own at batch's positions
         return [engine.estimate(-1, o, e.state).covariances for o, e in zip(obs, result)]
 
+    share = BatchConfig().variance_share
+    assert 0 < share < 1
     runs = [BatchEngine(model, BatchConfig(acceleration=a)).fit(obs, 3, initial=per_frame)
             for a in (1e4, BatchConfig().acceleration)]
     for run in runs:
         for e, c in zip(run.estimates, map_covariances(run.estimates)):
-            assert np.allclose(e.covariances, c, rtol=1e-3)
+            assert np.allclose(e.covariances, share * c, rtol=1e-3)
     moved = max(np.abs(a.positions - b.positions).max()
                 for a, b in zip(*(r.estimates for r in runs)))
     assert moved > 1e-3
+
+
+@pytest.mark.slow  # 8 realistic recordings of 20 frames at 376 x 240: ~4 min
+def test_reported_ellipses_cover_realistic_errors(tmp_path):
+    """Issue 13: batch's reported covariance covers the truth as the issue asks, read
+    as a t (:func:`~bayestrack.models.tempering.credible_radius2`), through the
+    command line's path (the recording written and read, the noise fitted, the
+    simulator's defaults) on seeds 8-15, which
+    :data:`~bayestrack.models.tempering.SMOOTHED_VARIANCE_SHARE` was not calibrated on
+    (0-7).  Measured (50 % / 90 %, 800 matches): 0.53 / 0.87.  Negative control on the
+    same tracks: map's covariance at batch's estimates (a share of 1), 0.69 / 0.97;
+    the untempered one is map's test's
+    (``test_tempering.py::test_map_ellipses_cover_realistic_errors``)."""
+    from bayestrack.eval import ellipse_coverage, matched_errors
+    from bayestrack.inference.base import FrameEstimate
+    from bayestrack.inference.batch import BatchConfig
+    from bayestrack.io import load_recording
+
+    errors, covs = [], []
+    for seed in range(8, 16):
+        simulate(tmp_path / f"r{seed}", SimulationConfig(people=5, frames=20), rng=seed)
+        rec = load_recording(tmp_path / f"r{seed}")
+        gt = rec.ground_truth()
+        truth, estimates = [], []
+        for f, rows in get_method("batch").track(rec, rec.frames, rng=seed):
+            truth.append(gt.loc[gt.frame == f, ["x", "y"]].to_numpy())
+            xy = np.array([[r["x"], r["y"]] for r in rows]).reshape(-1, 2)
+            C = np.array([[[r["sxx"], r["sxy"]], [r["sxy"], r["syy"]]] for r in rows])
+            estimates.append(FrameEstimate(f, xy, np.arange(len(xy)), C.reshape(-1, 2, 2),
+                                           np.ones(len(xy))))
+        e, pairs = matched_errors(truth, estimates)
+        errors.append(e)
+        covs.append(np.array([estimates[t].covariances[k] for t, k in pairs]).reshape(-1, 2, 2))
+    errors, covs = np.concatenate(errors), np.concatenate(covs)
+    share = BatchConfig().variance_share
+    reported = ellipse_coverage(errors, covs)
+    maps = ellipse_coverage(errors, covs / share)
+    print(reported, maps)
+    assert reported["num_calibration_pairs"] >= 700
+    assert 0.85 <= reported["ellipse_coverage_90"] <= 0.95, reported
+    assert 0.42 <= reported["ellipse_coverage_50"] <= 0.58, reported
+    assert maps["ellipse_coverage_50"] > 0.62 and maps["ellipse_coverage_90"] > 0.95, maps
 
 
 # -- batch against per-frame MAP on realistic simulations (issue 14.5) ------------------

@@ -89,8 +89,8 @@ def test_map_ellipses_cover_realistic_errors():
     0.85-0.95 of the matched people in their 90 % ellipses and about half in their
     50 % ones, pooled over seeds the robust calibration
     (:data:`~bayestrack.models.tempering.ROBUST_PIXEL_WORTH`) did not use (it used
-    10-19 at 188 x 120).  Batch reports map's covariances at its own estimates
-    (``test_batch_covariance_is_maps_at_its_estimates``).  Negative controls on the
+    10-19 at 188 x 120).  Batch reports a share of map's covariances at its own
+    estimates (``test_batch_engine.py``).  Negative controls on the
     same estimates: the plain Laplace covariance (``effective_pixels=None``) covers
     almost nobody, and the robust loss's views counted at the Gaussian loss's
     ``n_eff`` (what the covariances were before

@@ -36,17 +36,18 @@ factor for the frame's mean person (:meth:`BatchEngine.data_weights`, about 2e-5
 2-3 cm.  The whole frame's energy is weighed, priors included, so that within a
 frame the balance of data and priors is map's (weighing the likelihood alone let the
 height prior overrule the data).  One weight per frame keeps the objective a sum
-over frames, which every accepted step lowers.  The reported covariances are map's
-(:meth:`MapEngine.covariances
-<bayestrack.inference.map_engine.MapEngine.covariances>`) at batch's estimates, not
-the Laplace ones of this objective: those add each frame's information to the
-temporal prior's as if the frames' errors were independent, and what dominates them,
-a person's shape bias, persists over the track's frames
-(:mod:`bayestrack.models.tempering`), so a track of frames knows its bias no better
-than one frame does.  Measured on realistic simulation (5 people, 4 frames,
-``benchmarks/bench_coverage.py --batch``, seeds 0-5, 6-11, 12-17): the smoothed
-ellipses covered 0.48-0.50 (50 %) and 0.78-0.88 (90 %), map's at batch's estimates
-0.56-0.60 and 0.89-0.91.
+over frames, which every accepted step lowers.  The reported position covariances
+are map's (:meth:`MapEngine.covariances
+<bayestrack.inference.map_engine.MapEngine.covariances>`) at batch's estimates times
+``BatchConfig.variance_share``
+(:data:`~bayestrack.models.tempering.SMOOTHED_VARIANCE_SHARE`, module notes there:
+"Smoothed"), not the Laplace ones of this objective: those add each frame's
+information to the temporal prior's as if the frames' errors were independent, and
+what dominates them, a person's shape bias, persists over the track's frames
+(:mod:`bayestrack.models.tempering`), so they under-covered (0.78-0.88 at 90 %,
+realistic simulation, 5 people, 4 frames, ``benchmarks/bench_coverage.py --batch``);
+map's own at batch's estimates, which are better than map's, over-cover (0.69 / 0.97
+through the command line).  The heights' sd stay map's.
 
 Each track's stature is tied over its frames too (``BatchConfig.stature_sd``, a
 random walk of 1 cm per frame by default): a person's height barely changes, and a
@@ -106,7 +107,7 @@ from bayestrack.inference.map_engine import MAP_MODEL, FrameProblem, MapConfig, 
 from bayestrack.methods import Method, register
 from bayestrack.models.jacobian import pixel_normal_equations, prior_normal_equations
 from bayestrack.models.priors import temporal_gamma
-from bayestrack.models.tempering import loss_pixels, shape_bias_factor
+from bayestrack.models.tempering import SMOOTHED_VARIANCE_SHARE, loss_pixels, shape_bias_factor
 from bayestrack.render.pack import SceneRenderer
 
 __all__ = ["BatchConfig", "BatchEngine", "BatchAdapter", "METHOD"]
@@ -152,6 +153,10 @@ class BatchConfig:
         person's stature barely changes, so the frames' heights are tied together
         (None: each frame's height on its own).  Only the ``"dogleg"`` solver
         takes it; the person solver, which solves one frame at a time, leaves it out.
+    variance_share : float, optional
+        The share of map's position covariance at batch's estimates that batch
+        reports (:data:`~bayestrack.models.tempering.SMOOTHED_VARIANCE_SHARE`,
+        calibrated on realistic simulation; 1 reports map's).
     """
 
     map: MapConfig = field(default_factory=MapConfig)
@@ -165,6 +170,7 @@ class BatchConfig:
     acceleration: float | None = 2.0
     shape_bias: bool = True
     stature_sd: float | None = 0.01
+    variance_share: float = SMOOTHED_VARIANCE_SHARE
 
     def __post_init__(self):
         if self.solver not in ("person", "dogleg"):
@@ -175,6 +181,8 @@ class BatchConfig:
             value = getattr(self, name)
             if value is not None and not value > 0:
                 raise ValueError(f"BatchConfig.{name} must be positive or None")
+        if not 0 < self.variance_share <= 1:
+            raise ValueError("BatchConfig.variance_share must be in (0, 1]")
 
 
 class BatchEngine:
@@ -393,6 +401,7 @@ class BatchEngine:
             est = self.map_engine.estimate(index, obs, X[offsets[t]:offsets[t + 1]],
                                            iterations, converged)
             est.ids = estimates[t].ids
+            est.covariances = est.covariances * self.config.variance_share
             final.append(est)
         energies = temporal(x)[0]
         terms = {"temporal": energies[0]}

@@ -278,6 +278,22 @@ into the report; about as good, but the first is one filter's covariance, not a
 mixture of a model's and a sampling device's).  Sets of four seeds (about 400
 people and frames, 20 people) spread 0.46-0.65 at 50 % and 0.88-0.90 at 90 %.
 
+Smoothed.  The batch engine's estimates (a sequence's MAP under the temporal prior)
+are better than map's per frame (MOTP 0.84-1.89 cm against 1.05-2.35, seeds 0-7
+below), while a person's error stays mostly its shape bias, persistent over the
+track's frames, so the frames do not add up as independent ones would (the Laplace
+covariance of batch's objective under-covered, 0.78-0.88 at 90 %).  Batch reports
+map's covariance at its own estimates times :data:`SMOOTHED_VARIANCE_SHARE`: at 1 it
+covered 0.71 / 0.97 (t reading; ``track --method batch`` at the command line's
+defaults, 5 people, 20 frames, the noise fitted, 800 matched people and frames per
+row); the share that puts both ellipses at their levels on seeds 0-7 is 0.5:
+
+    seeds    share 1        0.67           0.5            0.4
+    0-7      0.71 / 0.97    0.60 / 0.94    0.50 / 0.90    0.44 / 0.86
+    8-15     0.69 / 0.97    0.61 / 0.92    0.53 / 0.87    0.46 / 0.84
+
+(held out: 8-15; sets of four seeds gave 0.49 / 0.84 and 0.57 / 0.91).
+
 Shape: a covariance stands for a Student t.  Every coverage above read a reported
 covariance ``C`` as a Gaussian's, and every engine's 50 % ellipses over-covered by
 about 0.05-0.14 when its 90 % ones were right: the errors' squared Mahalanobis
@@ -366,6 +382,11 @@ VIEW_FOCAL = 125.0
 #: loss (module notes: "Loss"; :func:`loss_pixels`).
 ROBUST_PIXEL_WORTH = 50.0
 
+
+#: The share of map's position covariance (at its own estimates) the batch engine
+#: reports: its temporal prior leaves a track's errors smaller than map's, calibrated
+#: on realistic simulation (module notes: "Smoothed").
+SMOOTHED_VARIANCE_SHARE = 0.5
 
 #: Degrees of freedom of the Student t a reported position covariance stands for
 #: (module notes: "Shape"); ``inf`` reads covariances as Gaussians'.
