@@ -348,7 +348,8 @@ __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
            "view_reshaping", "renderer_view_information",
            "SHAPE_BIAS_PIXELS", "SAMPLED_SHAPE_BIAS_PIXELS", "VIEW_PIXELS",
            "SEEN_EXPONENT", "VIEW_FOCAL", "credible_radius2", "POSITION_DOF",
-           "ROBUST_PIXEL_WORTH", "loss_pixels", "FILTERED_VIEW_PIXELS"]
+           "ROBUST_PIXEL_WORTH", "loss_pixels", "FILTERED_VIEW_PIXELS",
+           "SMOOTHED_VARIANCE_SHARE"]
 
 #: ``n_eff`` of :func:`shape_bias_covariance` calibrated on realistic simulation
 #: (module notes).
