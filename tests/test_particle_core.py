@@ -3,6 +3,8 @@ linear-Gaussian scene, the tempering exponent, the candidate-pricing kernel agai
 the renderer's own proposals, resampling, underflow recovery and reproducibility."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
@@ -13,6 +15,7 @@ from bayestrack.inference.particle import (FactoredParticleFilter, GaussianLikel
 from bayestrack.inference.particle_kernels import tempering_exponent
 from bayestrack.inference.particle_likelihood import FactoredLikelihood, RenderedLikelihood
 from bayestrack.models import ObservationModel, SceneModel
+from bayestrack.models.tempering import VIEW_FOCAL
 from bayestrack.render import render_depth
 from bayestrack.tracking.filter import RESAMPLERS
 from bayestrack.tracking.motion import ConstantVelocityModel, PositionMeasurementModel
@@ -256,8 +259,9 @@ class _Informing(GaussianLikelihood):
     def view_information(self, positions, heights=None, girths=None, slots=None):
         n = len(positions)
         views = np.broadcast_to(np.linalg.inv(self.R), (1, n, 2, 2)).copy()
+        camera = SimpleNamespace(K=np.diag([VIEW_FOCAL, VIEW_FOCAL, 1.0]))
         return (views, np.zeros((n, 2, 2)), np.full((n, 1), 1.0), np.ones((n, 1)),
-                np.array([125.0]), ObservationModel())
+                [camera], ObservationModel())
 
 
 def test_reported_covariance_is_the_kalman_filter_of_the_view_information():

@@ -37,9 +37,10 @@ from bayestrack.models.jacobian import (pixel_normal_equations, prior_normal_equ
 from bayestrack.models.observation import Observation
 from bayestrack.models.occupancy import evidence_bound, occupancy_map
 from bayestrack.models.priors import person_prior_energy
-from bayestrack.models.tempering import (SEEN_EXPONENT, SHAPE_BIAS_PIXELS, VIEW_FOCAL,
-                                         VIEW_PIXELS, loss_pixels, renderer_view_information,
-                                         shape_bias_covariance, view_covariance)
+from bayestrack.models.tempering import (SEEN_EXPONENT, SHAPE_BIAS_PIXELS, VIEW_PIXELS,
+                                         camera_view_pixels, loss_pixels,
+                                         renderer_view_information, shape_bias_covariance,
+                                         view_covariance)
 from bayestrack.render.pack import SceneRenderer
 
 __all__ = ["MapConfig", "MapEngine", "MapAdapter", "ScenePyramid", "FrameProblem",
@@ -1219,10 +1220,9 @@ class MapEngine:
                                          loss_pixels(cfg.effective_pixels, om.loss),
                                          om.tempering)
         views, prior, pixels, seen = self.view_information(obs, X)
-        # a silhouette edge's information per pixel grows with the focal length
-        focal = np.array([cam.K[0, 0] for cam in self.model.rig.cameras])
         return view_covariance(views, prior, pixels, seen,
-                               loss_pixels(cfg.view_pixels, om.loss) * VIEW_FOCAL / focal,
+                               camera_view_pixels(cfg.view_pixels, om.loss,
+                                                  self.model.rig.cameras),
                                om.tempering, cfg.seen_exponent, cfg.dogleg.damping)
 
     def view_information(self, obs: Observation, X: np.ndarray):

@@ -128,8 +128,8 @@ from bayestrack.models.observation import ObservationModel
 from bayestrack.models.priors import HeightPrior, ScenePrior
 from bayestrack.models.scene import SceneModel, auto_level, subsample
 from bayestrack.models.shape import GIRTH_SCALING, PersonShape
-from bayestrack.models.tempering import (FILTERED_VIEW_PIXELS, SEEN_EXPONENT, VIEW_FOCAL,
-                                         loss_pixels, view_covariance)
+from bayestrack.models.tempering import (FILTERED_VIEW_PIXELS, SEEN_EXPONENT,
+                                         camera_view_pixels, view_covariance)
 from bayestrack.random import as_generator, spawn
 from bayestrack.tracking.filter import RESAMPLERS, ParticleFilter, logsumexp, resample
 from bayestrack.tracking.management import Track, TrackState
@@ -658,12 +658,12 @@ class FactoredParticleFilter:
                                                 [pf.slot for pf in pfs])
         if info is None:
             return
-        views, prior, pixels, seen, focal, om = info
+        views, prior, pixels, seen, cameras, om = info
         # as map's: n_eff at the likelihood's loss and the images' focal length; the
         # position's covariance, marginal over the height where the state has one
-        neff = loss_pixels(c.view_pixels, om.loss) * VIEW_FOCAL / focal
-        cov = view_covariance(views, prior, pixels, seen, neff, om.tempering,
-                              c.seen_exponent)[:, :2, :2]
+        cov = view_covariance(views, prior, pixels, seen,
+                              camera_view_pixels(c.view_pixels, om.loss, cameras),
+                              om.tempering, c.seen_exponent)[:, :2, :2]
         start = np.diag([c.birth_std ** 2] * 2 + [c.velocity_std ** 2] * 2)
         for pf, C in zip(pfs, cov):
             pf.inform(C, start)

@@ -123,9 +123,9 @@ class FactoredLikelihood(ABC):
         at ``positions`` (n, 2) (with ``heights`` and ``girths`` (n,), where the
         particles carry them) on this frame's data (``slots``: the people are
         committed in these slots, and nobody else is; else they are set anew), the
-        focal lengths (cameras,) of the images the likelihood is priced on and its
-        observation model (its tempering tau and loss): ``(views, prior, pixels, seen,
-        focal, observation)``.  ``None`` (the
+        cameras of the images the likelihood is priced on and its observation model
+        (its tempering tau and loss): ``(views, prior, pixels, seen, cameras,
+        observation)``.  ``None`` (the
         default): the likelihood is not an image's, and the particles' own
         covariance is reported."""
         return None
@@ -392,9 +392,8 @@ class RenderedLikelihood(FactoredLikelihood):
             # holding these people
             self.begin(self.obs, positions, heights, girths)
         X = positions if heights is None else np.column_stack([positions, heights])
-        focal = np.array([cam.K[0, 0] for cam in self.model.rig.cameras])
-        return (*renderer_view_information(self.model, self.renderer, X, slots), focal,
-                self.model.observation_model)
+        return (*renderer_view_information(self.model, self.renderer, X, slots),
+                self.model.rig.cameras, self.model.observation_model)
 
     def unexplained(self) -> np.ndarray:
         """Flat mask of the foreground pixels no tracked person covers."""

@@ -348,7 +348,8 @@ __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
            "view_reshaping", "renderer_view_information",
            "SHAPE_BIAS_PIXELS", "SAMPLED_SHAPE_BIAS_PIXELS", "VIEW_PIXELS",
            "SEEN_EXPONENT", "VIEW_FOCAL", "credible_radius2", "POSITION_DOF",
-           "ROBUST_PIXEL_WORTH", "loss_pixels", "FILTERED_VIEW_PIXELS",
+           "ROBUST_PIXEL_WORTH", "loss_pixels", "camera_view_pixels",
+           "FILTERED_VIEW_PIXELS",
            "SMOOTHED_VARIANCE_SHARE"]
 
 #: ``n_eff`` of :func:`shape_bias_covariance` calibrated on realistic simulation
@@ -415,6 +416,31 @@ def loss_pixels(effective_pixels, loss: str):
     if effective_pixels is None or loss != "robust":
         return effective_pixels
     return np.multiply(effective_pixels, ROBUST_PIXEL_WORTH)
+
+
+def camera_view_pixels(view_pixels: float, loss: str, cameras) -> np.ndarray:
+    """Each camera's ``n_eff`` of one view of a person for :func:`view_covariance`:
+    ``view_pixels`` (calibrated with the Gaussian loss at the focal length
+    :data:`VIEW_FOCAL`) at ``loss`` (:func:`loss_pixels`) and at each camera's focal
+    length ``f``, times ``VIEW_FOCAL / f`` (a silhouette edge's information per pixel
+    grows with the focal length; module notes: "Per view").
+
+    Parameters
+    ----------
+    view_pixels : float
+        ``n_eff`` of a view at the Gaussian loss and :data:`VIEW_FOCAL`.
+    loss : {"gaussian", "robust"}
+        The likelihood's loss.
+    cameras : sequence of bayestrack.geometry.Camera
+        The cameras whose images the likelihood is priced on.
+
+    Returns
+    -------
+    numpy.ndarray
+        (cameras,) each view's ``n_eff``.
+    """
+    focal = np.array([cam.K[0, 0] for cam in cameras])
+    return loss_pixels(view_pixels, loss) * VIEW_FOCAL / focal
 
 
 def credible_radius2(level: float, dof: float = POSITION_DOF) -> float:
