@@ -93,6 +93,15 @@ def register_rows_method(name: str, rows_of, description: str = "a test stand-in
                            uses_model=False))
 
 
+def pooled_coverage(runs) -> dict:
+    """``evaluate``'s ellipse coverage and mean NEES (the dicts of
+    :func:`~bayestrack.eval.evaluate_tracks`) pooled over the runs' matches."""
+    n = np.array([m["num_calibration_pairs"] for m in runs], float)
+    return {"num_calibration_pairs": int(n.sum()),
+            **{k: float(np.average([m[k] for m in runs], weights=n))
+               for k in ("ellipse_coverage_50", "ellipse_coverage_90", "mean_nees")}}
+
+
 def run_cli(argv, capsys) -> tuple[int, list[str]]:
     """Exit status and stderr lines of one ``bayestrack`` command line (argparse's own
     usage errors exit too); no traceback may reach the user."""

@@ -8,6 +8,7 @@ from bayestrack.inference.batch import BatchEngine
 from bayestrack.methods import get_method
 from bayestrack.models import SceneModel, ScenePrior
 from bayestrack.sim import SimulationConfig, build_scene, simulate
+from conftest import pooled_coverage
 
 
 def sim_scene(seed, people, frames, prior=ScenePrior(), **kw):
@@ -259,30 +260,21 @@ def test_reported_ellipses_cover_realistic_errors(tmp_path):
     same tracks: map's covariance at batch's estimates (a share of 1), 0.69 / 0.97;
     the untempered one is map's test's
     (``test_tempering.py::test_map_ellipses_cover_realistic_errors``)."""
-    from bayestrack.eval import ellipse_coverage, matched_errors
-    from bayestrack.inference.base import FrameEstimate
     from bayestrack.inference.batch import BatchConfig
     from bayestrack.io import load_recording
 
-    errors, covs = [], []
+    share = BatchConfig().variance_share
+    runs = {"reported": [], "maps": []}
     for seed in range(8, 16):
         simulate(tmp_path / f"r{seed}", SimulationConfig(people=5, frames=20), rng=seed)
         rec = load_recording(tmp_path / f"r{seed}")
-        gt = rec.ground_truth()
-        truth, estimates = [], []
-        for f, rows in get_method("batch").track(rec, rec.frames, rng=seed):
-            truth.append(gt.loc[gt.frame == f, ["x", "y"]].to_numpy())
-            xy = np.array([[r["x"], r["y"]] for r in rows]).reshape(-1, 2)
-            C = np.array([[[r["sxx"], r["sxy"]], [r["sxy"], r["syy"]]] for r in rows])
-            estimates.append(FrameEstimate(f, xy, np.arange(len(xy)), C.reshape(-1, 2, 2),
-                                           np.ones(len(xy))))
-        e, pairs = matched_errors(truth, estimates)
-        errors.append(e)
-        covs.append(np.array([estimates[t].covariances[k] for t, k in pairs]).reshape(-1, 2, 2))
-    errors, covs = np.concatenate(errors), np.concatenate(covs)
-    share = BatchConfig().variance_share
-    reported = ellipse_coverage(errors, covs)
-    maps = ellipse_coverage(errors, covs / share)
+        tracks = pd.DataFrame([{"frame": f, **r} for f, rows in
+                               get_method("batch").track(rec, rec.frames, rng=seed)
+                               for r in rows])
+        maps = tracks.assign(**{k: tracks[k] / share for k in ("sxx", "sxy", "syy")})
+        for name, t in (("reported", tracks), ("maps", maps)):
+            runs[name].append(evaluate_tracks(rec.ground_truth(), t, frames=rec.frames))
+    reported, maps = pooled_coverage(runs["reported"]), pooled_coverage(runs["maps"])
     print(reported, maps)
     assert reported["num_calibration_pairs"] >= 700
     assert 0.85 <= reported["ellipse_coverage_90"] <= 0.95, reported

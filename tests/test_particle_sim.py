@@ -20,6 +20,7 @@ from bayestrack.methods import get_method
 from bayestrack.sim import SimulationConfig, build_scene, simulate
 from bayestrack.sim.motion import Trajectories
 from bayestrack.sim.simulator import SimulatedScene
+from conftest import pooled_coverage
 
 SIZE = (188, 120)
 COLUMNS = ["frame", "id", "x", "y", "sxx", "sxy", "syy", "score"]
@@ -284,14 +285,6 @@ def test_a_track_inside_furniture_is_not_kept():
 
 
 # -- reported covariance -----------------------------------------------------------
-def _pooled_coverage(runs):
-    """``evaluate``'s ellipse coverage and mean NEES pooled over the runs' matches."""
-    n = np.array([m["num_calibration_pairs"] for m in runs], float)
-    return {"num_calibration_pairs": int(n.sum()),
-            **{k: float(np.average([m[k] for m in runs], weights=n))
-               for k in ("ellipse_coverage_50", "ellipse_coverage_90", "mean_nees")}}
-
-
 @pytest.mark.slow  # 12 realistic recordings of 20 frames, each tracked 2-3 ways: 30-90 s
 def test_reported_ellipses_cover_realistic_errors(tmp_path):
     """Issue 13: pf's reported covariance (the Kalman covariance of its views'
@@ -327,7 +320,7 @@ def test_reported_ellipses_cover_realistic_errors(tmp_path):
             out[name].append(evaluate_tracks(gt, tracks, frames=rec.frames))
             means.append(tracks[["frame", "id", "x", "y"]].to_numpy())
         assert all(np.array_equal(m, means[0]) for m in means)
-    cov, wide, neg = (_pooled_coverage(out[k]) for k in ways)
+    cov, wide, neg = (pooled_coverage(out[k]) for k in ways)
     print(cov, wide, neg)
     assert cov["num_calibration_pairs"] >= 1000
     assert 0.85 <= cov["ellipse_coverage_90"] <= 0.95, cov
