@@ -117,7 +117,11 @@ __all__ = ["COUNTING_PRIOR", "COUNTING_MODEL", "RJMCMC_MODEL", "RJMCMCConfig", "
 #: seed and chain, are mostly chains that lose a child and find them again slowly, at
 #: the area's edge too, in every variant); held-out crowds (seeds 7-9, 8-12 people,
 #: 54 frames) 53 either way, and the plain realistic sims (3-8 people, seeds 1-3, 30
-#: frames) all right either way.
+#: frames) all right either way.  Since the fitted foreground margin is the
+#: sensor's (:func:`~bayestrack.models.noise_fit.blob_readings`; oak-topview's was
+#: 0.56 m, its walkers) the bulge's body below 1 m is foreground, and 232-237 are two
+#: people again with the setting as without it (seeds 0-2 of the test's short budget,
+#: 232-250: 6, 2 and 1 frames wrong with it, 5, 3 and 4 without).
 RJMCMC_MODEL = {**COUNTING_MODEL, "shape.girth_scaling": GIRTH_SCALING,
                 "shape.girth_shorter_only": True, "prior.hard_core": 0.4,
                 "observation.noise_at_reading": True}
