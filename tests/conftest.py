@@ -32,6 +32,18 @@ SHARED_DATA = _real_data_dir()
 OAK_TRIM_FRAMES = range(200, 320)
 
 
+def pytest_report_header(config):
+    """Which real recordings the run reads: some claims are measured on the full
+    oak-topview recording and skip on the repository's trimmed copy, so a run that
+    found only the copy has not checked them."""
+    depth = SHARED_DATA / "oak-topview" / "cam0" / "depth"
+    if not depth.is_dir():
+        return f"real recordings: none at {SHARED_DATA} (their tests skip)"
+    full = sum(1 for _ in depth.glob("*.png")) > len(OAK_TRIM_FRAMES)
+    return (f"real recordings: {SHARED_DATA} (oak-topview "
+            f"{'full' if full else 'trimmed to frames 200-319: the full-recording tests skip'})")
+
+
 @pytest.fixture
 def shared_data():
     """The real recordings (see :func:`_real_data_dir`); tests using them skip without."""
