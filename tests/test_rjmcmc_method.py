@@ -198,9 +198,10 @@ def test_people_hidden_from_every_camera_are_not_counted():
 
 def test_people_mostly_out_of_the_image_are_not_counted():
     """One camera looking down on an area wider than its view (as the real top-view
-    recording's): a person counts when at least half of their silhouette falls inside
-    the image, measured here independently on a camera with a wider image (same
-    focal length and centre of projection, full resolution)."""
+    recording's): a person counts when at least ``min_in_image_fraction`` of their
+    silhouette (the default, 0.65, and half) falls inside the image, measured
+    here independently on a camera with a wider image (same focal length and centre
+    of projection, full resolution)."""
     from dataclasses import replace
 
     from bayestrack.geometry import Area, Rig
@@ -227,14 +228,16 @@ def test_people_mostly_out_of_the_image_are_not_counted():
     ground = cam.ground_depth()
     obs = model.observe([ground])
     people = np.column_stack([xs, np.full_like(xs, 0.3), np.full_like(xs, 1.7)])
-    clear = np.abs(shares - 0.5) > 0.05  # the quarter-resolution count's tolerance
-
     def counted(config):
         sampler = RJMCMC(model, config, rng=0)
         return np.array([sampler.in_view(obs, person[None])[0] for person in people])
 
-    seen = counted(RJMCMCConfig())
-    assert seen[clear].tolist() == (shares >= 0.5)[clear].tolist(), (shares.round(2), seen)
+    for least in (RJMCMCConfig().min_in_image_fraction, 0.5):
+        clear = np.abs(shares - least) > 0.05  # the quarter-resolution count's tolerance
+        assert clear.sum() >= 20
+        seen = counted(RJMCMCConfig(min_in_image_fraction=least))
+        assert seen[clear].tolist() == (shares >= least)[clear].tolist(), \
+            (least, shares.round(2), seen)
     # negative control: without the rule, people mostly out of the image count
     assert counted(RJMCMCConfig(min_in_image_fraction=0.0))[shares < 0.45].sum() >= 3
 

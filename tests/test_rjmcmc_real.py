@@ -231,10 +231,10 @@ def test_count_tables_count_only_the_people_in_view(shared_data):
     counts = {f: rows[0]["n"] for f, rows in m.count(rec, frames, rng=0)}
     tracks = {f: len(rows) for f, rows in m.track(rec, frames, rng=0)}
     # the camera shows the leaving walker's body at the image's right edge (1100-1600
-    # foreground pixels, 1.1 m up) well after the label's change at 269: with the
-    # margin fitted from the sensor's own errors (0 m here, where the walkers made it
-    # 0.56 m) map counts them to 278, so the frames judged gone start at 279
-    gone = [f for f in frames if f >= 279]
+    # foreground pixels, 1.1 m up) well after the label's change at 269; with half of
+    # a silhouette in the image enough to count, map counted them to 278, and with
+    # the default 0.65 (``engine.min_in_image_fraction``) it counts nobody from 267
+    gone = [f for f in frames if f >= 276]
     assert all(truth[f] == 0 for f in gone)
     assert sum(tracks[f] > 0 for f in gone) >= 10, tracks  # the kept, unseen walker
     assert sum(counts[f] == 0 for f in gone) >= len(gone) - 1, counts

@@ -205,9 +205,11 @@ def test_people_cut_by_every_border_are_not_counted_in_view_with_certainty(seed)
     than half of the body is in any image: 10 counted, 9 and 8 in view.  Drawn from
     the prior above the top (``HeightProposal`` on ``HeightMap.cut``), the count's
     mode is the people in view (on all ten of the benchmark's scenes, warm; seven
-    before).  Negative control: the proposal without the cut cells counts 10 (P(10)
-    0.75-1 with the chain kernel's births, 1 on scene 0), on most sampler seeds as
-    well."""
+    before).  Negative control: the proposal without the cut cells counts more
+    people than are in view, on most sampler seeds: 10 when half a silhouette in an
+    image was enough to count (P(10) 0.75-1 with the chain kernel's births, 1 on
+    scene 0); with 0.65 of it (``min_in_image_fraction``) scene 0 has 7 in view at the
+    truth (9 with half) and those chains count 9 (P 0.78-1)."""
     from bayestrack.inference.moves import HeightProposal
     from bayestrack.models.occupancy import HeightMap
 
@@ -237,7 +239,8 @@ def test_people_cut_by_every_border_are_not_counted_in_view_with_certainty(seed)
                                   q.sd, q.data_weight)
 
     old = [Uncut(model, cfg, rng=seed + 100 * j).run_frame(obs, init=starts) for j in range(3)]
-    assert [r.mode for r in old].count(10) >= 2, [np.round(r.count_probs[7:12], 2) for r in old]
+    assert sum(r.mode > shown.sum() for r in old) >= 2, \
+        (shown.sum(), [np.round(r.count_probs[6:12], 2) for r in old])
 
 
 def test_a_child_beside_an_adult_gets_its_height_proposed():

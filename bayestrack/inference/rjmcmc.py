@@ -488,7 +488,18 @@ class RJMCMCConfig:
     person's silhouette as it would be drawn on an unbounded image (a person half out
     of every view, of whom the cameras show the legs, is not one a viewer of the
     recording counts as in view; one the first camera frames but shows hidden behind
-    someone, and a second shows cut by its border, is).
+    someone, and a second shows cut by its border, is).  0.65 of it, not half:
+    a camera looking down shows a person entering at its border legs first and head
+    last (the head is nearer the camera, so drawn farther from the image's nadir),
+    and oak-topview's labels count a walker once their head and shoulders are in the
+    image.  With 0.5 its walkers' legs and hips, up to 0.9 m, counted 6-9 frames
+    before the labelled entries and after the exits; ``count --method rjmcmc`` on the
+    full recording (frames more than 5 from a labelled change) is right on 484, 481
+    and 481 of 503 with chain seeds 0-2 (0.962, 0.956, 0.956) against 478, 476 and
+    479 with 0.5, frames with P(mode) >= 0.9 right 0.987 against 0.975 (seed 0).  The
+    realistic simulator's people stay where its cameras frame them: the same counts,
+    frame for frame, on the entering-and-leaving and crowded recordings (seeds 0-11,
+    600 frames).
     ``link_gate``
     (metres) is the gate of the ``rjmcmc`` method's linking of frames into tracks.
 
@@ -561,7 +572,7 @@ class RJMCMCConfig:
     unexplained_radius: float = 0.3
     min_seen_pixels: int = 20
     min_seen_fraction: float = 0.2
-    min_in_image_fraction: float = 0.5
+    min_in_image_fraction: float = 0.65
     link_gate: float = 0.75
     heights: bool = True
     height_walk: float = 0.1
