@@ -31,7 +31,9 @@ OAK_OBSERVATION = ObservationModel(loss="robust", noise_z2=0.03, fg_threshold=0.
 # than 5 from a change (217-220 a walker whose feet are in the area and whose body
 # the camera shows to 0.9 m, before the label's entry at 226; 232-233 one person as
 # two) and on 478 of the full recording's 503 (0.950, against 0.986 with the margin
-# the walkers made).  With RJMCMC_MODEL's 0.4 m hard core both give
+# the walkers made); with a person counted once 0.65 of their silhouette is in the
+# image (``engine.min_in_image_fraction``, 0.5 then) 76 of 79 and 484 of 503 (0.962;
+# chain seeds 1 and 2: 481).  With RJMCMC_MODEL's 0.4 m hard core both give
 # 13 of 13 (seed 0; P(mode) = 1 but at frame 278 of the full copy, a P(0) = 0.5 tie).
 # With the 0.3 m one (same run): 12 of 13 on the full copy (243 counted two, P = 0.61)
 # and 13 of 13 on the trimmed copy through ties at 235 and 243 (P(1) = 0.64, 0.5; an
