@@ -256,30 +256,32 @@ def test_reported_ellipses_cover_realistic_errors(tmp_path):
     command line's path (the recording written and read, the noise fitted, the
     simulator's defaults) on seeds 8-15, which
     :data:`~bayestrack.models.tempering.SMOOTHED_VARIANCE_SHARE` was not calibrated on
-    (0-7).  Measured (50 % / 90 %, 800 matches): 0.53 / 0.87.  Negative control on the
-    same tracks: map's covariance at batch's estimates (a share of 1), 0.69 / 0.97;
-    the untempered one is map's test's
+    (0-7).  Measured (50 % / 90 %, 800 matches): 0.52 / 0.87.  Negative control on the
+    same tracks: the share the views counted at the pixels' own noise needed (0.5,
+    before :mod:`~bayestrack.models.tempering`'s "Reference noise"), 0.41 / 0.78; map's
+    covariance at batch's estimates (a share of 1) held 0.58 / 0.91; the untempered
+    one is map's test's
     (``test_tempering.py::test_map_ellipses_cover_realistic_errors``)."""
     from bayestrack.inference.batch import BatchConfig
     from bayestrack.io import load_recording
 
     share = BatchConfig().variance_share
-    runs = {"reported": [], "maps": []}
+    runs = {"reported": [], "old share": []}
     for seed in range(8, 16):
         simulate(tmp_path / f"r{seed}", SimulationConfig(people=5, frames=20), rng=seed)
         rec = load_recording(tmp_path / f"r{seed}")
         tracks = pd.DataFrame([{"frame": f, **r} for f, rows in
                                get_method("batch").track(rec, rec.frames, rng=seed)
                                for r in rows])
-        maps = tracks.assign(**{k: tracks[k] / share for k in ("sxx", "sxy", "syy")})
-        for name, t in (("reported", tracks), ("maps", maps)):
+        old = tracks.assign(**{k: tracks[k] * 0.5 / share for k in ("sxx", "sxy", "syy")})
+        for name, t in (("reported", tracks), ("old share", old)):
             runs[name].append(evaluate_tracks(rec.ground_truth(), t, frames=rec.frames))
-    reported, maps = pooled_coverage(runs["reported"]), pooled_coverage(runs["maps"])
-    print(reported, maps)
+    reported, old = pooled_coverage(runs["reported"]), pooled_coverage(runs["old share"])
+    print(reported, old)
     assert reported["num_calibration_pairs"] >= 700
     assert 0.85 <= reported["ellipse_coverage_90"] <= 0.95, reported
     assert 0.42 <= reported["ellipse_coverage_50"] <= 0.58, reported
-    assert maps["ellipse_coverage_50"] > 0.62 and maps["ellipse_coverage_90"] > 0.95, maps
+    assert old["ellipse_coverage_50"] < 0.45 and old["ellipse_coverage_90"] < 0.82, old
 
 
 # -- batch against per-frame MAP on realistic simulations (issue 14.5) ------------------

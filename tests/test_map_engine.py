@@ -11,7 +11,7 @@ from bayestrack.inference.map_engine import MapConfig, MapEngine
 from bayestrack.methods import get_method
 from bayestrack.models import SceneModel
 from bayestrack.sim import BodyVariation, SimulationConfig, build_scene, simulate
-from conftest import reference_rig
+from conftest import pooled_coverage, reference_rig
 
 EXACT = BodyVariation(radius_std=0.0, height_std=0.0, head_std=0.0)
 
@@ -368,3 +368,34 @@ def test_candidate_bound_on_the_occupancy_peak():
     bound = evidence_bound(o.raw, one)
     assert single == pytest.approx(bound, rel=1e-12)
     assert single > 0.99 * bound
+
+
+@pytest.mark.slow  # 8 realistic recordings of 20 frames at 376 x 240: ~5 min
+def test_command_line_ellipses_cover_realistic_errors(tmp_path):
+    """Issue 13: map's reported covariance covers the truth as the issue asks, read as a
+    t (:func:`~bayestrack.models.tempering.credible_radius2`), through the command
+    line's path (the recording written and read, the sensor noise fitted, 376 x 240,
+    20 frames) on seeds 8-15, which :data:`~bayestrack.models.tempering.FOCAL_POWER`
+    was not calibrated on (0-7).  Measured (50 % / 90 %, 800 matches): 0.53 / 0.89.
+    Negative control on the same tracks: the covariances 1.5 times as wide (about
+    what they were with the views at the pixels' own sensor noise and a focal factor
+    of power 1, module notes "Reference noise": 0.67 / 0.96) over-cover, 0.64 / 0.95;
+    the untempered one is ``test_tempering.py``'s."""
+    from bayestrack.io import load_recording
+
+    runs = {"reported": [], "wider": []}
+    for seed in range(8, 16):
+        simulate(tmp_path / f"r{seed}", SimulationConfig(people=5, frames=20), rng=seed)
+        rec = load_recording(tmp_path / f"r{seed}")
+        tracks = pd.DataFrame([{"frame": f, **r} for f, rows in
+                               get_method("map").track(rec, rec.frames, rng=seed)
+                               for r in rows])
+        wider = tracks.assign(**{k: tracks[k] * 1.5 for k in ("sxx", "sxy", "syy")})
+        for name, t in (("reported", tracks), ("wider", wider)):
+            runs[name].append(evaluate_tracks(rec.ground_truth(), t, frames=rec.frames))
+    reported, wider = pooled_coverage(runs["reported"]), pooled_coverage(runs["wider"])
+    print(reported, wider)
+    assert reported["num_calibration_pairs"] >= 700
+    assert 0.85 <= reported["ellipse_coverage_90"] <= 0.95, reported
+    assert 0.42 <= reported["ellipse_coverage_50"] <= 0.58, reported
+    assert wider["ellipse_coverage_50"] > 0.6 and wider["ellipse_coverage_90"] > 0.92, wider

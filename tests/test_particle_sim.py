@@ -298,7 +298,7 @@ def test_reported_ellipses_cover_realistic_errors(tmp_path):
     (``view_pixels=None``, widened by the tempering exponent ``beta``, a sampling
     device) over-covers, and the filter of the untempered likelihood (every view's
     information kept; seeds 8-11) covers almost nobody.  Measured (50 % / 90 %, mean
-    NEES): 0.56 / 0.89, 5.4; the particles' 0.75 / 0.98, 0.94; untempered 0.01 /
+    NEES): 0.55 / 0.88, 5.3; the particles' 0.75 / 0.98, 0.94; untempered 0.01 /
     0.02, 790."""
     from bayestrack.io import load_recording
     from bayestrack.sim import simulate

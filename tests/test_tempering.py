@@ -243,3 +243,52 @@ def test_border_outline_fractions_match_the_padded_images():
                   .astype(np.int32) for _ in range(2)]
         got = border_outline_fractions(images, 4)
         assert np.array_equal(got, np.column_stack([shifted(i, 4) for i in images]))
+
+
+def test_views_count_their_pixels_at_the_likelihoods_sigma():
+    """Module notes, "Reference noise": what a view says of a person's place is its
+    shape bias, so its ``J^T J`` is taken with every pixel's noise at the likelihood's
+    ``sigma``, whatever sensor noise the pixel's weight carries.  The same frame
+    (observed depth and foreground) with and without a sensor's ``z^2`` noise in its
+    weights gives the same views, pixels, seen shares and covariances; the
+    renderer's own normal equations, at the noisy weights, give less (the negative
+    control: what the views were before)."""
+    from dataclasses import replace
+
+    from bayestrack.inference.map_engine import MAP_MODEL
+    from bayestrack.models import SceneModel
+    from bayestrack.models.jacobian import camera_normal_equations
+    from bayestrack.models.tempering import (camera_view_pixels, renderer_view_information,
+                                             view_covariance)
+    from bayestrack.sim import SimulationConfig, build_scene
+
+    assert MAP_MODEL == {"observation.loss": "robust"}
+    scene = build_scene(SimulationConfig(people=4, frames=1, size=(188, 120), rgb=False),
+                        rng=7)
+    backgrounds = [scene.background_measurement(i) for i in range(len(scene.rig))]
+    depths = [d.astype(float) for d in scene.render(0).depth]
+    X = scene.trajectories.frame(0)[1]
+    results = []
+    for noise_z2 in (0.0, 0.004):
+        model = SceneModel(scene.rig, observation=ObservationModel(loss="robust",
+                                                                   noise_z2=noise_z2),
+                           backgrounds=backgrounds)
+        results.append((model, model.observe(depths)))
+    (plain, plain_obs), (noisy, noisy_obs) = results
+    assert np.all(noisy_obs.weight <= plain_obs.weight)
+    assert np.any(noisy_obs.weight < 0.5 * plain_obs.weight)
+    frame = replace(plain_obs, weight=noisy_obs.weight)  # the same pixels, noisier
+    infos, own = [], []
+    for model, obs in ((plain, plain_obs), (noisy, frame)):
+        r = model.renderer(obs, shared=False)
+        r.set_people(X)
+        infos.append(renderer_view_information(model, r, X))
+        own.append(camera_normal_equations(r)[0])
+    for a, b in zip(*infos):
+        assert np.array_equal(a, b)
+    n_eff = camera_view_pixels(0.037, "robust", scene.rig.cameras)
+    covs = [view_covariance(*info, n_eff) for info in infos]
+    assert np.array_equal(*covs)
+    traces = [np.einsum("cii->c", H).reshape(-1) for H in own]
+    seen = traces[0] > 0
+    assert np.all(traces[1][seen] < 0.9 * traces[0][seen])

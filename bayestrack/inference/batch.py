@@ -46,8 +46,8 @@ information to the temporal prior's as if the frames' errors were independent, a
 what dominates them, a person's shape bias, persists over the track's frames
 (:mod:`bayestrack.models.tempering`), so they under-covered (0.78-0.88 at 90 %,
 realistic simulation, 5 people, 4 frames, ``benchmarks/bench_coverage.py --batch``);
-map's own at batch's estimates, which are better than map's, over-cover (0.69 / 0.97
-through the command line).  The heights' sd stay map's.
+map's own at batch's estimates, which are better than map's, over-cover a little
+(0.58 / 0.93 through the command line, seeds 0-7).  The heights' sd stay map's.
 
 Each track's stature is tied over its frames too (``BatchConfig.stature_sd``, a
 random walk of 1 cm per frame by default): a person's height barely changes, and a

@@ -39,8 +39,8 @@ from bayestrack.models.occupancy import evidence_bound, occupancy_map
 from bayestrack.models.priors import person_prior_energy
 from bayestrack.models.tempering import (SEEN_EXPONENT, SHAPE_BIAS_PIXELS, VIEW_PIXELS,
                                          camera_view_pixels, loss_pixels,
-                                         renderer_view_information, shape_bias_covariance,
-                                         view_covariance)
+                                         reference_weights, renderer_view_information,
+                                         shape_bias_covariance, view_covariance)
 from bayestrack.render.pack import SceneRenderer
 
 __all__ = ["MapConfig", "MapEngine", "MapAdapter", "ScenePyramid", "FrameProblem",
@@ -158,8 +158,10 @@ class MapConfig:
         (and batch's data weights); None: the plain Laplace covariance.
     view_pixels : float or None, optional
         Independent pixels one camera's view of a person is worth for the reported
-        covariance at a focal length of ``VIEW_FOCAL`` pixels (inversely proportional
-        to it); None: one factor per person from ``effective_pixels`` instead.
+        covariance at a focal length of ``VIEW_FOCAL`` pixels (at focal length ``f``
+        times ``(VIEW_FOCAL / f)^FOCAL_POWER``,
+        :func:`~bayestrack.models.tempering.camera_view_pixels`); None: one factor
+        per person from ``effective_pixels`` instead.
     seen_exponent : float, optional
         The power of the share of a person a view shows in its weight.
     warm_start : bool, optional
@@ -922,9 +924,10 @@ class MapEngine:
         x0 = np.asarray(X, float).ravel()
         if cfg.solver == "person":
             # the covariance's per-camera blocks come with the full-resolution search
-            # when they are its own (plain J^T J)
+            # when they are its own (plain J^T J, every pixel's noise at sigma)
             views = level == 0 and cfg.edge_scale == 1.0 and cfg.view_pixels is not None \
-                and cfg.effective_pixels is not None
+                and cfg.effective_pixels is not None and np.array_equal(
+                    reference_weights(m.observation_model, obs.weight), obs.weight)
             # on a coarse level nobody is woken by a neighbour's move, only their own
             # (full resolution refines everyone after): on bench_map.py's 58 warm
             # frames of seeds 0-1, 1,195 of level 1's 2,700 visits were such wakings,

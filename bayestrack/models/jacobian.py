@@ -154,10 +154,11 @@ def _prior_normal(rb, db, rd, pi, pj, grad, rh, dr, sa, sb, d, JtJ, Jtr):
     return 0.5 * cost
 
 
-def _kernel_args(renderer: SceneRenderer):
+def _kernel_args(renderer: SceneRenderer, weight: np.ndarray | None = None):
     p = renderer.pack
+    weight = renderer.weight if weight is None else np.ascontiguousarray(weight, np.float64)
     return (p.rays, p.basis, p.centers, p.proj, p.dims, renderer.positions, renderer.shapes,
-            renderer.active, renderer.bboxes, renderer.obs, renderer.weight, renderer.depth,
+            renderer.active, renderer.bboxes, renderer.obs, weight, renderer.depth,
             renderer.ids, renderer.loss, renderer.kappa)
 
 
@@ -213,7 +214,8 @@ def pixel_normal_equations(renderer: SceneRenderer, edge_scale: float = 1.0,
 
 
 def camera_normal_equations(renderer: SceneRenderer, edge_scale: float = 1.0,
-                            heights: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                            heights: bool = False,
+                            weight: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`pixel_normal_equations` of each camera's pixels alone, (C, 2n, 2n) and
     (C, 2n) (3n with ``heights``); their sum over cameras is the whole one.
 
@@ -231,6 +233,8 @@ def camera_normal_equations(renderer: SceneRenderer, edge_scale: float = 1.0,
         Scale of the silhouette terms of ``J^T J``.
     heights : bool, optional
         Include each person's height as a third column.
+    weight : numpy.ndarray, optional
+        (P,) per-pixel likelihood weights to use instead of the renderer's.
 
     Returns
     -------
@@ -244,7 +248,7 @@ def camera_normal_equations(renderer: SceneRenderer, edge_scale: float = 1.0,
     C = len(renderer.pack)
     JtJ = np.zeros((C, d * m, d * m))
     Jtr = np.zeros((C, d * m))
-    args = _kernel_args(renderer)
+    args = _kernel_args(renderer, weight)
     rays, basis, centers, proj, dims = args[:5]
     bboxes = args[8]
     tail = _height_args(renderer, heights)

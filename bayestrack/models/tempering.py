@@ -129,7 +129,8 @@ view and single factor, 50 % / 90 % and mean NEES:
 
 better than the single factor on the 50 % ellipse but not within both bands at this
 size: the interior pixels' share of the information does not grow with ``f``, so
-one power of it is a coarse correction.
+one power of it is a coarse correction (the power is :data:`FOCAL_POWER`, 0.55 since
+"Reference noise" below; the figures here are at 1).
 
 Loss.  The constants above were calibrated with the Gaussian loss.  Under the robust
 one (map's and batch's, :data:`~bayestrack.inference.map_engine.MAP_MODEL`) a view's
@@ -161,6 +162,52 @@ worth, 50, is between them; 50 % / 90 % coverage at 42 and 50:
 
 (``test_map_ellipses_cover_realistic_errors`` is the held-out 2-4 frame set; the
 Gaussian loss's ellipses covered 0.73 / 0.94 on the command line's seeds 0-7.)
+
+Reference noise.  A pixel's weight carries the sensor's noise at its depth (``a + b
+z^2`` from :mod:`bayestrack.models.noise_fit`, fitted from the recording by default)
+on top of ``sigma``; an oblique camera's far floor pixels, 6-7 m away, weigh a fifth
+of what they would at ``sigma``.  What ``n_eff`` measures is a view's shape bias in
+units of ``sigma``: the bias is depth the view's pixels share, and its least-squares
+propagation ``(J^T W J)^-1 J^T W b`` does not grow with the noise in ``W``, while the
+view's ``J^T W J`` shrinks.  A fitted noise thus widened the covariances where the
+errors did not grow: through the command line (the noise fitted, 376 x 240, 20
+frames, map's estimates; 50 % / 90 % as a t) map's ellipses held 0.62 / 0.95 on
+seeds 0-7, 0.67 / 0.96 on 8-15, 0.68 / 0.97 on crowds (8 people, seeds 0-7) and
+0.65 / 0.96 on people entering and leaving (seeds 0-7), where the engine path with
+the noise not fitted held 0.51 / 0.89.  A view's ``J^T J`` is therefore taken with
+every measured pixel at the likelihood's ``sigma`` (:func:`reference_weights`, in
+:func:`renderer_view_information`: map, batch, pf and the ensemble's reshaping).
+Under the robust loss that is not a rescaling of the ``J^T J`` at the pixels' own
+weights: an edge pixel's capped cost does not grow with its weight, so scaling each
+view by its pixels' mean weight ratio (1.4-7.8 a view) shrank seed 0's ellipses to
+0.17 / 0.64.  Where no sensor noise adds to ``sigma`` nothing changes, and map's
+search hands the covariance its own camera blocks as before; with a fitted noise the
+blocks are a pass of their own.
+
+The command line's ellipses were then 0.56 / 0.94 (seeds 0-7), 0.60 / 0.94 (8-15)
+and 0.62 / 0.95 (crowds): the rest of their width is the image size's, the 2-4 frame
+engine path at 376 x 240 having held 0.54 / 0.93 too ("Loss").  A view's
+information per pixel is part edge terms, which grow with ``f``, and part interior,
+which do not, so a view is worth ``n_eff (VIEW_FOCAL / f)^p`` pixels with ``p``
+below 1 (:data:`FOCAL_POWER`).  Fitted on the command line's seeds 0-7 (800
+matches; the worst of the two coverages' distances to 0.5 and 0.9 over the band's
+half-width minimised), mean NEES in brackets:
+
+    p       1              0.7            0.55           0.5
+    0-7     0.56 / 0.94    0.51 / 0.92    0.48 / 0.90    0.47 / 0.88
+            (1.5)          (1.9)          (2.1)          (2.2)
+
+and ``p`` = 0.55 held out:
+
+    set                                   matches   before         now
+    command line, seeds 8-15              800       0.67 / 0.96    0.53 / 0.89
+    crowds, seeds 0-7                     1280      0.68 / 0.97    0.54 / 0.91
+    entering and leaving, seeds 0-7       475       0.65 / 0.96    0.50 / 0.91
+
+At 188 x 120 (``f`` = ``VIEW_FOCAL``) the factor is 1, so the engine path's figures
+("Loss") stand.  The particle filter prices images about 100 pixels wide (``f`` 62.5
+px), where its views are now worth ``2^0.55`` = 1.46 times ``n_eff``, not 2
+("Filtered").
 
 Sampled, not approximated.  A sampler that draws from the posterior tempered by the
 same factor (the ensemble engine) does not see the Laplace approximation's width.
@@ -277,22 +324,29 @@ combined with the particles' predicted covariance, which carries ``beta``'s widt
 into the report; about as good, but the first is one filter's covariance, not a
 mixture of a model's and a sampling device's).  Sets of four seeds (about 400
 people and frames, 20 people) spread 0.46-0.65 at 50 % and 0.88-0.90 at 90 %.
+With the views at ``sigma`` and :data:`FOCAL_POWER` ("Reference noise") the two
+changes about cancel at the filter's 94 x 60 images: 0.535 / 0.867 on seeds 0-7 and
+0.554 / 0.882 on 8-19 at the same ``n_eff`` (at 0.0025: 0.50 / 0.84 on 0-7), which
+stays.
 
 Smoothed.  The batch engine's estimates (a sequence's MAP under the temporal prior)
 are better than map's per frame (MOTP 0.84-1.89 cm against 1.05-2.35, seeds 0-7
 below), while a person's error stays mostly its shape bias, persistent over the
 track's frames, so the frames do not add up as independent ones would (the Laplace
 covariance of batch's objective under-covered, 0.78-0.88 at 90 %).  Batch reports
-map's covariance at its own estimates times :data:`SMOOTHED_VARIANCE_SHARE`: at 1 it
-covered 0.71 / 0.97 (t reading; ``track --method batch`` at the command line's
-defaults, 5 people, 20 frames, the noise fitted, 800 matched people and frames per
-row); the share that puts both ellipses at their levels on seeds 0-7 is 0.5:
+map's covariance at its own estimates times :data:`SMOOTHED_VARIANCE_SHARE`.  With
+the views at the pixels' own noise (before "Reference noise") a share of 1 covered
+0.71 / 0.97 (t reading; ``track --method batch`` at the command line's defaults, 5
+people, 20 frames, the noise fitted, 800 matched people and frames per row) and the
+share that put both ellipses at their levels on seeds 0-7 was 0.5 (0.53 / 0.87 on
+held-out seeds 8-15).  With them at ``sigma``, map's covariance is narrower and the
+share on seeds 0-7 is 0.8:
 
-    seeds    share 1        0.67           0.5            0.4
-    0-7      0.71 / 0.97    0.60 / 0.94    0.50 / 0.90    0.44 / 0.86
-    8-15     0.69 / 0.97    0.61 / 0.92    0.53 / 0.87    0.46 / 0.84
+    seeds    share 1        0.9            0.8            0.7            0.5
+    0-7      0.58 / 0.93    0.53 / 0.92    0.50 / 0.90    0.46 / 0.88    0.37 / 0.79
+    8-15     0.58 / 0.91    0.56 / 0.89    0.52 / 0.87    0.48 / 0.85    0.41 / 0.78
 
-(held out: 8-15; sets of four seeds gave 0.49 / 0.84 and 0.57 / 0.91).
+(held out: 8-15; sets of four seeds gave 0.48 / 0.84 and 0.56 / 0.90).
 
 Shape: a covariance stands for a Student t.  Every coverage above read a reported
 covariance ``C`` as a Gaussian's, and every engine's 50 % ellipses over-covered by
@@ -345,9 +399,10 @@ from numba import njit
 __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
            "nees_tempering", "shape_bias_factor", "shape_bias_covariance",
            "border_outline_fractions", "view_weights", "view_covariance",
+           "reference_weights",
            "view_reshaping", "renderer_view_information",
            "SHAPE_BIAS_PIXELS", "SAMPLED_SHAPE_BIAS_PIXELS", "VIEW_PIXELS",
-           "SEEN_EXPONENT", "VIEW_FOCAL", "credible_radius2", "POSITION_DOF",
+           "SEEN_EXPONENT", "VIEW_FOCAL", "FOCAL_POWER", "credible_radius2", "POSITION_DOF",
            "ROBUST_PIXEL_WORTH", "loss_pixels", "camera_view_pixels",
            "FILTERED_VIEW_PIXELS",
            "SMOOTHED_VARIANCE_SHARE"]
@@ -378,6 +433,11 @@ SEEN_EXPONENT = 6.0
 #: focal length of the 188 x 120 simulations the constants were calibrated on.
 VIEW_FOCAL = 125.0
 
+#: The power of ``VIEW_FOCAL / f`` in a view's ``n_eff`` at focal length ``f``,
+#: calibrated on realistic simulation through the command line (module notes:
+#: "Reference noise").
+FOCAL_POWER = 0.55
+
 
 #: How many times more pixels a view (or a person's image) is worth under the robust
 #: loss than the ``n_eff`` constants above, which were calibrated with the Gaussian
@@ -388,7 +448,7 @@ ROBUST_PIXEL_WORTH = 50.0
 #: The share of map's position covariance (at its own estimates) the batch engine
 #: reports: its temporal prior leaves a track's errors smaller than map's, calibrated
 #: on realistic simulation (module notes: "Smoothed").
-SMOOTHED_VARIANCE_SHARE = 0.5
+SMOOTHED_VARIANCE_SHARE = 0.8
 
 #: Degrees of freedom of the Student t a reported position covariance stands for
 #: (module notes: "Shape"); ``inf`` reads covariances as Gaussians'.
@@ -422,8 +482,9 @@ def camera_view_pixels(view_pixels: float, loss: str, cameras) -> np.ndarray:
     """Each camera's ``n_eff`` of one view of a person for :func:`view_covariance`:
     ``view_pixels`` (calibrated with the Gaussian loss at the focal length
     :data:`VIEW_FOCAL`) at ``loss`` (:func:`loss_pixels`) and at each camera's focal
-    length ``f``, times ``VIEW_FOCAL / f`` (a silhouette edge's information per pixel
-    grows with the focal length; module notes: "Per view").
+    length ``f``, times ``(VIEW_FOCAL / f)^FOCAL_POWER`` (a silhouette edge's
+    information per pixel grows with the focal length, its interior's does not;
+    module notes: "Image size", "Reference noise").
 
     Parameters
     ----------
@@ -440,7 +501,7 @@ def camera_view_pixels(view_pixels: float, loss: str, cameras) -> np.ndarray:
         (cameras,) each view's ``n_eff``.
     """
     focal = np.array([cam.K[0, 0] for cam in cameras])
-    return loss_pixels(view_pixels, loss) * VIEW_FOCAL / focal
+    return loss_pixels(view_pixels, loss) * (VIEW_FOCAL / focal) ** FOCAL_POWER
 
 
 def credible_radius2(level: float, dof: float = POSITION_DOF) -> float:
@@ -825,6 +886,28 @@ def view_reshaping(view_hessians, prior_hessians, pixels, seen,
     return _sqrt_psd(Cv[:, :k, :k]) @ np.linalg.inv(_sqrt_psd(C1[:, :k, :k]))
 
 
+def reference_weights(observation_model, weight: np.ndarray) -> np.ndarray:
+    """The likelihood weights of the pixels ``weight`` measures (> 0) with their noise at
+    the likelihood's ``sigma`` alone, ``tempering / sigma^2``, whatever sensor noise
+    ``weight`` carries (module notes: "Reference noise"); 0 where ``weight`` is.
+
+    Parameters
+    ----------
+    observation_model : bayestrack.models.ObservationModel
+        The likelihood.
+    weight : numpy.ndarray
+        (P,) per-pixel weights (:attr:`Observation.weight
+        <bayestrack.models.Observation.weight>`).
+
+    Returns
+    -------
+    numpy.ndarray
+        (P,) weights.
+    """
+    return np.where(np.asarray(weight) > 0,
+                    observation_model.tempering / observation_model.sigma ** 2, 0.0)
+
+
 def renderer_view_information(model, renderer, X: np.ndarray, slots=None, views=None):
     """What :func:`view_covariance` needs for the people ``X`` the renderer holds:
     each camera's Hessian blocks, the prior's, the pixels and the seen shares (module
@@ -847,12 +930,14 @@ def renderer_view_information(model, renderer, X: np.ndarray, slots=None, views=
         slots must be these.
     views : array_like, optional
         (cameras, n, d, d) the camera blocks when the caller has them at ``X``
-        already (map's search keeps its own); computed from the renderer otherwise.
+        already (map's search keeps its own), used where the renderer's weights are
+        the :func:`reference_weights`; computed from the renderer otherwise.
 
     Returns
     -------
     views : np.ndarray
-        (cameras, n, d, d) each person's block of each camera's ``J^T J``.
+        (cameras, n, d, d) each person's block of each camera's ``J^T J``, at the
+        :func:`reference_weights`.
     prior : np.ndarray
         (n, d, d) each person's block of the prior's.
     pixels : np.ndarray
@@ -879,8 +964,10 @@ def renderer_view_information(model, renderer, X: np.ndarray, slots=None, views=
     blocks = np.arange(d)[None, :] + d * rank[:, None]
     # the pixels each person would cover were it on its own, without rendering it alone
     alone = renderer.drawn_alone_pixels()[:, slots].sum(axis=0)
-    if views is None:
-        H, _ = camera_normal_equations(renderer, heights=d == 3)  # one pass, split by camera
+    reference = reference_weights(model.observation_model, renderer.weight)
+    if views is None or not np.array_equal(reference, renderer.weight):
+        # one pass, split by camera
+        H, _ = camera_normal_equations(renderer, heights=d == 3, weight=reference)
         views = H[:, blocks[:, :, None], blocks[:, None, :]]
     # C order, as view_covariance's einsum sums in the order the layout gives
     views = np.ascontiguousarray(views)
