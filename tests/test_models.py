@@ -191,8 +191,9 @@ def test_person_entry_depth_is_where_the_ray_enters_the_box():
 
 def test_the_likelihoods_noise_is_taken_where_a_person_would_be():
     """With depth-dependent noise, ``noise_depth="person"`` weighs a pixel by the
-    noise at the given person depth and ``"empty"`` (the default) by the empty scene's; the
-    foreground test keeps the empty scene's noise either way; a foreground pixel
+    noise at the given person depth, ``"empty"`` (the default) by the empty scene's and
+    ``"none"`` by ``sigma`` alone; the foreground test keeps the empty scene's noise
+    every way; a foreground pixel
     with ``noise_at_reading`` takes the depth it reads; without depth-dependent noise
     the weights do not depend on it."""
     from bayestrack.render import CameraPack
@@ -218,6 +219,15 @@ def test_the_likelihoods_noise_is_taken_where_a_person_would_be():
     fg = reading.foreground
     assert np.allclose(reading.weight[fg], weight(2.0))
     assert np.allclose(reading.weight[~fg][:-10], weight(3.0))
+    # "none": the noise sets the foreground margin only, the weights are sigma's
+    nowhere = ObservationModel(noise_z2=0.01, noise_depth="none").prepare(pack, depths,
+                                                                          empty, person)
+    assert np.array_equal(nowhere.foreground, at_empty.foreground)
+    assert np.allclose(nowhere.weight, 1 / 0.05 ** 2)
+    read = ObservationModel(noise_z2=0.01, noise_depth="none",
+                            noise_at_reading=True).prepare(pack, depths, empty)
+    assert np.allclose(read.weight[fg], weight(2.0))
+    assert np.allclose(read.weight[~fg], 1 / 0.05 ** 2)
     flat = ObservationModel()
     assert np.array_equal(flat.prepare(pack, depths, empty).weight,
                           flat.prepare(pack, depths, empty, person).weight)

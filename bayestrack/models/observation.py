@@ -20,8 +20,9 @@ fitted from the recording or fixed by rig.yaml, see :mod:`bayestrack.models.nois
 adds to ``sigma`` in quadrature and widens the foreground margin by ``3 sd(z)``; the
 margin takes ``z`` of the empty scene; the likelihood's noise takes the empty scene's
 too (``noise_depth="empty"``, the default) or where the pixel's ray enters the space a
-person can fill (``"person"``, :func:`person_entry_depth`), and for a foreground pixel
-with ``noise_at_reading`` the depth it reads.
+person can fill (``"person"``, :func:`person_entry_depth`), or nowhere (``"none"``:
+``sigma`` alone), and for a foreground pixel with ``noise_at_reading`` the depth it
+reads.
 """
 from __future__ import annotations
 
@@ -44,7 +45,7 @@ PERSON_BOX_MARGIN = 0.5
 PERSON_BOX_HEIGHT = 2.3
 
 #: Where the likelihood takes a pixel's sensor noise (:class:`ObservationModel`).
-NOISE_DEPTHS = ("person", "empty")
+NOISE_DEPTHS = ("person", "empty", "none")
 
 
 def empty_scene_depth(pack: CameraPack, backgrounds: Sequence[np.ndarray | None],
@@ -158,6 +159,21 @@ class ObservationModel:
     neighbours (against flying pixels at furniture edges) left the ghost as it was.
     A camera inside that space (a robot's, 1.2 m up in the corridor it watches) has
     entry depth 0: its pixels then take the sensor's noise at 0 m, not measured.
+    ``"none"``: nowhere, every pixel weighs ``sigma``'s, and the sensor's noise sets
+    the foreground margin only.  A person's errors are mostly the shape bias its
+    view's pixels share, which the sensor's noise does not change
+    (:mod:`bayestrack.models.tempering`, "Reference noise"), and weighing an oblique
+    camera's far pixels at a fifth leans the fit on the near views.  For map
+    (robust loss) it makes the fitted noise cost nothing: median error 1.24 cm
+    against 1.27 with the noise not fitted and 1.49 at the empty scene's depth (188
+    x 120, seeds 1-3).  Through the command line (376 x 240, 20 frames) MOTP is
+    better on 29 of 31 recordings (5 people, seeds 0-15: 1.51 to 1.28 cm mean on
+    0-7; crowds, 0-7: 1.65 to 1.39; entering and leaving, 0-7).  Not the default, for the same reason as ``"person"``: a
+    child's and an edge walker's removal evidence shrinks (the robust loss caps the
+    cost of their foreground left unexplained, whatever its weight, while the cost
+    of their explained pixels grows with it), and map lost them for a few frames on
+    3 of 24 recordings (MOTA 1.00 to 0.94 on 5 people seed 15, 0.97 to 0.94 and 0.98
+    to 0.97 entering and leaving seeds 0 and 2).
 
     ``noise_at_reading``: the sensor noise of a foreground pixel (in the likelihood's
     weight) at the depth it reads, the surface in front of the camera, instead of at
@@ -200,7 +216,7 @@ class ObservationModel:
         Per-camera noise.
     estimate_noise : bool, optional
         Fit ``sensor`` from the recording when not given.
-    noise_depth : {"person", "empty"}, optional
+    noise_depth : {"person", "empty", "none"}, optional
         Where the likelihood takes a pixel's sensor noise.
     noise_at_reading : bool, optional
         A foreground pixel's sensor noise at the depth it reads.
@@ -294,6 +310,8 @@ class ObservationModel:
             at = np.where(foreground, raw, at)
         if at is not empty:
             sd = a + b * at ** 2
+        if self.noise_depth == "none":
+            sd = np.where(foreground, sd, 0.0) if self.noise_at_reading else 0.0
         noise = np.sqrt(self.sigma ** 2 + sd ** 2)
         weight = np.where(measured, self.tempering / noise ** 2, 0.0)
         present = np.array([d is not None for d in depths])
