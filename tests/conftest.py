@@ -114,6 +114,31 @@ def pooled_coverage(runs) -> dict:
                for k in ("ellipse_coverage_50", "ellipse_coverage_90", "mean_nees")}}
 
 
+def command_line_coverage(method: str, folder: Path, seeds, scales=(1.0,)) -> dict:
+    """:func:`pooled_coverage` of ``method``'s tracks as ``track`` and ``evaluate``
+    make them on realistic recordings at the simulator's defaults (5 people, 20
+    frames; written and read, so the sensor noise is fitted), one per seed, with the
+    reported covariances scaled by each of ``scales`` (the key of each result)."""
+    import pandas as pd
+
+    from bayestrack.eval import evaluate_tracks
+    from bayestrack.io import load_recording
+    from bayestrack.methods import get_method
+    from bayestrack.sim import SimulationConfig, simulate
+
+    runs = {scale: [] for scale in scales}
+    for seed in seeds:
+        simulate(folder / f"r{seed}", SimulationConfig(people=5, frames=20), rng=seed)
+        rec = load_recording(folder / f"r{seed}")
+        tracks = pd.DataFrame([{"frame": f, **r} for f, rows in
+                               get_method(method).track(rec, rec.frames, rng=seed)
+                               for r in rows])
+        for scale in scales:
+            scaled = tracks.assign(**{k: tracks[k] * scale for k in ("sxx", "sxy", "syy")})
+            runs[scale].append(evaluate_tracks(rec.ground_truth(), scaled, frames=rec.frames))
+    return {scale: pooled_coverage(r) for scale, r in runs.items()}
+
+
 def run_cli(argv, capsys) -> tuple[int, list[str]]:
     """Exit status and stderr lines of one ``bayestrack`` command line (argparse's own
     usage errors exit too); no traceback may reach the user."""

@@ -8,7 +8,7 @@ from bayestrack.inference.batch import BatchEngine
 from bayestrack.methods import get_method
 from bayestrack.models import SceneModel, ScenePrior
 from bayestrack.sim import SimulationConfig, build_scene, simulate
-from conftest import pooled_coverage
+from conftest import command_line_coverage
 
 
 def sim_scene(seed, people, frames, prior=ScenePrior(), **kw):
@@ -263,20 +263,10 @@ def test_reported_ellipses_cover_realistic_errors(tmp_path):
     one is map's test's
     (``test_tempering.py::test_map_ellipses_cover_realistic_errors``)."""
     from bayestrack.inference.batch import BatchConfig
-    from bayestrack.io import load_recording
 
     share = BatchConfig().variance_share
-    runs = {"reported": [], "old share": []}
-    for seed in range(8, 16):
-        simulate(tmp_path / f"r{seed}", SimulationConfig(people=5, frames=20), rng=seed)
-        rec = load_recording(tmp_path / f"r{seed}")
-        tracks = pd.DataFrame([{"frame": f, **r} for f, rows in
-                               get_method("batch").track(rec, rec.frames, rng=seed)
-                               for r in rows])
-        old = tracks.assign(**{k: tracks[k] * 0.5 / share for k in ("sxx", "sxy", "syy")})
-        for name, t in (("reported", tracks), ("old share", old)):
-            runs[name].append(evaluate_tracks(rec.ground_truth(), t, frames=rec.frames))
-    reported, old = pooled_coverage(runs["reported"]), pooled_coverage(runs["old share"])
+    reported, old = command_line_coverage("batch", tmp_path, range(8, 16),
+                                          (1.0, 0.5 / share)).values()
     print(reported, old)
     assert reported["num_calibration_pairs"] >= 700
     assert 0.85 <= reported["ellipse_coverage_90"] <= 0.95, reported

@@ -11,7 +11,7 @@ from bayestrack.inference.map_engine import MapConfig, MapEngine
 from bayestrack.methods import get_method
 from bayestrack.models import SceneModel
 from bayestrack.sim import BodyVariation, SimulationConfig, build_scene, simulate
-from conftest import pooled_coverage, reference_rig
+from conftest import command_line_coverage, reference_rig
 
 EXACT = BodyVariation(radius_std=0.0, height_std=0.0, head_std=0.0)
 
@@ -381,19 +381,8 @@ def test_command_line_ellipses_cover_realistic_errors(tmp_path):
     what they were with the views at the pixels' own sensor noise and a focal factor
     of power 1, module notes "Reference noise": 0.67 / 0.96) over-cover, 0.64 / 0.95;
     the untempered one is ``test_tempering.py``'s."""
-    from bayestrack.io import load_recording
-
-    runs = {"reported": [], "wider": []}
-    for seed in range(8, 16):
-        simulate(tmp_path / f"r{seed}", SimulationConfig(people=5, frames=20), rng=seed)
-        rec = load_recording(tmp_path / f"r{seed}")
-        tracks = pd.DataFrame([{"frame": f, **r} for f, rows in
-                               get_method("map").track(rec, rec.frames, rng=seed)
-                               for r in rows])
-        wider = tracks.assign(**{k: tracks[k] * 1.5 for k in ("sxx", "sxy", "syy")})
-        for name, t in (("reported", tracks), ("wider", wider)):
-            runs[name].append(evaluate_tracks(rec.ground_truth(), t, frames=rec.frames))
-    reported, wider = pooled_coverage(runs["reported"]), pooled_coverage(runs["wider"])
+    reported, wider = command_line_coverage("map", tmp_path, range(8, 16),
+                                            (1.0, 1.5)).values()
     print(reported, wider)
     assert reported["num_calibration_pairs"] >= 700
     assert 0.85 <= reported["ellipse_coverage_90"] <= 0.95, reported
