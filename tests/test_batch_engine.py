@@ -256,22 +256,19 @@ def test_reported_ellipses_cover_realistic_errors(tmp_path):
     command line's path (the recording written and read, the noise fitted, the
     simulator's defaults) on seeds 8-15, which
     :data:`~bayestrack.models.tempering.SMOOTHED_VARIANCE_SHARE` was not calibrated on
-    (0-7).  Measured (50 % / 90 %, 800 matches): 0.52 / 0.87.  Negative control on the
-    same tracks: the share the views counted at the pixels' own noise needed (0.5,
-    before :mod:`~bayestrack.models.tempering`'s "Reference noise"), 0.41 / 0.78; map's
-    covariance at batch's estimates (a share of 1) held 0.58 / 0.91; the untempered
-    one is map's test's
+    (0-7).  Measured (50 % / 90 %, 800 matches): 0.51 / 0.86.  Negative control on the
+    same tracks: half the share, 0.35 / 0.72 (the share the views counted at the
+    pixels' own noise needed, 0.5, before :mod:`~bayestrack.models.tempering`'s
+    "Reference noise", holds 0.43 / 0.81; map's covariance at batch's estimates, a share
+    of 1, 0.60 / 0.93); the untempered one is map's test's
     (``test_tempering.py::test_map_ellipses_cover_realistic_errors``)."""
-    from bayestrack.inference.batch import BatchConfig
-
-    share = BatchConfig().variance_share
-    reported, old = command_line_coverage("batch", tmp_path, range(8, 16),
-                                          (1.0, 0.5 / share)).values()
-    print(reported, old)
+    reported, half = command_line_coverage("batch", tmp_path, range(8, 16),
+                                           (1.0, 0.5)).values()
+    print(reported, half)
     assert reported["num_calibration_pairs"] >= 700
     assert 0.85 <= reported["ellipse_coverage_90"] <= 0.95, reported
     assert 0.42 <= reported["ellipse_coverage_50"] <= 0.58, reported
-    assert old["ellipse_coverage_50"] < 0.45 and old["ellipse_coverage_90"] < 0.82, old
+    assert half["ellipse_coverage_50"] < 0.4 and half["ellipse_coverage_90"] < 0.8, half
 
 
 # -- batch against per-frame MAP on realistic simulations (issue 14.5) ------------------

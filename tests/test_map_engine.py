@@ -375,16 +375,16 @@ def test_command_line_ellipses_cover_realistic_errors(tmp_path):
     """Issue 13: map's reported covariance covers the truth as the issue asks, read as a
     t (:func:`~bayestrack.models.tempering.credible_radius2`), through the command
     line's path (the recording written and read, the sensor noise fitted, 376 x 240,
-    20 frames) on seeds 8-15, which :data:`~bayestrack.models.tempering.FOCAL_POWER`
-    was not calibrated on (0-7).  Measured (50 % / 90 %, 800 matches): 0.53 / 0.89.
+    20 frames) on seeds 24-31, which :data:`~bayestrack.models.tempering.FOCAL_POWER`
+    was not chosen on (0-23).  Measured (50 % / 90 %, 800 matches): 0.48 / 0.91.
     Negative control on the same tracks: the covariances 1.5 times as wide (about
     what they were with the views at the pixels' own sensor noise and a focal factor
-    of power 1, module notes "Reference noise": 0.67 / 0.96) over-cover, 0.64 / 0.95;
+    of power 1, module notes "Reference noise") over-cover, 0.61 / 0.95;
     the untempered one is ``test_tempering.py``'s."""
-    reported, wider = command_line_coverage("map", tmp_path, range(8, 16),
+    reported, wider = command_line_coverage("map", tmp_path, range(24, 32),
                                             (1.0, 1.5)).values()
     print(reported, wider)
     assert reported["num_calibration_pairs"] >= 700
     assert 0.85 <= reported["ellipse_coverage_90"] <= 0.95, reported
     assert 0.42 <= reported["ellipse_coverage_50"] <= 0.58, reported
-    assert wider["ellipse_coverage_50"] > 0.6 and wider["ellipse_coverage_90"] > 0.92, wider
+    assert wider["ellipse_coverage_50"] > 0.58 and wider["ellipse_coverage_90"] > 0.93, wider

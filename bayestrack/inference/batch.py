@@ -47,7 +47,7 @@ what dominates them, a person's shape bias, persists over the track's frames
 (:mod:`bayestrack.models.tempering`), so they under-covered (0.78-0.88 at 90 %,
 realistic simulation, 5 people, 4 frames, ``benchmarks/bench_coverage.py --batch``);
 map's own at batch's estimates, which are better than map's, over-cover a little
-(0.58 / 0.93 through the command line, seeds 0-7).  The heights' sd stay map's.
+(0.61 / 0.94 through the command line, seeds 0-7).  The heights' sd stay map's.
 
 Each track's stature is tied over its frames too (``BatchConfig.stature_sd``, a
 random walk of 1 cm per frame by default): a person's height barely changes, and a

@@ -129,7 +129,7 @@ view and single factor, 50 % / 90 % and mean NEES:
 
 better than the single factor on the 50 % ellipse but not within both bands at this
 size: the interior pixels' share of the information does not grow with ``f``, so
-one power of it is a coarse correction (the power is :data:`FOCAL_POWER`, 0.55 since
+one power of it is a coarse correction (the power is :data:`FOCAL_POWER`, 0.7 since
 "Reference noise" below; the figures here are at 1).
 
 Loss.  The constants above were calibrated with the Gaussian loss.  Under the robust
@@ -189,25 +189,30 @@ and 0.62 / 0.95 (crowds): the rest of their width is the image size's, the 2-4 f
 engine path at 376 x 240 having held 0.54 / 0.93 too ("Loss").  A view's
 information per pixel is part edge terms, which grow with ``f``, and part interior,
 which do not, so a view is worth ``n_eff (VIEW_FOCAL / f)^p`` pixels with ``p``
-below 1 (:data:`FOCAL_POWER`).  Fitted on the command line's seeds 0-7 (800
-matches; the worst of the two coverages' distances to 0.5 and 0.9 over the band's
-half-width minimised), mean NEES in brackets:
+below 1 (:data:`FOCAL_POWER`).  Chosen on the command line's 5-people seeds 0-23
+(2395 matches; the worst of the two coverages' distances to 0.5 and 0.9 over the
+band's half-width), mean NEES in brackets:
 
-    p       1              0.7            0.55           0.5
-    0-7     0.56 / 0.94    0.51 / 0.92    0.48 / 0.90    0.47 / 0.88
-            (1.5)          (1.9)          (2.1)          (2.2)
+    p       0-7            8-15           16-23          pooled 0-23
+    1       0.56 / 0.94    0.60 / 0.94
+    0.7     0.51 / 0.92    0.55 / 0.91    0.43 / 0.87    0.50 / 0.90 (2.0)
+    0.55    0.48 / 0.90    0.53 / 0.89    0.41 / 0.84    0.47 / 0.88 (2.3)
+    0.5     0.47 / 0.88
 
-and ``p`` = 0.55 held out:
+(0.55 was first chosen on seeds 0-7 alone; seeds 16-23, simulated later, then held
+0.41 / 0.84.  Sets of eight seeds, 40 people whose errors persist over their 20
+frames, spread about 0.06 at 50 %: at the views before, seeds 16-23 held 0.55 / 0.93
+where 8-15 held 0.67 / 0.96.)  Held out at ``p`` = 0.7:
 
     set                                   matches   before         now
-    command line, seeds 8-15              800       0.67 / 0.96    0.53 / 0.89
-    crowds, seeds 0-7                     1280      0.68 / 0.97    0.54 / 0.91
-    entering and leaving, seeds 0-7       475       0.65 / 0.96    0.50 / 0.91
+    5 people, seeds 24-31                 800                      0.48 / 0.91
+    crowds (8 people), seeds 0-7          1280      0.68 / 0.97    0.56 / 0.92
+    entering and leaving, seeds 0-7       475       0.65 / 0.96    0.53 / 0.93
 
 At 188 x 120 (``f`` = ``VIEW_FOCAL``) the factor is 1, so the engine path's figures
 ("Loss") stand.  The particle filter prices images about 100 pixels wide (``f`` 62.5
-px), where its views are now worth ``2^0.55`` = 1.46 times ``n_eff``, not 2
-("Filtered").
+px), where a view is now worth ``2^0.7`` = 1.62 times ``n_eff``, not 2; its own
+``n_eff`` is restated to keep what it was calibrated at ("Filtered").
 
 Sampled, not approximated.  A sampler that draws from the posterior tempered by the
 same factor (the ensemble engine) does not see the Laplace approximation's width.
@@ -325,9 +330,10 @@ into the report; about as good, but the first is one filter's covariance, not a
 mixture of a model's and a sampling device's).  Sets of four seeds (about 400
 people and frames, 20 people) spread 0.46-0.65 at 50 % and 0.88-0.90 at 90 %.
 With the views at ``sigma`` and :data:`FOCAL_POWER` ("Reference noise") the two
-changes about cancel at the filter's 94 x 60 images: 0.535 / 0.867 on seeds 0-7 and
-0.554 / 0.882 on 8-19 at the same ``n_eff`` (at 0.0025: 0.50 / 0.84 on 0-7), which
-stays.
+changes about cancel at the filter's 94 x 60 images: at a focal factor of ``2^0.55``
+and ``n_eff`` 0.002 its ellipses held 0.535 / 0.867 on seeds 0-7 and 0.554 / 0.882 on
+8-19 (at 0.0025: 0.50 / 0.84 on 0-7).  ``n_eff`` is 0.0018 with the factor
+``2^0.7``, the same worth of a view at these images (0.00292 against 0.00293).
 
 Smoothed.  The batch engine's estimates (a sequence's MAP under the temporal prior)
 are better than map's per frame (MOTP 0.84-1.89 cm against 1.05-2.35, seeds 0-7
@@ -339,14 +345,14 @@ the views at the pixels' own noise (before "Reference noise") a share of 1 cover
 0.71 / 0.97 (t reading; ``track --method batch`` at the command line's defaults, 5
 people, 20 frames, the noise fitted, 800 matched people and frames per row) and the
 share that put both ellipses at their levels on seeds 0-7 was 0.5 (0.53 / 0.87 on
-held-out seeds 8-15).  With them at ``sigma``, map's covariance is narrower and the
-share on seeds 0-7 is 0.8:
+held-out seeds 8-15).  With them at ``sigma`` and :data:`FOCAL_POWER` 0.7, map's
+covariance is narrower and the share on seeds 0-7 is 0.7:
 
-    seeds    share 1        0.9            0.8            0.7            0.5
-    0-7      0.58 / 0.93    0.53 / 0.92    0.50 / 0.90    0.46 / 0.88    0.37 / 0.79
-    8-15     0.58 / 0.91    0.56 / 0.89    0.52 / 0.87    0.48 / 0.85    0.41 / 0.78
+    seeds    share 1        0.8            0.7            0.6            0.5
+    0-7      0.61 / 0.94    0.53 / 0.92    0.49 / 0.90    0.45 / 0.87    0.40 / 0.82
+    8-15     0.60 / 0.93    0.55 / 0.89    0.51 / 0.86    0.47 / 0.84    0.43 / 0.81
 
-(held out: 8-15; sets of four seeds gave 0.48 / 0.84 and 0.56 / 0.90).
+(held out: 8-15; sets of four seeds gave 0.47 / 0.83 and 0.54 / 0.89).
 
 Shape: a covariance stands for a Student t.  Every coverage above read a reported
 covariance ``C`` as a Gaussian's, and every engine's 50 % ellipses over-covered by
@@ -423,7 +429,7 @@ VIEW_PIXELS = 0.037
 #: ``n_eff`` of one camera's view of a person in the particle filter's reported
 #: covariance (module notes: "Filtered"), at the focal length :data:`VIEW_FOCAL` and
 #: the Gaussian loss (pf's robust one makes it :data:`ROBUST_PIXEL_WORTH` times this).
-FILTERED_VIEW_PIXELS = 0.002
+FILTERED_VIEW_PIXELS = 0.0018
 
 #: The power of the seen share of a person in :func:`view_weights` (module notes).
 SEEN_EXPONENT = 6.0
@@ -436,7 +442,7 @@ VIEW_FOCAL = 125.0
 #: The power of ``VIEW_FOCAL / f`` in a view's ``n_eff`` at focal length ``f``,
 #: calibrated on realistic simulation through the command line (module notes:
 #: "Reference noise").
-FOCAL_POWER = 0.55
+FOCAL_POWER = 0.7
 
 
 #: How many times more pixels a view (or a person's image) is worth under the robust
@@ -448,7 +454,7 @@ ROBUST_PIXEL_WORTH = 50.0
 #: The share of map's position covariance (at its own estimates) the batch engine
 #: reports: its temporal prior leaves a track's errors smaller than map's, calibrated
 #: on realistic simulation (module notes: "Smoothed").
-SMOOTHED_VARIANCE_SHARE = 0.8
+SMOOTHED_VARIANCE_SHARE = 0.7
 
 #: Degrees of freedom of the Student t a reported position covariance stands for
 #: (module notes: "Shape"); ``inf`` reads covariances as Gaussians'.
