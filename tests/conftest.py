@@ -114,6 +114,15 @@ def pooled_coverage(runs) -> dict:
                for k in ("ellipse_coverage_50", "ellipse_coverage_90", "mean_nees")}}
 
 
+def assert_in_the_issues_bands(coverage: dict, pairs: int) -> None:
+    """Issue 13's bands for a reported covariance: its 90 % ellipses hold 0.85-0.95 of
+    at least ``pairs`` matched people, its 50 % ones 0.42-0.58 (``coverage`` as
+    :func:`pooled_coverage` gives it)."""
+    assert coverage["num_calibration_pairs"] >= pairs, coverage
+    assert 0.85 <= coverage["ellipse_coverage_90"] <= 0.95, coverage
+    assert 0.42 <= coverage["ellipse_coverage_50"] <= 0.58, coverage
+
+
 def command_line_coverage(method: str, folder: Path, seeds, scales=(1.0,)) -> dict:
     """:func:`pooled_coverage` of ``method``'s tracks as ``track`` and ``evaluate``
     make them on realistic recordings at the simulator's defaults (5 people, 20

@@ -8,7 +8,7 @@ from bayestrack.inference.batch import BatchEngine
 from bayestrack.methods import get_method
 from bayestrack.models import SceneModel, ScenePrior
 from bayestrack.sim import SimulationConfig, build_scene, simulate
-from conftest import command_line_coverage
+from conftest import assert_in_the_issues_bands, command_line_coverage
 
 
 def sim_scene(seed, people, frames, prior=ScenePrior(), **kw):
@@ -265,9 +265,7 @@ def test_reported_ellipses_cover_realistic_errors(tmp_path):
     reported, half = command_line_coverage("batch", tmp_path, range(8, 16),
                                            (1.0, 0.5)).values()
     print(reported, half)
-    assert reported["num_calibration_pairs"] >= 700
-    assert 0.85 <= reported["ellipse_coverage_90"] <= 0.95, reported
-    assert 0.42 <= reported["ellipse_coverage_50"] <= 0.58, reported
+    assert_in_the_issues_bands(reported, 700)
     assert half["ellipse_coverage_50"] < 0.4 and half["ellipse_coverage_90"] < 0.8, half
 
 

@@ -11,7 +11,7 @@ from bayestrack.inference.map_engine import MapConfig, MapEngine
 from bayestrack.methods import get_method
 from bayestrack.models import SceneModel
 from bayestrack.sim import BodyVariation, SimulationConfig, build_scene, simulate
-from conftest import command_line_coverage, reference_rig
+from conftest import assert_in_the_issues_bands, command_line_coverage, reference_rig
 
 EXACT = BodyVariation(radius_std=0.0, height_std=0.0, head_std=0.0)
 
@@ -384,7 +384,5 @@ def test_command_line_ellipses_cover_realistic_errors(tmp_path):
     reported, wider = command_line_coverage("map", tmp_path, range(24, 32),
                                             (1.0, 1.5)).values()
     print(reported, wider)
-    assert reported["num_calibration_pairs"] >= 700
-    assert 0.85 <= reported["ellipse_coverage_90"] <= 0.95, reported
-    assert 0.42 <= reported["ellipse_coverage_50"] <= 0.58, reported
+    assert_in_the_issues_bands(reported, 700)
     assert wider["ellipse_coverage_50"] > 0.58 and wider["ellipse_coverage_90"] > 0.93, wider

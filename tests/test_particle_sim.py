@@ -20,7 +20,7 @@ from bayestrack.methods import get_method
 from bayestrack.sim import SimulationConfig, build_scene, simulate
 from bayestrack.sim.motion import Trajectories
 from bayestrack.sim.simulator import SimulatedScene
-from conftest import pooled_coverage
+from conftest import assert_in_the_issues_bands, pooled_coverage
 
 SIZE = (188, 120)
 COLUMNS = ["frame", "id", "x", "y", "sxx", "sxy", "syy", "score"]
@@ -322,8 +322,6 @@ def test_reported_ellipses_cover_realistic_errors(tmp_path):
         assert all(np.array_equal(m, means[0]) for m in means)
     cov, wide, neg = (pooled_coverage(out[k]) for k in ways)
     print(cov, wide, neg)
-    assert cov["num_calibration_pairs"] >= 1000
-    assert 0.85 <= cov["ellipse_coverage_90"] <= 0.95, cov
-    assert 0.42 <= cov["ellipse_coverage_50"] <= 0.58, cov
+    assert_in_the_issues_bands(cov, 1000)
     assert wide["ellipse_coverage_50"] > 0.68 and wide["ellipse_coverage_90"] > 0.96, wide
     assert neg["ellipse_coverage_90"] < 0.2 and neg["mean_nees"] > 100, neg
