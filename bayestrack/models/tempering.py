@@ -895,7 +895,7 @@ def view_reshaping(view_hessians, prior_hessians, pixels, seen,
 def reference_weights(observation_model, weight: np.ndarray) -> np.ndarray:
     """The likelihood weights of the pixels ``weight`` measures (> 0) with their noise at
     the likelihood's ``sigma`` alone, ``tempering / sigma^2``, whatever sensor noise
-    ``weight`` carries (module notes: "Reference noise"); 0 where ``weight`` is.
+    ``weight`` carries (module notes: "Reference noise"); 0 where ``weight`` is 0.
 
     Parameters
     ----------
