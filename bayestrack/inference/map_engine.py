@@ -38,8 +38,8 @@ from bayestrack.models.observation import Observation
 from bayestrack.models.occupancy import evidence_bound, occupancy_map
 from bayestrack.models.priors import person_prior_energy
 from bayestrack.models.tempering import (SEEN_EXPONENT, SHAPE_BIAS_PIXELS, VIEW_PIXELS,
-                                         camera_view_pixels, loss_pixels,
-                                         reference_weights, renderer_view_information,
+                                         at_reference_weights, camera_view_pixels,
+                                         loss_pixels, renderer_view_information,
                                          shape_bias_covariance, view_covariance)
 from bayestrack.render.pack import SceneRenderer
 
@@ -926,8 +926,8 @@ class MapEngine:
             # the covariance's per-camera blocks come with the full-resolution search
             # when they are its own (plain J^T J, every pixel's noise at sigma)
             views = level == 0 and cfg.edge_scale == 1.0 and cfg.view_pixels is not None \
-                and cfg.effective_pixels is not None and np.array_equal(
-                    reference_weights(m.observation_model, obs.weight), obs.weight)
+                and cfg.effective_pixels is not None \
+                and at_reference_weights(m.observation_model, obs.weight)
             # on a coarse level nobody is woken by a neighbour's move, only their own
             # (full resolution refines everyone after): on bench_map.py's 58 warm
             # frames of seeds 0-1, 1,195 of level 1's 2,700 visits were such wakings,

@@ -168,12 +168,13 @@ class ObservationModel:
     against 1.27 with the noise not fitted and 1.49 at the empty scene's depth (188
     x 120, seeds 1-3).  Through the command line (376 x 240, 20 frames) MOTP is
     better on 29 of 31 recordings (5 people, seeds 0-15: 1.51 to 1.28 cm mean on
-    0-7; crowds, 0-7: 1.65 to 1.39; entering and leaving, 0-7).  Not the default, for the same reason as ``"person"``: a
-    child's and an edge walker's removal evidence shrinks (the robust loss caps the
-    cost of their foreground left unexplained, whatever its weight, while the cost
-    of their explained pixels grows with it), and map lost them for a few frames on
-    3 of 24 recordings (MOTA 1.00 to 0.94 on 5 people seed 15, 0.97 to 0.94 and 0.98
-    to 0.97 entering and leaving seeds 0 and 2).
+    0-7; crowds, 0-7: 1.65 to 1.39; entering and leaving, 0-7).  Not the default,
+    for the same reason as ``"person"``: a child's and an edge walker's removal
+    evidence shrinks (the robust loss caps the cost of their foreground left
+    unexplained, whatever its weight, while the cost of their explained pixels grows
+    with it), and map lost them for a few frames on 3 of 24 recordings (MOTA 1.00 to
+    0.94 on 5 people seed 15, 0.97 to 0.94 and 0.98 to 0.97 entering and leaving
+    seeds 0 and 2).
 
     ``noise_at_reading``: the sensor noise of a foreground pixel (in the likelihood's
     weight) at the depth it reads, the surface in front of the camera, instead of at

@@ -405,7 +405,7 @@ from numba import njit
 __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
            "nees_tempering", "shape_bias_factor", "shape_bias_covariance",
            "border_outline_fractions", "view_weights", "view_covariance",
-           "reference_weights",
+           "reference_weights", "at_reference_weights",
            "view_reshaping", "renderer_view_information",
            "SHAPE_BIAS_PIXELS", "SAMPLED_SHAPE_BIAS_PIXELS", "VIEW_PIXELS",
            "SEEN_EXPONENT", "VIEW_FOCAL", "FOCAL_POWER", "credible_radius2", "POSITION_DOF",
@@ -914,6 +914,13 @@ def reference_weights(observation_model, weight: np.ndarray) -> np.ndarray:
                     observation_model.tempering / observation_model.sigma ** 2, 0.0)
 
 
+def at_reference_weights(observation_model, weight: np.ndarray) -> bool:
+    """Whether every measured pixel of ``weight`` already weighs as at the likelihood's
+    ``sigma`` alone (:func:`reference_weights`): no sensor noise is in the weights, so
+    ``J^T J`` at them is the one a view's information is counted with."""
+    return bool(np.array_equal(reference_weights(observation_model, weight), weight))
+
+
 def renderer_view_information(model, renderer, X: np.ndarray, slots=None, views=None):
     """What :func:`view_covariance` needs for the people ``X`` the renderer holds:
     each camera's Hessian blocks, the prior's, the pixels and the seen shares (module
@@ -970,10 +977,11 @@ def renderer_view_information(model, renderer, X: np.ndarray, slots=None, views=
     blocks = np.arange(d)[None, :] + d * rank[:, None]
     # the pixels each person would cover were it on its own, without rendering it alone
     alone = renderer.drawn_alone_pixels()[:, slots].sum(axis=0)
-    reference = reference_weights(model.observation_model, renderer.weight)
-    if views is None or not np.array_equal(reference, renderer.weight):
+    om = model.observation_model
+    if views is None or not at_reference_weights(om, renderer.weight):
         # one pass, split by camera
-        H, _ = camera_normal_equations(renderer, heights=d == 3, weight=reference)
+        H, _ = camera_normal_equations(renderer, heights=d == 3,
+                                       weight=reference_weights(om, renderer.weight))
         views = H[:, blocks[:, :, None], blocks[:, None, :]]
     # C order, as view_covariance's einsum sums in the order the layout gives
     views = np.ascontiguousarray(views)
