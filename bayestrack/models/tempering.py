@@ -917,7 +917,20 @@ def reference_weights(observation_model, weight: np.ndarray) -> np.ndarray:
 def at_reference_weights(observation_model, weight: np.ndarray) -> bool:
     """Whether every measured pixel of ``weight`` already weighs as at the likelihood's
     ``sigma`` alone (:func:`reference_weights`): no sensor noise is in the weights, so
-    ``J^T J`` at them is the one a view's information is counted with."""
+    ``J^T J`` at them is the one a view's information is counted with.
+
+    Parameters
+    ----------
+    observation_model : bayestrack.models.ObservationModel
+        The likelihood.
+    weight : numpy.ndarray
+        (P,) per-pixel weights.
+
+    Returns
+    -------
+    bool
+        True where ``weight`` is its :func:`reference_weights`.
+    """
     return bool(np.array_equal(reference_weights(observation_model, weight), weight))
 
 
