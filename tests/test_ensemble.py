@@ -532,3 +532,39 @@ def test_blocked_walkers_stay_in_the_height_prior_support():
     assert np.all(res.samples[:, 1, 2] > model.prior.height.range[0])
     assert np.all(np.isfinite(res.log_prob))
     assert np.ptp(res.samples[:, 1, 2]) > 0.01  # the height moves
+
+
+@pytest.mark.slow  # four realistic frames, each sampled twice: ~30 s
+def test_inliers_likelihood_keeps_maps_mode(tmp_path):
+    """Issue 21's "means within 1 cm of map's": with the method's model (map's robust
+    loss) the walkers sample the Gaussian likelihood of the pixels map's estimate
+    explains (``MapEngine.inlier_observation``), whose mode is map's, so the means sit
+    a few millimetres from map's estimate (median over 20 people, seeds 20-23, 188 x
+    120; measured 0.35 cm, one person 8 cm off).  Negative control: on the Gaussian
+    loss (the ensemble's model before) the foreground nobody explains pulls the
+    people, and the means sit farther from that same estimate (measured median 1.55
+    cm)."""
+    from bayestrack.inference.base import link
+    from bayestrack.io import load_recording
+    from bayestrack.methods import get_method
+    from bayestrack.sim import SimulationConfig, simulate
+
+    method = get_method("ensemble")
+    offsets = {"inliers": [], "gaussian": []}
+    for seed in range(20, 24):
+        simulate(tmp_path / f"r{seed}", SimulationConfig(people=5, frames=1, size=(188, 120),
+                                                           rgb=False), rng=seed)
+        rec = load_recording(tmp_path / f"r{seed}")
+        reference = None
+        for name, sets in (("inliers", []), ("gaussian", [("model.observation.loss",
+                                                           "gaussian")])):
+            est = next(iter(method.build(rec, method.settings(sets), seed).run(rec.frames)))
+            if reference is None:  # map's estimate, the mode of the method's model
+                assert est.posterior.diagnostics["scheme"] == "blocked"
+                reference = est.posterior.result.reference[:, :2]
+            assert est.n == len(reference)
+            cols, rows = link(est.positions, reference, np.inf)
+            offsets[name].append(np.linalg.norm(est.positions[cols] - reference[rows], axis=1))
+    inliers, gaussian = (np.median(np.concatenate(v)) for v in offsets.values())
+    assert inliers < 0.007, offsets["inliers"]
+    assert gaussian > max(2 * inliers, 0.01), offsets["gaussian"]

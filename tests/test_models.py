@@ -233,3 +233,29 @@ def test_the_likelihoods_noise_is_taken_where_a_person_would_be():
                           flat.prepare(pack, depths, empty, person).weight)
     with pytest.raises(ValueError, match="noise_depth"):
         ObservationModel(noise_depth="floor")
+
+
+def test_inlier_weights_are_the_robust_mixtures_responsibilities():
+    """On the robust loss a pixel's inlier weight is its weight times the posterior
+    probability of the mixture's Gaussian component, written here from the densities
+    (a normal of sd ``sigma`` against a uniform over the depth range, mixed
+    ``1 - eps : eps``), and 0 where that is under one half; with the weights of a
+    noisier sensor the same formula at that pixel's sd.  Negative control: the Gaussian
+    loss has no outliers and keeps every weight."""
+    om = ObservationModel(sigma=0.05, loss="robust", outlier_fraction=0.05, depth_range=10.0)
+    r = np.linspace(-0.6, 0.6, 241)
+    for sd in (om.sigma, 0.09):
+        w = np.full(r.shape, 1.0 / sd ** 2)
+        inlier = (1 - om.outlier_fraction) * stats.norm.pdf(r, 0.0, sd)
+        # the outlier floor is set against sigma's peak density: at another sd the
+        # uniform it stands for is scaled by sigma / sd
+        outlier = om.outlier_fraction / om.depth_range * om.sigma / sd
+        p = inlier / (inlier + outlier)
+        expected = np.where(p >= 0.5, w * p, 0.0)
+        got = om.inlier_weights(r, w)
+        assert np.allclose(got, expected, rtol=1e-12, atol=0.0)
+        assert got[len(r) // 2] == pytest.approx(w[0], rel=1e-3)  # r = 0: an inlier
+        assert got[0] == got[-1] == 0.0  # 0.6 m off: an outlier
+        assert 0 < np.count_nonzero(got) < len(r)
+    gaussian = ObservationModel(sigma=0.05).inlier_weights(r, w)
+    assert np.array_equal(gaussian, w)

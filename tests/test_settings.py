@@ -151,8 +151,8 @@ def test_config_output_round_trips_through_config(name, tmp_path, capsys):
 
 
 def test_model_defaults_are_declared_and_shown(capsys):
-    """One posterior per run: map and batch share the common model with the robust
-    loss (``MAP_MODEL``), the ensemble keeps the common one; rjmcmc declares the
+    """One posterior per run: map, batch and the ensemble share the common model with
+    the robust loss (``MAP_MODEL``); rjmcmc declares the
     counting one with its own shape, hard core and noise at the reading
     (``RJMCMC_MODEL``), pf its own (``PF_MODEL``); the table's ``model`` column shows
     each method's differences."""
@@ -165,7 +165,8 @@ def test_model_defaults_are_declared_and_shown(capsys):
                                                                         MAP_MODEL.items())
     assert get_method("batch").default_settings().model == \
         get_method("map").default_settings().model
-    assert get_method("ensemble").default_settings().model == common
+    assert get_method("ensemble").default_settings().model == \
+        get_method("map").default_settings().model
     counting = get_method("rjmcmc").default_settings()
     assert counting.model == apply_settings(apply_settings(common, COUNTING_MODEL.items()),
                                             RJMCMC_MODEL.items())
@@ -177,7 +178,7 @@ def test_model_defaults_are_declared_and_shown(capsys):
     assert settings_columns(get_method("map"), get_method("map").default_settings()
                             )["model"] == "observation.loss=robust"
     assert settings_columns(get_method("ensemble"), get_method("ensemble").default_settings()
-                            )["model"] == ""
+                            )["model"] == "observation.loss=robust"
     text = (main(["config", "--method", "rjmcmc"]), capsys.readouterr().out)[1]
     assert "model.observation.loss=robust" in text.splitlines()[1]
 

@@ -9,8 +9,10 @@ shape-bias factor, so that the sampled posterior has map's mode and a width
 calibrated on realistic data (``effective_pixels``, 0.1: map's 0.03 calibrates its
 Laplace covariance, which is narrower than the sampled posterior of a pixel-rough
 likelihood; :mod:`bayestrack.models.tempering`).  The joint one, described below, is emcee on the whole
-configuration.  The method's model is map's (the common defaults): one posterior,
-map's estimate and covariance and the ensemble's samples of it.
+configuration.  The method's model is map's (the robust loss, whose blocked walkers
+sample the Gaussian likelihood of the pixels map's estimate explains,
+:class:`EnsembleAdapter`): one posterior, map's estimate and covariance and the
+ensemble's samples of it.
 
 Walkers start in a ball around the MAP shaped by its Laplace covariance
 (:func:`initial_walkers`, :func:`laplace_covariance`), or from the previous frame's
@@ -36,14 +38,14 @@ import numpy as np
 
 from bayestrack.inference.base import (FrameEstimate, Linker, Posterior, link,
                                        report_statures)
-from bayestrack.inference.map_engine import MapConfig, MapEngine, ScenePyramid
+from bayestrack.inference.map_engine import MAP_MODEL, MapConfig, MapEngine, ScenePyramid
 from bayestrack.inference.samples import align_samples, aligned_covariances
 from bayestrack.methods import Method, register
 from bayestrack.models.observation import Observation
 from bayestrack.models.priors import scene_prior_energies
 from bayestrack.models.scene import auto_level
 from bayestrack.models.tempering import (POSITION_DOF, SAMPLED_SHAPE_BIAS_PIXELS,
-                                         credible_radius2, loss_pixels,
+                                         covariance_reshaping, credible_radius2, loss_pixels,
                                          shape_bias_factor, view_reshaping)
 from bayestrack.random import as_generator
 from bayestrack.tracking.motion import ConstantVelocityModel
@@ -883,10 +885,13 @@ class EnsembleTrackConfig:
             raise ValueError("EnsembleTrackConfig.effective_pixels must be positive or None")
 
     def scheme_for(self, model) -> str:
-        """The scheme run on ``model``: ``scheme``, or with ``"auto"`` the blocked one
-        where the shape-bias factor is calibrated (the Gaussian loss) and the joint one
-        elsewhere (on the robust loss the tempered posterior is nearly the truncated
-        prior: measured in the user guide's ensemble page).
+        """The scheme run on ``model``: ``scheme``, or with ``"auto"`` the blocked one,
+        on the Gaussian loss as it is and on the robust one on the Gaussian likelihood
+        of the pixels map's estimate explains (:meth:`MapEngine.inlier_observation
+        <bayestrack.inference.map_engine.MapEngine.inlier_observation>`: the robust
+        likelihood tempered by its weights is nearly the truncated prior, measured in
+        the user guide's ensemble page).  ``"joint"`` samples the model's own
+        likelihood, robust or not.
 
         Parameters
         ----------
@@ -898,9 +903,7 @@ class EnsembleTrackConfig:
         str
             ``"blocked"`` or ``"joint"``.
         """
-        if self.scheme != "auto":
-            return self.scheme
-        return "blocked" if model.observation_model.loss == "gaussian" else "joint"
+        return "blocked" if self.scheme == "auto" else self.scheme
 
 
 def tempered(obs, factor: float):
@@ -996,23 +999,31 @@ class EnsembleAdapter:
     Each person's estimate is the posterior mean with its covariance, linked into
     tracks by :class:`~bayestrack.inference.base.Linker`.
 
-    The model is :class:`~bayestrack.models.spec.ModelSpec`'s defaults (the paper's
-    Gaussian loss; the ``map`` method's takes the robust one,
-    :data:`~bayestrack.inference.map_engine.MAP_MODEL`, where this sampler's blocked
-    scheme mixed 15 times slower: min ESS 16 against 217, seed 0 at 376 x 240, even
-    with the robust loss's ``n_eff``): one posterior, of which the map fit inside the
-    engine reports the mode and its calibrated
-    covariance and the ensemble the samples (the blocked scheme, tempered by a
-    shape-bias factor, its means within a fraction of a posterior sd of map's
-    estimate: the user guide's ensemble page).  The one declared difference is that
-    factor's ``effective_pixels`` (0.1 against map's 0.03), calibrated on the
-    sampled posterior's coverage: at map's the ellipses cover 1.00 where map's cover
-    0.9 (:mod:`bayestrack.models.tempering`).  The draws reported are then weighed
-    by view as map's covariance is (``views``,
-    :func:`~bayestrack.models.tempering.view_reshaping`): sampled with one factor a
-    person, their 50 % ellipses over-cover.
-    On the counting methods' robust loss the shape-bias factor is not calibrated and
-    ``"auto"`` falls back to the joint sampler (the user guide's ensemble page).
+    The model is the ``map`` method's (:data:`~bayestrack.inference.map_engine.MAP_MODEL`,
+    the robust loss): one posterior, of which the map fit inside the engine reports
+    the mode and its calibrated covariance and the ensemble the samples.  The robust
+    likelihood tempered by its weights holds a person barely more than the prior does
+    (its outlier floor is not tempered), and the blocked sampler did not mix on it
+    (min ESS 16 against 217, seed 0 at 376 x 240), so on that loss the walkers sample
+    the Gaussian likelihood of the pixels map's estimate explains
+    (:meth:`MapEngine.inlier_observation
+    <bayestrack.inference.map_engine.MapEngine.inlier_observation>`, the mixture's E
+    step at the mode: its mode is map's, and the foreground nobody explains does not
+    pull them).  On the Gaussian loss (the paper's, the common default, the
+    ensemble's own before) they sample it as it is.  Each person is tempered by a
+    shape-bias factor with ``effective_pixels`` (0.1 against map's 0.03), calibrated
+    on the sampled posterior's coverage: at map's the ellipses cover 1.00 where
+    map's cover 0.9 (:mod:`bayestrack.models.tempering`).  The draws reported are
+    then weighed by view as map's covariance is (``views``): on the Gaussian loss by
+    :func:`~bayestrack.models.tempering.view_reshaping`, on the inliers' likelihood
+    onto map's reported covariance (:meth:`_view_reshaping`).  Through the command
+    line (5 people, 376 x 240, 20 frames, seeds 0-7) the Gaussian loss put the means
+    1.8 cm from map's (median; 24 % within 1 cm) with MOTP 1.85-4.74 cm and MOTA
+    0.93 on seed 1, and its ellipses covered 0.67 / 0.96 (50 % / 90 %) only because
+    the fitted sensor noise widened the draws where its errors had grown more than
+    map's covariance allows (map on the Gaussian loss: 0.21-0.40 / 0.57-0.75); the
+    inliers' likelihood puts them 0.8 cm from map's (61 % within 1 cm), MOTA 1.00,
+    MOTP 1.12-2.83 cm (map's 1.05-2.35), coverage 0.45 / 0.89.
 
     Parameters
     ----------
@@ -1028,7 +1039,12 @@ class EnsembleAdapter:
         self.model = model
         self.config = config
         self.rng = as_generator(rng)
-        self.pyramid = ScenePyramid(model)
+        # On the robust loss the blocked walkers sample the Gaussian likelihood of the
+        # pixels map's estimate explains (inlier_observation): its mode is map's.
+        self.inliers = model.observation_model.loss == "robust" and \
+            config.scheme_for(model) == "blocked"
+        self.sampled = model.with_loss("gaussian") if self.inliers else model
+        self.pyramid = ScenePyramid(self.sampled)
         self.level = config.level if config.level is not None else \
             auto_level(model.rig, config.max_width)
         tau = model.observation_model.tempering
@@ -1041,43 +1057,56 @@ class EnsembleAdapter:
             self.tempering / (tau * 4.0 ** self.level)
 
     def level_problem(self, frame):
-        """``(model, observation)`` the walkers are evaluated on: the frame at
-        ``level``, tempered."""
-        obs = self.model.frame(frame)
+        """``(model, observation)`` the walkers are evaluated on: the frame (an index,
+        or the observation the walkers sample at full resolution) at ``level``,
+        tempered."""
+        obs = self.sampled.frame(frame)
         return (self.pyramid.level_model(self.level),
                 tempered(self.pyramid.reduce(obs, self.level), self._factor))
 
-    def _blocked_tempering(self, mapper: MapEngine, frame, X: np.ndarray):
-        """``(cov, factors)`` of the blocked scheme at map's estimate, the state ``X``
-        (n, d): each person's :func:`~bayestrack.models.tempering.shape_bias_factor`
-        with ``effective_pixels``, and each person's block of map's covariance of the
-        state (positions and fitted height, :func:`laplace_covariance` at full
-        resolution times the factor: the Laplace approximation of the tempered
-        posterior).  Not ``est.height_sd``: that is the measured stature's
-        (:func:`~bayestrack.inference.base.report_statures`), not the fitted
-        height's."""
+    def _laplace(self, mapper: MapEngine, obs: Observation, X: np.ndarray):
+        """``(cov, pixels)`` at map's estimate, the state ``X`` (n, d), on ``obs`` (full
+        resolution, the likelihood the walkers sample): each person's block of the
+        untempered Laplace covariance of the state (positions and fitted height,
+        :func:`laplace_covariance`) and the pixels it covers.  Not ``est.height_sd``:
+        that is the measured stature's (:func:`~bayestrack.inference.base.report_statures`),
+        not the fitted height's."""
         n, d = X.shape
         if not n:
             return np.zeros((0, d, d)), np.zeros(0)
-        tau = self.model.observation_model.tempering
-        obs = self.model.frame(frame)
         pixels = mapper.person_pixels(obs, X)
-        factors = shape_bias_factor(
-            pixels, loss_pixels(self.config.effective_pixels, self.model.observation_model.loss),
-            tau)
-        C = laplace_covariance(self.model.with_shape(mapper.shape), obs, X
+        C = laplace_covariance(self.sampled.with_shape(mapper.shape), obs, X
                                ).reshape(n, d, n, d)
-        cov = C[np.arange(n), :, np.arange(n), :]
-        return cov * factors[:, None, None], factors
+        return C[np.arange(n), :, np.arange(n), :], pixels
 
-    def _view_reshaping(self, mapper: MapEngine, frame, X: np.ndarray) -> np.ndarray | None:
-        """(n, 2, 2) each person's :func:`~bayestrack.models.tempering.view_reshaping`
-        of its position at map's estimate ``X``, with map's view and single-factor
-        ``n_eff``; None where the spread is reported as sampled."""
+    def _factors(self, pixels: np.ndarray, effective_pixels: float) -> np.ndarray:
+        """(n,) each person's :func:`~bayestrack.models.tempering.shape_bias_factor` with
+        ``effective_pixels`` on the sampled likelihood: times the Laplace covariance, the
+        Laplace approximation of the tempered posterior."""
+        om = self.sampled.observation_model
+        return shape_bias_factor(pixels, loss_pixels(effective_pixels, om.loss),
+                                 om.tempering)
+
+    def _view_reshaping(self, mapper: MapEngine, frame, X: np.ndarray, est: FrameEstimate,
+                        laplace) -> np.ndarray | None:
+        """(n, 2, 2) each person's map from the spread sampled to the one reported, at
+        map's estimate ``X`` (its :class:`FrameEstimate` ``est``; ``laplace`` the
+        sampled likelihood's :meth:`_laplace`); None where the spread is reported as
+        sampled.  On the Gaussian loss :func:`~bayestrack.models.tempering.view_reshaping`
+        of its position, with map's view and single-factor ``n_eff``.  On the inliers'
+        likelihood (the robust loss), from that likelihood's single-factor covariance,
+        at map's ``n_eff`` (the walkers' wider one is what makes their spread its
+        shape, :class:`EnsembleTrackConfig`), to map's reported covariance (the robust
+        loss's views): the two likelihoods' Hessians differ, so neither cancels, and
+        map's covariance is the one calibrated on that loss."""
         mc = self.config.map
         if not self.config.views or mc.view_pixels is None or mc.effective_pixels is None \
                 or not len(X) or self.config.effective_pixels is None:
             return None
+        if self.inliers:
+            cov, pixels = laplace
+            single = cov * self._factors(pixels, mc.effective_pixels)[:, None, None]
+            return covariance_reshaping(est.covariances, single[:, :2, :2])
         views, prior, pixels, seen = mapper.view_information(self.model.frame(frame), X)
         om = self.model.observation_model
         return view_reshaping(views, prior, pixels, seen, loss_pixels(mc.view_pixels, om.loss),
@@ -1124,14 +1153,19 @@ class EnsembleAdapter:
                     predicted[:, :2] = xv[:, :2]
             est = mapper.fit(f, people=people, init=predicted)
             X = est.state if heights else est.positions
-            lm, lo = self.level_problem(f)
+            sampled = self.model.frame(f)
+            if self.inliers:
+                sampled = mapper.inlier_observation(sampled, X)
+            lm, lo = self.level_problem(sampled)
             # map's fitted girth: the walkers sample the posterior map maximised
             lm = lm.with_shape(mapper.shape)
             start = None
             if cfg.warm and last is not None:
                 start = self._warm_start(previous, X, dt, ens_rng)
             if scheme == "blocked":
-                cov, factors = self._blocked_tempering(mapper, f, X)
+                laplace = self._laplace(mapper, sampled, X)
+                factors = self._factors(laplace[1], cfg.effective_pixels)
+                cov = laplace[0] * factors[:, None, None]
                 res = sample_blocked(lm, lo, X, cov, factors, cfg.sampler, ens_rng,
                                      start=start, reach=cfg.reach)
             else:
@@ -1145,7 +1179,8 @@ class EnsembleAdapter:
                 velocity[cols] = (res.mean[cols, :2] - mean[rows, :2]) / dt
             previous = (res.walkers, res.mean, f)
             samples, cov = res.samples, res.cov
-            A = self._view_reshaping(mapper, f, X) if scheme == "blocked" else None
+            A = self._view_reshaping(mapper, f, X, est, laplace) if scheme == "blocked" \
+                else None
             if A is not None:
                 samples, cov = reshaped(res.samples, res.mean, res.cov, A)
             posterior = Posterior(samples=list(samples),
@@ -1172,4 +1207,5 @@ class EnsembleAdapter:
 METHOD = register(Method("ensemble", "the posterior of positions and heights at a fixed "
                                      "count (--people N, or map's), sampled around map's "
                                      "estimate",
-                         engine=EnsembleAdapter, config=EnsembleTrackConfig))
+                         engine=EnsembleAdapter, config=EnsembleTrackConfig,
+                         model_defaults=MAP_MODEL))

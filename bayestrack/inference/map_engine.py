@@ -1192,6 +1192,33 @@ class MapEngine:
         seen = (r.ids >= 0) & (obs.weight > 0)
         return np.bincount(r.ids[seen], minlength=len(X))[:len(X)]
 
+    def inlier_observation(self, obs: Observation, X: np.ndarray) -> Observation:
+        """``obs`` with each pixel's weight times its inlier probability with the people
+        ``X`` drawn (:meth:`ObservationModel.inlier_weights
+        <bayestrack.models.ObservationModel.inlier_weights>`): on the robust loss, the
+        Gaussian likelihood whose mode is the robust one at ``X``.
+
+        Parameters
+        ----------
+        obs : Observation
+            The frame at full resolution.
+        X : numpy.ndarray
+            The people, (n, 2) or (n, 3) with heights (e.g. the MAP).
+
+        Returns
+        -------
+        Observation
+            A copy with those weights (``obs`` itself on the Gaussian loss); the
+            renderer is left at ``X``.
+        """
+        om = self.model.observation_model
+        if om.loss == "gaussian":
+            return obs
+        X = np.asarray(X, float)
+        r = self._renderer(0, obs)
+        show(r, X if _dims(X) == 3 else X.reshape(-1, 2))
+        return replace(obs, weight=om.inlier_weights(r.obs - r.depth, obs.weight))
+
     def covariances(self, obs: Observation, X: np.ndarray) -> np.ndarray:
         """Each person's reported covariance (n, d, d) at ``X`` (d = 3 with heights):
         by default from its views (:func:`~bayestrack.models.tempering.view_covariance`

@@ -273,6 +273,42 @@ class ObservationModel:
         eps = self.outlier_fraction
         return eps / (1 - eps) * np.sqrt(2 * np.pi) * self.sigma / self.depth_range
 
+    def inlier_weights(self, residual: np.ndarray, weight: np.ndarray) -> np.ndarray:
+        """Each pixel's weight times the posterior probability that it is an inlier of
+        the robust loss's mixture, ``p = exp(-q) / (exp(-q) + kappa)`` with ``q = w r^2
+        / 2`` (the E step of that mixture), and 0 where ``p < 1/2``.  A Gaussian
+        likelihood with these weights has the robust one's gradient wherever the
+        residuals are smooth, so its mode is the robust mode (a fixed point of
+        iteratively reweighted least squares), and the foreground no person explains
+        there (furniture, a body outside its model) weighs nothing instead of pulling
+        people towards it.  ``p`` is 0 or 1 but within a few units of ``q`` of
+        ``-log kappa``; the likelier outliers are left out altogether (weight 0, not
+        ``w p``) because a pyramid level averages a coarse pixel's depth over its fine
+        pixels of positive weight: with them kept there (weights ``w p``), the
+        ensemble's MOTP through the command line was worse on 8 seeds of 8 (5 people,
+        seeds 0-7: 1.15-3.12 cm against 1.12-2.83).  The Gaussian loss has no outliers:
+        ``weight`` as it is.
+
+        Parameters
+        ----------
+        residual : numpy.ndarray
+            (P,) depth residuals, metres.
+        weight : numpy.ndarray
+            (P,) the pixels' weights.
+
+        Returns
+        -------
+        numpy.ndarray
+            (P,) the weights times the inlier probabilities.
+        """
+        weight = np.asarray(weight, float)
+        if self.loss == "gaussian":
+            return weight.copy()
+        # beyond exp(700) the pixel is an outlier to double precision
+        q = np.minimum(0.5 * weight * np.square(residual), 700.0)
+        inlier = 1.0 / (1.0 + self.kappa() * np.exp(q))
+        return np.where(inlier >= 0.5, weight * inlier, 0.0)
+
     def camera_noise(self, camera: int) -> tuple[float, float, float]:
         """``(a, b, margin)`` of camera index ``camera``: its sensor noise curve and
         foreground margin."""

@@ -26,6 +26,7 @@ from __future__ import annotations
 import copy
 from collections import OrderedDict
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -250,6 +251,30 @@ class SceneModel:
             return self
         other = copy.copy(self)
         other.shape = shape
+        other._renderer = None
+        other._renderer_obs = None
+        return other
+
+    def with_loss(self, loss: str) -> "SceneModel":
+        """The same model (rig, shape, prior, recording and its cached frames) pricing
+        pixels with ``loss``: a frame is prepared alike whatever the loss (it sets
+        only how a residual is priced), so the frames' cache is shared.
+
+        Parameters
+        ----------
+        loss : {"gaussian", "robust"}
+            The per-pixel loss (:attr:`ObservationModel.loss
+            <bayestrack.models.ObservationModel.loss>`).
+
+        Returns
+        -------
+        SceneModel
+            This model, or a shallow copy with that loss and its own renderer.
+        """
+        if loss == self.observation_model.loss:
+            return self
+        other = copy.copy(self)
+        other.observation_model = replace(self.observation_model, loss=loss)
         other._renderer = None
         other._renderer_obs = None
         return other

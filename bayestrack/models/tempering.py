@@ -409,7 +409,7 @@ __all__ = ["residual_correlation", "tempering_factor", "estimate_tempering",
            "view_reshaping", "renderer_view_information",
            "SHAPE_BIAS_PIXELS", "SAMPLED_SHAPE_BIAS_PIXELS", "VIEW_PIXELS",
            "SEEN_EXPONENT", "VIEW_FOCAL", "FOCAL_POWER", "credible_radius2", "POSITION_DOF",
-           "ROBUST_PIXEL_WORTH", "loss_pixels", "camera_view_pixels",
+           "ROBUST_PIXEL_WORTH", "loss_pixels", "camera_view_pixels", "covariance_reshaping",
            "FILTERED_VIEW_PIXELS",
            "SMOOTHED_VARIANCE_SHARE"]
 
@@ -889,7 +889,30 @@ def view_reshaping(view_hessians, prior_hessians, pixels, seen,
     C1 = shape_bias_covariance(_damped_inverse(Hv.sum(axis=0) + P, damping),
                                pixels.sum(axis=1), single_pixels, tempering)
     k = Cv.shape[-1] if coordinates is None else coordinates
-    return _sqrt_psd(Cv[:, :k, :k]) @ np.linalg.inv(_sqrt_psd(C1[:, :k, :k]))
+    return covariance_reshaping(Cv[:, :k, :k], C1[:, :k, :k])
+
+
+def covariance_reshaping(target: np.ndarray, sampled: np.ndarray) -> np.ndarray:
+    """Per person, the linear map ``A = T^(1/2) S^(-1/2)`` that turns a spread of
+    covariance ``k S`` into one of ``k T``: a draw ``x`` about its mean ``m`` becomes
+    ``m + A (x - m)`` (what :func:`view_reshaping` builds, and what the ensemble applies
+    where its draws were sampled from another likelihood than map's covariance is of).
+
+    Parameters
+    ----------
+    target : np.ndarray
+        (n, k, k) the covariances the spread is to take, ``T``.
+    sampled : np.ndarray
+        (n, k, k) the covariances the spread was sampled about, ``S`` (positive
+        definite).
+
+    Returns
+    -------
+    np.ndarray
+        (n, k, k) maps.
+    """
+    return _sqrt_psd(np.asarray(target, float)) @ \
+        np.linalg.inv(_sqrt_psd(np.asarray(sampled, float)))
 
 
 def reference_weights(observation_model, weight: np.ndarray) -> np.ndarray:
