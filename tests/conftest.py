@@ -123,9 +123,10 @@ def assert_in_the_issues_bands(coverage: dict, pairs: int) -> None:
     assert 0.42 <= coverage["ellipse_coverage_50"] <= 0.58, coverage
 
 
-def command_line_coverage(method: str, folder: Path, seeds, scales=(1.0,)) -> dict:
+def command_line_coverage(method: str, folder: Path, seeds, scales=(1.0,),
+                          frames: int = 20) -> dict:
     """:func:`pooled_coverage` of ``method``'s tracks as ``track`` and ``evaluate``
-    make them on realistic recordings at the simulator's defaults (5 people, 20
+    make them on realistic recordings at the simulator's defaults (5 people, ``frames``
     frames; written and read, so the sensor noise is fitted), one per seed, with the
     reported covariances scaled by each of ``scales`` (the key of each result)."""
     import pandas as pd
@@ -137,7 +138,7 @@ def command_line_coverage(method: str, folder: Path, seeds, scales=(1.0,)) -> di
 
     runs = {scale: [] for scale in scales}
     for seed in seeds:
-        simulate(folder / f"r{seed}", SimulationConfig(people=5, frames=20), rng=seed)
+        simulate(folder / f"r{seed}", SimulationConfig(people=5, frames=frames), rng=seed)
         rec = load_recording(folder / f"r{seed}")
         tracks = pd.DataFrame([{"frame": f, **r} for f, rows in
                                get_method(method).track(rec, rec.frames, rng=seed)

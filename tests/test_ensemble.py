@@ -13,7 +13,7 @@ from bayestrack.inference.ensemble import (MOVES, EnsembleConfig, align_samples,
 from bayestrack.models import ObservationModel, PersonShape, SceneModel, ScenePrior
 from bayestrack.render import render_depth
 
-from conftest import make_camera
+from conftest import assert_in_the_issues_bands, command_line_coverage, make_camera
 
 
 def linear_gaussian(seed):
@@ -568,3 +568,22 @@ def test_inliers_likelihood_keeps_maps_mode(tmp_path):
     inliers, gaussian = (np.median(np.concatenate(v)) for v in offsets.values())
     assert inliers < 0.007, offsets["inliers"]
     assert gaussian > max(2 * inliers, 0.01), offsets["gaussian"]
+
+
+@pytest.mark.slow  # 8 realistic recordings of 20 frames at 376 x 240: ~2 min
+def test_command_line_ellipses_cover_realistic_errors(tmp_path):
+    """Issues 13 and 21: the ensemble's reported covariances cover the truth as the
+    issue asks through the command line's path (the method's model, map's robust loss;
+    the recording written and read, the sensor noise fitted, 376 x 240, 20 frames) on
+    seeds 24-31, held out (the inliers' likelihood was measured on 0-15: 0.45 / 0.89
+    and 0.49 / 0.89).  Measured (50 % / 90 %, 800 matches): 0.48 / 0.89.  Negative
+    controls on the same tracks: 1.5 times as wide (about what the Gaussian loss's
+    draws reported, 0.67 / 0.96 on seeds 0-7) over-covers, 0.61 / 0.94; 0.6 times as
+    wide under-covers, 0.35 / 0.79.  The untempered sampler's ellipses are
+    ``test_blocked_ellipses_cover_realistic_errors``'s."""
+    reported, wider, narrower = command_line_coverage("ensemble", tmp_path, range(24, 32),
+                                                      (1.0, 1.5, 0.6)).values()
+    print(reported, wider, narrower)
+    assert_in_the_issues_bands(reported, 700)
+    assert wider["ellipse_coverage_50"] > 0.58, wider
+    assert narrower["ellipse_coverage_50"] < 0.42 and narrower["ellipse_coverage_90"] < 0.85
