@@ -6,8 +6,11 @@ people seen by 3 cameras, one frame per seed, the count left to the engine (map'
 on the command line).  Runs, each the ensemble method's settings with the ``--set``
 keys shown:
 
-- **default**: the method's defaults (map's model, the blocked sampler tempered by
-  map's shape-bias factor, likelihood and prior);
+- **default**: the method's defaults (map's model, the robust loss: the blocked
+  sampler on the Gaussian likelihood of the pixels map's estimate explains, tempered
+  by the sampled posterior's shape-bias factor, likelihood and prior);
+- **gaussian** (``model.observation.loss=gaussian``): the paper's loss, sampled as it
+  is (the method's default before it took map's model);
 - **level 1**, **level 0** (``engine.level=1``, ``0``): sampled at half or full
   resolution instead of the automatic pyramid level;
 - **max_width 100** (``engine.max_width=100``): the automatic level of cameras at most
@@ -18,8 +21,8 @@ keys shown:
   (its ellipses must not cover);
 - **joint** (``engine.scheme=joint``): emcee on the whole configuration, the sampler
   before, on the same model;
-- **before** (``model.observation.loss=robust model.prior.beta=1.0``, the ``auto``
-  scheme then joint): what ``track --method ensemble`` ran before this change.
+- **before** (``model.observation.loss=robust model.prior.beta=1.0
+  engine.scheme=joint``): what ``track --method ensemble`` ran before issue 21.
 
 Reported per run: seconds per frame (the whole engine, map's fit included) and their
 ratio to map's in the same run, the smallest effective sample size over the
@@ -56,12 +59,14 @@ from bayestrack.methods import get_method
 from bayestrack.sim import SimulationConfig, simulate
 
 #: each run's ``--set`` keys on top of the ensemble method's defaults
-RUNS = {"default": {}, "level 1": {"engine.level": 1}, "level 0": {"engine.level": 0},
+RUNS = {"default": {}, "gaussian": {"model.observation.loss": "gaussian"},
+        "level 1": {"engine.level": 1}, "level 0": {"engine.level": 0},
         "max_width 100": {"engine.max_width": 100},
         "n_eff_0.1": {"engine.effective_pixels": 0.1},
         "untempered": {"engine.effective_pixels": None},
         "joint": {"engine.scheme": "joint"},
-        "before": {"model.observation.loss": "robust", "model.prior.beta": 1.0}}
+        "before": {"model.observation.loss": "robust", "model.prior.beta": 1.0,
+                   "engine.scheme": "joint"}}
 SLOW = ("joint", "before")
 
 

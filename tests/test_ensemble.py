@@ -224,6 +224,26 @@ def test_adapter_warm_start_keeps_walkers_near_the_people(tmp_path):
     assert [e.posterior.diagnostics["warm"] for e in ests] == [False, True]
 
 
+@pytest.mark.parametrize("loss", ["robust", "gaussian"])
+def test_a_frame_with_nobody_is_an_empty_estimate(loss, tmp_path):
+    """A frame where map finds nobody (the first frame of a recording people enter,
+    here forced with ``people=0``) gives an estimate of no one, on either loss, and
+    the next frame goes on (the reshaping of an empty sample raised before)."""
+    from bayestrack.io import load_recording
+    from bayestrack.methods import get_method
+    from bayestrack.sim import SimulationConfig, simulate
+
+    simulate(tmp_path / "rec", SimulationConfig(people=2, frames=2, cameras=2, size=(94, 60),
+                                                rgb=False), rng=1)
+    rec = load_recording(tmp_path / "rec")
+    method = get_method("ensemble")
+    settings = method.settings([("model.observation.loss", loss),
+                                ("engine.sampler.min_ess", 20)])
+    ests = list(method.build(rec, settings, 0).run(rec.frames, people=0))
+    assert [e.n for e in ests] == [0, 0]
+    assert ests[0].covariances.shape == (0, 2, 2) and ests[0].positions.shape == (0, 2)
+
+
 # -- the blocked sampler ---------------------------------------------------------------
 def _tempered_scene(seed):
     rig, truth, img = _small_scene(seed)
@@ -575,11 +595,11 @@ def test_command_line_ellipses_cover_realistic_errors(tmp_path):
     """Issues 13 and 21: the ensemble's reported covariances cover the truth as the
     issue asks through the command line's path (the method's model, map's robust loss;
     the recording written and read, the sensor noise fitted, 376 x 240, 20 frames) on
-    seeds 24-31, held out (the inliers' likelihood was measured on 0-15: 0.45 / 0.89
-    and 0.49 / 0.89).  Measured (50 % / 90 %, 800 matches): 0.48 / 0.89.  Negative
-    controls on the same tracks: 1.5 times as wide (about what the Gaussian loss's
-    draws reported, 0.67 / 0.96 on seeds 0-7) over-covers, 0.61 / 0.94; 0.6 times as
-    wide under-covers, 0.35 / 0.79.  The untempered sampler's ellipses are
+    seeds 24-31, held out (the reshaping was chosen on 0-15: 0.50 / 0.91 and 0.52 /
+    0.92).  Measured (50 % / 90 %, 800 matches): 0.52 / 0.90.  Negative controls on
+    the same tracks: 1.5 times as wide (about what the Gaussian loss's draws reported,
+    0.67 / 0.96 on seeds 0-7) over-covers, 0.64 / 0.95; 0.6 times as wide
+    under-covers, 0.39 / 0.81.  The untempered sampler's ellipses are
     ``test_blocked_ellipses_cover_realistic_errors``'s."""
     reported, wider, narrower = command_line_coverage("ensemble", tmp_path, range(24, 32),
                                                       (1.0, 1.5, 0.6)).values()

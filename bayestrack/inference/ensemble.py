@@ -1016,14 +1016,15 @@ class EnsembleAdapter:
     map's cover 0.9 (:mod:`bayestrack.models.tempering`).  The draws reported are
     then weighed by view as map's covariance is (``views``): on the Gaussian loss by
     :func:`~bayestrack.models.tempering.view_reshaping`, on the inliers' likelihood
-    onto map's reported covariance (:meth:`_view_reshaping`).  Through the command
-    line (5 people, 376 x 240, 20 frames, seeds 0-7) the Gaussian loss put the means
-    1.8 cm from map's (median; 24 % within 1 cm) with MOTP 1.85-4.74 cm and MOTA
-    0.93 on seed 1, and its ellipses covered 0.67 / 0.96 (50 % / 90 %) only because
-    the fitted sensor noise widened the draws where its errors had grown more than
-    map's covariance allows (map on the Gaussian loss: 0.21-0.40 / 0.57-0.75); the
-    inliers' likelihood puts them 0.8 cm from map's (61 % within 1 cm), MOTA 1.00,
-    MOTP 1.12-2.83 cm (map's 1.05-2.35), coverage 0.45 / 0.89.
+    their own covariance mapped onto map's reported one (:meth:`_view_reshaping`).
+    Through the command line (5 people, 376 x 240, 20 frames, seeds 0-7) the
+    Gaussian loss put the means 1.8 cm from map's (median; 24 % within 1 cm) with
+    MOTP 1.85-4.74 cm and MOTA 0.93 on seed 1, and its ellipses covered 0.67 / 0.96
+    (50 % / 90 %) only because the fitted sensor noise widened the draws where its
+    errors had grown more than map's covariance allows (map on the Gaussian loss:
+    0.21-0.40 / 0.57-0.75); the inliers' likelihood puts them 0.8 cm from map's (61 %
+    within 1 cm), MOTA 1.00, MOTP 1.12-2.83 cm (map's 1.05-2.35), coverage 0.50 /
+    0.91 (0.52 / 0.92 on seeds 8-15, 0.47 / 0.90 on crowds of 8).
 
     Parameters
     ----------
@@ -1064,49 +1065,48 @@ class EnsembleAdapter:
         return (self.pyramid.level_model(self.level),
                 tempered(self.pyramid.reduce(obs, self.level), self._factor))
 
-    def _laplace(self, mapper: MapEngine, obs: Observation, X: np.ndarray):
-        """``(cov, pixels)`` at map's estimate, the state ``X`` (n, d), on ``obs`` (full
-        resolution, the likelihood the walkers sample): each person's block of the
-        untempered Laplace covariance of the state (positions and fitted height,
-        :func:`laplace_covariance`) and the pixels it covers.  Not ``est.height_sd``:
-        that is the measured stature's (:func:`~bayestrack.inference.base.report_statures`),
-        not the fitted height's."""
+    def _blocked_tempering(self, mapper: MapEngine, obs: Observation, X: np.ndarray):
+        """``(cov, factors)`` of the blocked scheme at map's estimate, the state ``X``
+        (n, d), on ``obs`` (full resolution, the likelihood the walkers sample): each
+        person's :func:`~bayestrack.models.tempering.shape_bias_factor` with
+        ``effective_pixels``, and each person's block of the covariance of the state
+        (positions and fitted height, :func:`laplace_covariance` at full resolution
+        times the factor: the Laplace approximation of the tempered posterior).  Not
+        ``est.height_sd``: that is the measured stature's
+        (:func:`~bayestrack.inference.base.report_statures`), not the fitted
+        height's."""
         n, d = X.shape
         if not n:
             return np.zeros((0, d, d)), np.zeros(0)
+        om = self.sampled.observation_model
         pixels = mapper.person_pixels(obs, X)
+        factors = shape_bias_factor(pixels, loss_pixels(self.config.effective_pixels, om.loss),
+                                    om.tempering)
         C = laplace_covariance(self.sampled.with_shape(mapper.shape), obs, X
                                ).reshape(n, d, n, d)
-        return C[np.arange(n), :, np.arange(n), :], pixels
-
-    def _factors(self, pixels: np.ndarray, effective_pixels: float) -> np.ndarray:
-        """(n,) each person's :func:`~bayestrack.models.tempering.shape_bias_factor` with
-        ``effective_pixels`` on the sampled likelihood: times the Laplace covariance, the
-        Laplace approximation of the tempered posterior."""
-        om = self.sampled.observation_model
-        return shape_bias_factor(pixels, loss_pixels(effective_pixels, om.loss),
-                                 om.tempering)
+        cov = C[np.arange(n), :, np.arange(n), :]
+        return cov * factors[:, None, None], factors
 
     def _view_reshaping(self, mapper: MapEngine, frame, X: np.ndarray, est: FrameEstimate,
-                        laplace) -> np.ndarray | None:
-        """(n, 2, 2) each person's map from the spread sampled to the one reported, at
-        map's estimate ``X`` (its :class:`FrameEstimate` ``est``; ``laplace`` the
-        sampled likelihood's :meth:`_laplace`); None where the spread is reported as
-        sampled.  On the Gaussian loss :func:`~bayestrack.models.tempering.view_reshaping`
-        of its position, with map's view and single-factor ``n_eff``.  On the inliers'
-        likelihood (the robust loss), from that likelihood's single-factor covariance,
-        at map's ``n_eff`` (the walkers' wider one is what makes their spread its
-        shape, :class:`EnsembleTrackConfig`), to map's reported covariance (the robust
-        loss's views): the two likelihoods' Hessians differ, so neither cancels, and
-        map's covariance is the one calibrated on that loss."""
+                        res: EnsembleResult) -> np.ndarray | None:
+        """(n, 2, 2) each person's map from the spread sampled (``res``) to the one
+        reported, at map's estimate ``X`` (its :class:`FrameEstimate` ``est``); None
+        where the spread is reported as sampled.  On the Gaussian loss
+        :func:`~bayestrack.models.tempering.view_reshaping` of its position, with map's
+        view and single-factor ``n_eff``: the sampled spread's ratio to its Laplace
+        approximation is kept.  On the inliers' likelihood (the robust loss) the draws'
+        own covariance is mapped onto map's reported one (the robust loss's views,
+        calibrated on it): there the ratio of the sampled spread to its Laplace
+        approximation follows the pixels' weights, not the errors (on one frame, 376 x
+        240, 5 people, seeds 0-1: 0.7-0.8 in sd with the noise at ``sigma`` and 0.9-1.1
+        with it fitted from a recording), and the errors are the shape bias map's
+        views measure, so the draws keep their shape and take map's scale."""
         mc = self.config.map
         if not self.config.views or mc.view_pixels is None or mc.effective_pixels is None \
                 or not len(X) or self.config.effective_pixels is None:
             return None
         if self.inliers:
-            cov, pixels = laplace
-            single = cov * self._factors(pixels, mc.effective_pixels)[:, None, None]
-            return covariance_reshaping(est.covariances, single[:, :2, :2])
+            return covariance_reshaping(est.covariances, res.cov[:, :2, :2])
         views, prior, pixels, seen = mapper.view_information(self.model.frame(frame), X)
         om = self.model.observation_model
         return view_reshaping(views, prior, pixels, seen, loss_pixels(mc.view_pixels, om.loss),
@@ -1163,9 +1163,7 @@ class EnsembleAdapter:
             if cfg.warm and last is not None:
                 start = self._warm_start(previous, X, dt, ens_rng)
             if scheme == "blocked":
-                laplace = self._laplace(mapper, sampled, X)
-                factors = self._factors(laplace[1], cfg.effective_pixels)
-                cov = laplace[0] * factors[:, None, None]
+                cov, factors = self._blocked_tempering(mapper, sampled, X)
                 res = sample_blocked(lm, lo, X, cov, factors, cfg.sampler, ens_rng,
                                      start=start, reach=cfg.reach)
             else:
@@ -1179,8 +1177,7 @@ class EnsembleAdapter:
                 velocity[cols] = (res.mean[cols, :2] - mean[rows, :2]) / dt
             previous = (res.walkers, res.mean, f)
             samples, cov = res.samples, res.cov
-            A = self._view_reshaping(mapper, f, X, est, laplace) if scheme == "blocked" \
-                else None
+            A = self._view_reshaping(mapper, f, X, est, res) if scheme == "blocked" else None
             if A is not None:
                 samples, cov = reshaped(res.samples, res.mean, res.cov, A)
             posterior = Posterior(samples=list(samples),
@@ -1192,7 +1189,7 @@ class EnsembleAdapter:
                                                "level": self.level, "scheme": scheme,
                                                "views": A is not None},
                                   result=res)
-            mean = res.mean.reshape(len(res.mean), -1)
+            mean = res.mean.reshape(len(res.mean), X.shape[1])
             cov = cov.reshape(len(mean), mean.shape[1], mean.shape[1])
             hs = mean[:, 2] if mean.shape[1] == 3 else None
             height_sd = np.sqrt(np.maximum(cov[:, 2, 2], 0.0)) if hs is not None else None

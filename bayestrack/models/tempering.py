@@ -895,8 +895,9 @@ def view_reshaping(view_hessians, prior_hessians, pixels, seen,
 def covariance_reshaping(target: np.ndarray, sampled: np.ndarray) -> np.ndarray:
     """Per person, the linear map ``A = T^(1/2) S^(-1/2)`` that turns a spread of
     covariance ``k S`` into one of ``k T``: a draw ``x`` about its mean ``m`` becomes
-    ``m + A (x - m)`` (what :func:`view_reshaping` builds, and what the ensemble applies
-    where its draws were sampled from another likelihood than map's covariance is of).
+    ``m + A (x - m)`` (what :func:`view_reshaping` builds; the ensemble maps its draws'
+    own covariance onto map's with it on the robust loss, where it samples another
+    likelihood than the one map's covariance is of).
 
     Parameters
     ----------
