@@ -904,16 +904,18 @@ def covariance_reshaping(target: np.ndarray, sampled: np.ndarray) -> np.ndarray:
     target : np.ndarray
         (n, k, k) the covariances the spread is to take, ``T``.
     sampled : np.ndarray
-        (n, k, k) the covariances the spread was sampled about, ``S`` (positive
-        definite).
+        (n, k, k) the covariances the spread was sampled about, ``S``; a direction it
+        has no spread in (a chain that never moved) is taken to have 1e-12 (a micron
+        squared), so that it maps to almost none instead of raising.
 
     Returns
     -------
     np.ndarray
         (n, k, k) maps.
     """
-    return _sqrt_psd(np.asarray(target, float)) @ \
-        np.linalg.inv(_sqrt_psd(np.asarray(sampled, float)))
+    sampled = np.asarray(sampled, float)
+    floor = 1e-12 * np.eye(sampled.shape[-1])
+    return _sqrt_psd(np.asarray(target, float)) @ np.linalg.inv(_sqrt_psd(sampled + floor))
 
 
 def reference_weights(observation_model, weight: np.ndarray) -> np.ndarray:
