@@ -24,7 +24,11 @@ import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+# one thread, as the other benchmarks run, unless the caller sets it; only when run:
+# bench_threads imports this module's frame with numba's pool of two already started,
+# and numba then refuses a changed thread count at the next compilation
+if __name__ == "__main__":
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
