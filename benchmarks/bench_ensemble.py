@@ -27,7 +27,8 @@ keys shown:
 Reported per run: seconds per frame (the whole engine, map's fit included) and their
 ratio to map's in the same run, the smallest effective sample size over the
 coordinates, ESS per second and its ratio to "joint" of the same seed, the distance
-of each posterior mean to map's estimate (the reference the walkers started at), and
+of each reported posterior mean (as ``track`` writes it) to map's estimate (the
+reference the walkers started at), and
 per coordinate (x, y, height) the largest |mean - map| in centimetres and in posterior
 sds; over the seeds, per coordinate, the median |mean - map|, |mode - map| (the
 marginal's peak) and mean - median, in sds, and, pooled, the distance of the
@@ -126,7 +127,9 @@ def main(seeds, size=(188, 120), joint_seeds=None, runs=tuple(RUNS)):
                 res = est.posterior.result
                 sd = np.sqrt(np.einsum("nii->ni", res.cov))
                 off = np.abs(res.mean - res.reference)
-                dist = np.hypot(*off[:, :2].T)
+                # the reported mean (on the robust loss the draws are mapped about map's
+                # estimate, so it is nearer than the sampled one, ``off``)
+                dist = np.hypot(*(est.positions - res.reference[:, :2]).T)
                 e, j = truth_errors(rec, frame, est.positions)
                 pooled[name][0].append(e)
                 pooled[name][1].append(est.covariances[j])

@@ -595,11 +595,11 @@ def test_command_line_ellipses_cover_realistic_errors(tmp_path):
     """Issues 13 and 21: the ensemble's reported covariances cover the truth as the
     issue asks through the command line's path (the method's model, map's robust loss;
     the recording written and read, the sensor noise fitted, 376 x 240, 20 frames) on
-    seeds 24-31, held out (the reshaping was chosen on 0-15: 0.50 / 0.91 and 0.52 /
-    0.92).  Measured (50 % / 90 %, 800 matches): 0.52 / 0.90.  Negative controls on
+    seeds 24-31, held out (the reshaping was chosen on 0-15: 0.54 / 0.92 and 0.57 /
+    0.94).  Measured (50 % / 90 %, 800 matches): 0.55 / 0.92.  Negative controls on
     the same tracks: 1.5 times as wide (about what the Gaussian loss's draws reported,
-    0.67 / 0.96 on seeds 0-7) over-covers, 0.64 / 0.95; 0.6 times as wide
-    under-covers, 0.39 / 0.81.  The untempered sampler's ellipses are
+    0.67 / 0.96 on seeds 0-7) over-covers, 0.67 / 0.95; 0.6 times as wide
+    under-covers, 0.40 / 0.83.  The untempered sampler's ellipses are
     ``test_blocked_ellipses_cover_realistic_errors``'s."""
     reported, wider, narrower = command_line_coverage("ensemble", tmp_path, range(24, 32),
                                                       (1.0, 1.5, 0.6)).values()
