@@ -560,7 +560,7 @@ def test_inliers_likelihood_keeps_maps_mode(tmp_path):
     loss) the walkers sample the Gaussian likelihood of the pixels map's estimate
     explains (``MapEngine.inlier_observation``), whose mode is map's, so the means sit
     a few millimetres from map's estimate (median over 20 people, seeds 20-23, 188 x
-    120; measured 0.35 cm, one person 8 cm off).  Negative control: on the Gaussian
+    120; measured 0.45 cm, one person 4.6 cm off).  Negative control: on the Gaussian
     loss (the ensemble's model before) the foreground nobody explains pulls the
     people, and the means sit farther from that same estimate (measured median 1.55
     cm)."""
