@@ -12,8 +12,8 @@ from bayestrack.models.shape import PersonShape
 __all__ = ["ModelSpec", "COUNTING_MODEL"]
 
 #: Where the model of the engines that sample people in and out (``rjmcmc``,
-#: ``pf``) differs from :class:`ModelSpec`'s defaults (the first paper's, kept by
-#: ``ensemble``), as dotted keys below ``model``:
+#: ``pf``) differs from :class:`ModelSpec`'s defaults (the first paper's), as dotted
+#: keys below ``model``:
 #:
 #: - the robust loss: pixels the cylinder cannot explain (arms, bags, mixed pixels,
 #:   a person shorter than the model) would otherwise pay for an extra person, or
@@ -24,7 +24,7 @@ __all__ = ["ModelSpec", "COUNTING_MODEL"]
 #:   thousands a real person's pixels are worth, and ~9000 for a "split" person
 #:   0.13 m apart; chosen on simulations with model mismatch).
 #:
-#: ``map`` and ``batch`` take the robust loss too
+#: ``map``, ``batch`` and ``ensemble`` take the robust loss too
 #: (:data:`~bayestrack.inference.map_engine.MAP_MODEL`), not the distance weight.
 #: ``pf`` gives the same figures with either distance weight (MOTP 0.036 m, 4 seeds,
 #: 6 people).
