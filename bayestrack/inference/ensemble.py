@@ -842,7 +842,7 @@ class EnsembleTrackConfig:
         Start each frame from the previous frame's walkers.
     scheme : {"auto", "blocked", "joint"}, optional
         Person by person (:func:`sample_blocked`) or emcee on the whole configuration
-        (:func:`sample_positions`, the engine before); ``"auto"``: :meth:`scheme_for`.
+        (:func:`sample_positions`, the engine before); ``"auto"``: :attr:`resolved_scheme`.
     effective_pixels : float or None, optional
         The blocked scheme's shape-bias tempering: each person's likelihood and prior
         terms divided by :func:`~bayestrack.models.tempering.shape_bias_factor` of its
@@ -884,19 +884,16 @@ class EnsembleTrackConfig:
         if self.effective_pixels is not None and not self.effective_pixels > 0:
             raise ValueError("EnsembleTrackConfig.effective_pixels must be positive or None")
 
-    def scheme_for(self, model) -> str:
-        """The scheme run on ``model``: ``scheme``, or with ``"auto"`` the blocked one,
-        on the Gaussian loss as it is and on the robust one on the Gaussian likelihood
-        of the pixels map's estimate explains (:meth:`MapEngine.inlier_observation
+    @property
+    def resolved_scheme(self) -> str:
+        """The scheme run: ``scheme``, or with ``"auto"`` the blocked one, on either
+        loss: on the Gaussian one as it is and on the robust one on the Gaussian
+        likelihood of the pixels map's estimate explains
+        (:meth:`MapEngine.inlier_observation
         <bayestrack.inference.map_engine.MapEngine.inlier_observation>`: the robust
         likelihood tempered by its weights is nearly the truncated prior, measured in
         the user guide's ensemble page).  ``"joint"`` samples the model's own
         likelihood, robust or not.
-
-        Parameters
-        ----------
-        model : bayestrack.models.SceneModel
-            The posterior.
 
         Returns
         -------
@@ -1051,8 +1048,8 @@ class EnsembleAdapter:
         self.rng = as_generator(rng)
         # On the robust loss the blocked walkers sample the Gaussian likelihood of the
         # pixels map's estimate explains (inlier_observation): its mode is map's.
-        self.inliers = model.observation_model.loss == "robust" and \
-            config.scheme_for(model) == "blocked"
+        self.scheme = config.resolved_scheme
+        self.inliers = model.observation_model.loss == "robust" and self.scheme == "blocked"
         self.sampled = model.with_loss("gaussian") if self.inliers else model
         self.pyramid = ScenePyramid(self.sampled)
         self.level = config.level if config.level is not None else \
@@ -1148,7 +1145,7 @@ class EnsembleAdapter:
         ens_rng = self.rng
         heights = cfg.map.heights
         mapper = MapEngine(model, cfg.map)
-        scheme = cfg.scheme_for(model)
+        scheme = self.scheme
         previous = (None, None, None)  # walkers, mean, frame
         velocity = None
         fps = model.rig.fps or 10.0
